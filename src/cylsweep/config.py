@@ -117,8 +117,13 @@ def _location(loc: tuple[Any, ...]) -> str:
 
 
 def format_validation_error(error: ValidationError) -> str:
-    """The first problem of a pydantic error as `key.path: message`, on one line."""
-    first = error.errors()[0]
+    """The first problem of a pydantic error as `key.path: message`, on one line.
+
+    Unknown keys come first: a misspelt key also shows up as a missing one, and the spelling is
+    what the user has to fix.
+    """
+    errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    first = errors[0]
     loc = tuple(p for p in first["loc"] if p not in ("sine", "chirp", "step", "tabulated"))
     message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":

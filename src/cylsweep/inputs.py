@@ -8,7 +8,7 @@ of the model being driven: metres and seconds for a dimensional θ, U_s and T_s 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -31,6 +31,8 @@ def _finite(name: str, value: Any) -> None:
 class Signal(eqx.Module):
     """A spool displacement u(t)."""
 
+    field_kinds: ClassVar[dict[str, str]] = {}
+
     def __call__(self, t: Any) -> Any:
         raise NotImplementedError
 
@@ -44,11 +46,30 @@ class Signal(eqx.Module):
 
     def to_star(self, scales: Scales) -> Signal:
         """The same signal in non-dimensional units, given the scales of a dimensional θ."""
-        raise NotImplementedError
+        return self._rescaled(scales, to_star=True)
+
+    def from_star(self, scales: Scales) -> Signal:
+        """The dimensional signal whose non-dimensional image under `scales` is this one."""
+        return self._rescaled(scales, to_star=False)
+
+    def _rescaled(self, scales: Scales, to_star: bool) -> Signal:
+        # Each field is a spool displacement, a frequency or a time (`field_kinds`).
+        factor = {
+            "input": 1 / scales.input,
+            "frequency": scales.time,
+            "time": 1 / scales.time,
+        }
+        values = []
+        for name in _fields(self):
+            f = factor[self.field_kinds[name]]
+            values.append(jnp.asarray(getattr(self, name), dtype=float) * (f if to_star else 1 / f))
+        return type(self)(*values)
 
 
 class Sine(Signal):
     """u(t) = amplitude * sin(2π frequency t): the seed's test signal."""
+
+    field_kinds: ClassVar[dict[str, str]] = {"amplitude": "input", "frequency": "frequency"}
 
     amplitude: Any
     frequency: Any
@@ -63,15 +84,16 @@ class Sine(Signal):
     def default_duration(self) -> float:
         return 5.0 / float(self.frequency)
 
-    def to_star(self, scales: Scales) -> Sine:
-        return Sine(
-            jnp.asarray(scales.input_to_star(self.amplitude)),
-            jnp.asarray(scales.frequency_to_star(self.frequency)),
-        )
-
 
 class Chirp(Signal):
     """Linear chirp u(t) = amplitude * sin(2π (f0 t + (f1 - f0) t^2 / (2 duration)))."""
+
+    field_kinds: ClassVar[dict[str, str]] = {
+        "amplitude": "input",
+        "f0": "frequency",
+        "f1": "frequency",
+        "duration": "time",
+    }
 
     amplitude: Any
     f0: Any
@@ -91,17 +113,15 @@ class Chirp(Signal):
     def default_duration(self) -> float:
         return float(self.duration)
 
-    def to_star(self, scales: Scales) -> Chirp:
-        return Chirp(
-            jnp.asarray(scales.input_to_star(self.amplitude)),
-            jnp.asarray(scales.frequency_to_star(self.f0)),
-            jnp.asarray(scales.frequency_to_star(self.f1)),
-            jnp.asarray(scales.time_to_star(self.duration)),
-        )
-
 
 class Step(Signal):
     """u(t) = amplitude for t >= time, 0 before."""
+
+    field_kinds: ClassVar[dict[str, str]] = {
+        "amplitude": "input",
+        "time": "time",
+        "duration": "time",
+    }
 
     amplitude: Any
     time: Any
@@ -121,16 +141,11 @@ class Step(Signal):
     def jump_times(self) -> Any:
         return jnp.reshape(jnp.asarray(self.time), (1,))
 
-    def to_star(self, scales: Scales) -> Step:
-        return Step(
-            jnp.asarray(scales.input_to_star(self.amplitude)),
-            jnp.asarray(scales.time_to_star(self.time)),
-            jnp.asarray(scales.time_to_star(self.duration)),
-        )
-
 
 class Tabulated(Signal):
     """Samples (times, values), linearly interpolated and held constant outside."""
+
+    field_kinds: ClassVar[dict[str, str]] = {"times": "time", "values": "input"}
 
     times: Any
     values: Any
@@ -153,12 +168,6 @@ class Tabulated(Signal):
 
     def default_duration(self) -> float:
         return float(self.times[-1])
-
-    def to_star(self, scales: Scales) -> Tabulated:
-        return Tabulated(
-            jnp.asarray(scales.time_to_star(self.times)),
-            jnp.asarray(scales.input_to_star(self.values)),
-        )
 
 
 SIGNALS: dict[str, type[Signal]] = {

@@ -1,0 +1,5 @@
+import sys
+
+from cylsweep.cli import main
+
+sys.exit(main())
