@@ -20,7 +20,10 @@ SIGNAL = cs.Sine(0.01, 0.15)
         ({"samples": 1}, "samples must be an integer >= 2"),
         ({"duration": -1.0}, "duration must be positive"),
         ({"initial": "resting"}, "unknown initial state 'resting'"),
-        ({"initial": [0.0, 0.0, 0.02, 0.001]}, r"not strictly inside the domain \(at or past p_cap_max\)"),
+        (
+            {"initial": [0.0, 0.0, 0.02, 0.001]},
+            r"not strictly inside the domain \(at or past p_cap_max\)",
+        ),
         ({"initial": [0.6, 0.0, 0.005, 0.001]}, "s_max"),
         ({"initial": [0.0, 0.0, 0.005]}, "needs 4 finite numbers"),
     ],
@@ -45,7 +48,10 @@ def test_solver_settings_are_validated(settings, message):
         cs.SolverSettings(**settings)
 
 
-GOOD_THETA = "theta: {M: 14, D: 3200, L: 0.075, A_cap: 7.0e-4, A_rod: 5.4e-4, b: 5.3e8, C: 1.6e-4, P: 7.0e6}\n"
+GOOD_THETA = (
+    "theta: {M: 14, D: 3200, L: 0.075, A_cap: 7.0e-4, A_rod: 5.4e-4, b: 5.3e8, C: 1.6e-4, "
+    "P: 7.0e6}\n"
+)
 
 
 @pytest.mark.parametrize(
@@ -58,7 +64,10 @@ GOOD_THETA = "theta: {M: 14, D: 3200, L: 0.075, A_cap: 7.0e-4, A_rod: 5.4e-4, b:
         (GOOD_THETA.replace("M: 14", "M: -14"), "theta.M: Input should be greater than 0"),
         (GOOD_THETA.replace("M: 14", "Mass: 14"), "theta.Mass: unknown key"),
         (GOOD_THETA.replace("b: 5.3e8", "b: lots"), "theta.b: Input should be a valid number"),
-        (GOOD_THETA + "input: {kind: sine, amplitude: 1e-4, frequency: 0}\n", "input.frequency: Input should be greater than 0"),
+        (
+            GOOD_THETA + "input: {kind: sine, amplitude: 1e-4, frequency: 0}\n",
+            "input.frequency: Input should be greater than 0",
+        ),
         (GOOD_THETA + "input: {kind: square, amplitude: 1e-4}\n", "input: Input tag 'square'"),
     ],
 )
@@ -79,7 +88,8 @@ def test_info_reports_bad_config_on_one_line(tmp_path, text, message):
 def test_info_missing_file(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "cylsweep", "info", str(tmp_path / "nope.yaml")],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 2
     assert "no such file" in proc.stderr

@@ -20,7 +20,9 @@ def test_new_parameter_values_do_not_recompile():
     ]:
         cs.simulate("proposed", theta, signal, **shape, initial="balanced", duration=50.0)
     settings = cs.SolverSettings(rtol=1e-9, atol=1e-11, stall_step=1e-10)
-    cs.simulate("proposed", cs.ThetaStar(1.0, 0.5, 0.1), cs.Sine(0.01, 0.1), **shape, settings=settings)
+    cs.simulate(
+        "proposed", cs.ThetaStar(1.0, 0.5, 0.1), cs.Sine(0.01, 0.1), **shape, settings=settings
+    )
     assert _traces() == before + 1
 
 

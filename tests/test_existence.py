@@ -4,10 +4,10 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy_reference import reference_solve
 
 import cylsweep as cs
 from cylsweep.solve import Status
+from scipy_reference import reference_solve
 
 
 def test_stroke_end_point_stalls_where_scipy_stops():
@@ -47,7 +47,9 @@ def test_cap_pressure_falling_to_zero_is_left_domain_not_stalled():
 
 def test_step_budget_is_a_status():
     settings = cs.SolverSettings(max_steps=20)
-    sim = cs.simulate("proposed", cs.ThetaStar(0.5, 0.8, 0.01), cs.Sine(0.01, 0.15), settings=settings)
+    sim = cs.simulate(
+        "proposed", cs.ThetaStar(0.5, 0.8, 0.01), cs.Sine(0.01, 0.15), settings=settings
+    )
     assert sim.status == Status.MAX_STEPS
     assert sim.num_steps == 20
     assert 0 < sim.t_e < sim.t_u
@@ -59,7 +61,10 @@ def test_every_solver_agrees_with_the_default(method):
     theta, signal = cs.ThetaStar(0.5, 0.8, 0.01), cs.Sine(0.01, 0.15)
     base = cs.simulate("proposed", theta, signal, samples=300)
     other = cs.simulate(
-        "proposed", theta, signal, samples=300,
+        "proposed",
+        theta,
+        signal,
+        samples=300,
         settings=cs.SolverSettings(method=method, rtol=1e-10, atol=1e-12),
     )
     assert other.status == Status.COMPLETED

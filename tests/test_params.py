@@ -11,7 +11,9 @@ from cylsweep.params import EXPERIMENT_THETA, ParameterError, Theta, ThetaStar, 
 
 def test_scales_match_physics_formulas():
     th = EXPERIMENT_THETA
-    M, D, L, Ac, Ar, b, C, P = (float(getattr(th, k)) for k in ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P"))
+    M, D, L, Ac, Ar, b, C, P = (
+        float(getattr(th, k)) for k in ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")
+    )
     T_s = math.sqrt(M * L / (b * Ac))
     sc = cs.scales(th)
     star = cs.to_star(th)
@@ -26,7 +28,16 @@ def test_scales_match_physics_formulas():
 
 def test_special_representation_has_unit_scales():
     sc = cs.scales(ThetaStar(0.3, 0.7, 0.01).as_theta())
-    for value in (sc.time, sc.length, sc.velocity, sc.pressure, sc.force, sc.volume, sc.flow, sc.input):
+    for value in (
+        sc.time,
+        sc.length,
+        sc.velocity,
+        sc.pressure,
+        sc.force,
+        sc.volume,
+        sc.flow,
+        sc.input,
+    ):
         assert float(value) == pytest.approx(1.0, rel=1e-15)
 
 

@@ -17,8 +17,9 @@ experimental θ of physics.md §2:
 Tolerances: RTOL = 1e-12 relative to a natural scale of each component, the sum of the
 magnitudes of the terms that make it up (so that a cancellation does not demand more than
 float64 gives). Both pressure forms carry the pressure offset by the bulk modulus (b + p in the
-conventional form, p~ = b~ - b in the proposed one), so their force is rounded relative to
-b (A_cap + A_rod); that term is in the scale of the momentum rate.
+conventional form, p~ = b~ - b = b sqrt(1 + 2p/b) - b in the proposed one), so p~ is rounded
+to about eps b, not eps p~, and the force to about eps b (A_cap + A_rod): where a quantity is
+computed from such a p~, |p~| + b stands for p~ in its scale.
 """
 
 from __future__ import annotations
@@ -133,7 +134,9 @@ def evaluate(name: str, pt: Point) -> dict:
 
 
 def parameters(pt: Point) -> dict[str, float]:
-    return {k: float(getattr(pt.theta, k)) for k in ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")}
+    return {
+        k: float(getattr(pt.theta, k)) for k in ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")
+    }
 
 
 def numpy_pieces(pt: Point) -> dict[str, float]:
@@ -148,6 +151,7 @@ def numpy_pieces(pt: Point) -> dict[str, float]:
         root = np.sqrt(1 + 2 * p / b)
         pieces[f"b_{side}"] = b * root
         pieces[f"pt_{side}"] = 2 * p / (root + 1)  # b (sqrt(1 + 2p/b) - 1), without cancellation
+        pieces[f"pt_{side}_scale"] = pieces[f"pt_{side}"] + b  # p~ = b~ - b is rounded to eps b
     return pieces
 
 
@@ -175,13 +179,17 @@ def grad_scale(name: str, pt: Point) -> np.ndarray:
         ds = th["A_cap"] * (th["b"] + pt.p_cap) + th["A_rod"] * (th["b"] + pt.p_rod)
         return np.array([ds, abs(pt.v), n["V_cap"], n["V_rod"]])
     ds = (th["A_cap"] * n["pt_cap"] ** 2 + th["A_rod"] * n["pt_rod"] ** 2) / (2 * th["b"])
-    if name == "proposed":
+    if name == "proposed":  # from p~ = b~ - b, rounded to eps b
+        ds_rounding = (
+            th["A_cap"] * n["pt_cap"] * n["pt_cap_scale"]
+            + th["A_rod"] * n["pt_rod"] * n["pt_rod_scale"]
+        ) / th["b"]
         return np.array(
             [
-                ds,
+                ds + ds_rounding,
                 abs(pt.v),
-                n["V_cap"] * n["pt_cap"] / n["b_cap"],
-                n["V_rod"] * n["pt_rod"] / n["b_rod"],
+                n["V_cap"] * n["pt_cap_scale"] / n["b_cap"],
+                n["V_rod"] * n["pt_rod_scale"] / n["b_rod"],
             ]
         )
     return np.array([ds, abs(pt.v), n["pt_cap"], n["pt_rod"]])
@@ -316,9 +324,10 @@ def test_port_outputs(kind, data):
     pt_rod = float(models.compressed_pressure(pt.p_rod, theta))
     assert pt_cap > 0 and pt_rod > 0
     expected = np.array([pt_cap, -pt_rod])
+    n = numpy_pieces(pt)
     for name in ("proposed", "volume"):
         port = evaluate(name, pt)["port"]
-        assert_close(port, expected, np.abs(expected), f"{name} port output")
+        assert_close(port, expected, [n["pt_cap_scale"], n["pt_rod_scale"]], f"{name} port")
     b = parameters(pt)["b"]
     assert_close(evaluate("conventional", pt)["port"], [-b, b], [b, b], "conventional port")
 
@@ -347,7 +356,9 @@ def test_proposed_energy_balance_matches_proposed_power(kind, data):
     )
     # The model's force uses p, the energy uses p~ = b~ - b (rounded to eps b): hence b in scale.
     force = th["D"] * abs(pt.v) + (th["A_cap"] + th["A_rod"]) * (th["b"] + th["P"])
-    assert_close(float(dh_dt), -dissipated + supplied, term_scale + abs(pt.v) * force, "model dH/dt")
+    assert_close(
+        float(dh_dt), -dissipated + supplied, term_scale + abs(pt.v) * force, "model dH/dt"
+    )
 
 
 # --- energy --------------------------------------------------------------------------------
@@ -366,7 +377,11 @@ def test_proposed_energy_in_all_coordinates(kind, data):
     in_volumes = float(evaluate("volume", pt)["energy"])
     assert in_velocity > 0
     assert in_momentum == pytest.approx(in_velocity, rel=RTOL, abs=0.0)
-    assert in_volumes == pytest.approx(in_velocity, rel=RTOL, abs=0.0)
+    # V~ = V p~ / b carries the rounding of p~ (eps b): H = ... + V p~^2 / (2b) moves by V p~ eps.
+    n = numpy_pieces(pt)
+    b = parameters(pt)["b"]
+    fluid = sum(n[f"V_{k}"] * n[f"pt_{k}"] * n[f"pt_{k}_scale"] for k in ("cap", "rod")) / b
+    assert_close(in_volumes, in_velocity, in_velocity + fluid, "energy in compressed volumes")
     # The kinetic part is M v^2 / 2 in both: removing the fluid (p = 0) leaves it.
     kinetic = float(pf.proposed_energy_momentum((pt.s, M * pt.v, 0.0, 0.0), theta))
     assert kinetic == pytest.approx(M * pt.v**2 / 2, rel=RTOL, abs=0.0)

@@ -10,9 +10,9 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy_reference import reference_solve
 
 import cylsweep as cs
+from scipy_reference import reference_solve
 
 RNG = np.random.default_rng(20261213)
 POINTS = [
@@ -32,7 +32,9 @@ def _initial(kind, A, P):
 
 @pytest.mark.parametrize("initial", ["paper", "balanced"])
 @pytest.mark.parametrize("model", cs.MODELS)
-@pytest.mark.parametrize("point", POINTS, ids=[f"D{p[0]:.2g}-A{p[1]:.2g}-P{p[2]:.2g}-f{p[3]}" for p in POINTS])
+@pytest.mark.parametrize(
+    "point", POINTS, ids=[f"D{p[0]:.2g}-A{p[1]:.2g}-P{p[2]:.2g}-f{p[3]}" for p in POINTS]
+)
 def test_matches_scipy_dop853(point, model, initial):
     D, A, P, f = point
     t_u = 5 / f

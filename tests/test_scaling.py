@@ -15,9 +15,7 @@ def test_dimensional_solve_equals_scaled_nondimensional_solve(model, initial):
     # 0.1 mm of spool travel at 20 Hz, over five periods.
     signal = cs.Sine(1e-4, 20.0)
     dim = cs.simulate(model, theta, signal, samples=800, initial=initial)
-    star = cs.simulate(
-        model, cs.to_star(theta), signal.to_star(sc), samples=800, initial=initial
-    )
+    star = cs.simulate(model, cs.to_star(theta), signal.to_star(sc), samples=800, initial=initial)
     assert dim.status == star.status
     assert float(sc.time_to_star(dim.t_e)) == pytest.approx(star.t_e, rel=1e-9)
     np.testing.assert_allclose(sc.time_to_star(dim.t), star.t, rtol=1e-12)
@@ -37,10 +35,7 @@ def test_two_dimensional_systems_with_one_theta_star_have_one_scaled_solution():
     outs = []
     for theta in (a, b):
         sc = cs.scales(theta)
-        sim = cs.simulate(
-            "proposed", theta, cs.Sine(0.01, 0.15).from_star(sc), samples=500
-        )
+        sim = cs.simulate("proposed", theta, cs.Sine(0.01, 0.15).from_star(sc), samples=500)
         outs.append(sc.outputs_to_star(sim.outputs))
     peak = np.max(np.abs(outs[0]), axis=0)
     assert np.all(np.max(np.abs(outs[0] - outs[1]), axis=0) <= 1e-7 * peak)
-

@@ -39,8 +39,8 @@ __all__ = [
     "Tabulated",
     "Theta",
     "ThetaStar",
+    "__version__",
     "scales",
     "simulate",
     "to_star",
-    "__version__",
 ]

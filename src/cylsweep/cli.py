@@ -25,14 +25,20 @@ def _cmd_info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f"θ* = (D*, A*, P*) = ({summary['D_star']:.6g}, {summary['A_star']:.6g}, "
-          f"{summary['P_star']:.6g})")
+    print(
+        f"θ* = (D*, A*, P*) = ({summary['D_star']:.6g}, {summary['A_star']:.6g}, "
+        f"{summary['P_star']:.6g})"
+    )
     print(f"T_s = {summary['T_s']:.6g} s    U_s = {summary['U_s']:.6g} m")
-    print(f"velocity scale {summary['velocity_scale']:.6g} m/s, force scale "
-          f"{summary['force_scale']:.6g} N, flow scale {summary['flow_scale']:.6g} m^3/s")
+    print(
+        f"velocity scale {summary['velocity_scale']:.6g} m/s, force scale "
+        f"{summary['force_scale']:.6g} N, flow scale {summary['flow_scale']:.6g} m^3/s"
+    )
     if signal is not None:
-        fields = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = [...]"
-                           for k, v in summary["input_star"].items())
+        fields = ", ".join(
+            f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = [...]"
+            for k, v in summary["input_star"].items()
+        )
         print(f"input ({summary['input_kind']}, non-dimensional): {fields}")
         print(f"test period T_u* = {summary['duration_star']:.6g}")
     return 0

@@ -6,6 +6,9 @@ per channel i, over the samples in [0, T_e]. y is the reference (experiment, or 
 model), ŷ the candidate. FIT is 100 for a perfect match and can be negative. It is undefined
 (NaN) when the reference is constant over the window, and when the window holds fewer than
 two samples. The same function serves model-to-model maps and comparisons with measured data.
+
+`fit_from_integrals` is the same ratio in continuous time: the squared 2-norms become time
+integrals, the limit of the sampled ratio as the sampling is refined. The sweep uses it.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ class FitReason(IntEnum):
 
     OK = 0
     CONSTANT_REFERENCE = 1
-    TOO_FEW_SAMPLES = 2
+    EMPTY_WINDOW = 2  # fewer than two samples, or T_e = 0
 
 
 def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, Any]:
@@ -55,8 +58,37 @@ def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, An
     few = count < 2
     reason = jnp.where(
         few,
-        int(FitReason.TOO_FEW_SAMPLES),
+        int(FitReason.EMPTY_WINDOW),
         jnp.where(constant, int(FitReason.CONSTANT_REFERENCE), int(FitReason.OK)),
     )
     fit = 100.0 * (1.0 - error / jnp.where(constant | few, 1.0, spread))
     return jnp.where(reason == int(FitReason.OK), fit, jnp.nan), reason.astype(jnp.uint8)
+
+
+def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -> tuple[Any, Any]:
+    """FIT in continuous time over [0, T_e] from time integrals (see `cylsweep.pair`).
+
+    **Arguments:**
+
+    - `s1`, `s2`: ∫ (y - c) dt and ∫ (y - c)^2 dt of the reference, for a constant shift c.
+    - `err`: ∫ (ŷ - y)^2 dt.
+    - `offset`: the shift c (only used to judge whether the reference is constant).
+    - `duration`: T_e.
+
+    All arrays share a shape (..., channels). **Returns:** `(fit, reason)` as `fit_ratio`.
+    """
+    duration = jnp.asarray(duration)[..., None]
+    empty = duration <= 0
+    safe_t = jnp.where(empty, 1.0, duration)
+    mean_dev = s1 / safe_t
+    spread2 = jnp.maximum(s2 - s1 * mean_dev, 0.0)
+    magnitude2 = s2 + 2 * offset * s1 + offset**2 * safe_t
+    constant = spread2 <= CONSTANT_TOLERANCE**2 * magnitude2
+    reason = jnp.where(
+        empty,
+        int(FitReason.EMPTY_WINDOW),
+        jnp.where(constant, int(FitReason.CONSTANT_REFERENCE), int(FitReason.OK)),
+    )
+    ok = reason == int(FitReason.OK)
+    fit = 100.0 * (1.0 - jnp.sqrt(err / jnp.where(ok, spread2, 1.0)))
+    return jnp.where(ok, fit, jnp.nan), reason.astype(jnp.uint8)

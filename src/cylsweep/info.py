@@ -29,9 +29,7 @@ def describe(theta: Theta, signal: Signal | None = None) -> dict[str, Any]:
     }
     if signal is not None:
         signal_star = signal.to_star(sc)
-        fields = {
-            f.name: getattr(signal_star, f.name) for f in dataclasses.fields(signal_star)
-        }
+        fields = {f.name: getattr(signal_star, f.name) for f in dataclasses.fields(signal_star)}
         out["input_kind"] = type(signal).__name__.lower()
         out["input_star"] = {
             k: (float(v) if getattr(v, "ndim", 0) == 0 else [float(x) for x in v])

@@ -164,7 +164,7 @@ class Tabulated(Signal):
             raise ParameterError("tabulated input times must be strictly increasing")
 
     def __call__(self, t: Any) -> Any:
-        return jnp.interp(t, self.times, self.values)
+        return jnp.interp(t, jnp.asarray(self.times), jnp.asarray(self.values))
 
     def default_duration(self) -> float:
         return float(self.times[-1])

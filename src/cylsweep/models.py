@@ -122,8 +122,12 @@ def outputs(x: State, theta: Theta) -> tuple[Any, Any, Any, Any, Any]:
 
 
 def compressed_pressure(p: Any, theta: Theta) -> Any:
-    """p~ = b~(p) - b = b (sqrt(1 + 2 p / b) - 1), the energy variable of the proposed model."""
-    return proposed_modulus(p, theta) - theta.b
+    """p~ = b~(p) - b = b (sqrt(1 + 2 p / b) - 1), the energy variable of the proposed model.
+
+    Evaluated as 2 p / (sqrt(1 + 2 p / b) + 1), which is the same number without the
+    cancellation of b~ - b when p << b.
+    """
+    return 2 * p / (jnp.sqrt(1 + 2 * p / theta.b) + 1)
 
 
 def pressure_from_compressed(p_tilde: Any, theta: Theta) -> Any:

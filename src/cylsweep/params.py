@@ -136,7 +136,10 @@ class ThetaStar(eqx.Module):
             )
 
     def as_theta(self) -> Theta:
-        """θ of the special representation: (M, D, L, A_cap, A_rod, b, C, P) = (1, D*, 1, 1, A*, 1, 1, P*)."""
+        """θ of the special representation.
+
+        (M, D, L, A_cap, A_rod, b, C, P) = (1, D*, 1, 1, A*, 1, 1, P*).
+        """
         one = jnp.ones_like(jnp.asarray(self.D, dtype=float))
         return Theta(M=one, D=self.D, L=one, A_cap=one, A_rod=self.A, b=one, C=one, P=self.P)
 

@@ -99,13 +99,16 @@ def proposed_energy_momentum(x: Any, theta: Theta) -> Any:
 
 
 def proposed_form(x: Any, theta: Theta) -> PhysicalForm:
-    """Eq. (9)/(12) at x = (s, p_m, p_cap, p_rod), with J23 and J24 as corrected in physics.md §6."""
+    """Eq. (9)/(12) at x = (s, p_m, p_cap, p_rod).
+
+    J23 and J24 are the corrected ones of physics.md §6.
+    """
     s, p_m, p_cap, p_rod = x
     v_cap, v_rod = chamber_volumes(s, theta)
     b_cap = proposed_modulus(p_cap, theta)
     b_rod = proposed_modulus(p_rod, theta)
-    pt_cap = b_cap - theta.b
-    pt_rod = b_rod - theta.b
+    pt_cap = compressed_pressure(p_cap, theta)
+    pt_rod = compressed_pressure(p_rod, theta)
     grad_h = jnp.array(
         [
             (theta.A_cap * pt_cap**2 - theta.A_rod * pt_rod**2) / (2 * theta.b),

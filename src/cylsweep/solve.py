@@ -118,7 +118,9 @@ class SolverSettings:
             if not (np.isfinite(value) and value > 0):
                 raise ParameterError(f"solver {name} must be positive, got {value!r}")
         if int(self.max_steps) != self.max_steps or self.max_steps < 1:
-            raise ParameterError(f"solver max_steps must be a positive integer, got {self.max_steps!r}")
+            raise ParameterError(
+                f"solver max_steps must be a positive integer, got {self.max_steps!r}"
+            )
 
 
 class RawSolution(eqx.Module):
@@ -137,7 +139,7 @@ class RawSolution(eqx.Module):
 TRACE_COUNTS: collections.Counter = collections.Counter()
 
 
-def _status_of(result: Any, final: State, theta: Theta) -> Any:
+def status_of(result: Any, final: State, theta: Theta) -> Any:
     boundary = jnp.argmin(jnp.stack(domain_margins(final, theta)), axis=0)
     status = jnp.full_like(boundary, int(Status.SOLVER_FAILURE))
     status = jnp.where(result == diffrax.RESULTS.successful, int(Status.COMPLETED), status)
@@ -147,6 +149,101 @@ def _status_of(result: Any, final: State, theta: Theta) -> Any:
     return status.astype(jnp.int32)
 
 
+class Controls(eqx.Module):
+    """Traced numerical controls of a solve: tolerances and the step-size floor."""
+
+    rtol: Any
+    atol: Any
+    dtmin: Any
+
+    @classmethod
+    def from_settings(cls, settings: SolverSettings, t_u: Any) -> Controls:
+        return cls(
+            rtol=jnp.asarray(settings.rtol),
+            atol=jnp.asarray(settings.atol),
+            dtmin=jnp.asarray(settings.stall_step) * jnp.asarray(t_u),
+        )
+
+
+class Integration(eqx.Module):
+    """The raw result of `integrate`."""
+
+    sample_ts: Any
+    samples: Any
+    t_end: Any
+    end: Any
+    result: Any
+    stats: Any
+
+
+def integrate(
+    rhs: Any,
+    y0: Any,
+    margin: Any,
+    sample: Any,
+    final: Any,
+    *,
+    signal: Signal,
+    solver: diffrax.AbstractSolver,
+    controls: Controls,
+    max_steps: int,
+    t0: Any,
+    t1: Any,
+    ts: Any,
+    norm: Any = None,
+) -> Integration:
+    """The one diffrax call behind every solve in cylsweep.
+
+    `rhs(t, y)` is the vector field, `margin(y)` the smallest distance to the domain boundary
+    (the solve ends where it crosses zero), `sample(y)` what is saved at `ts`, `final(y)` what
+    is saved at the end time. `norm` restricts the error control to part of the state.
+    """
+    controller_kwargs = {} if norm is None else {"norm": norm}
+    controller = diffrax.PIDController(
+        rtol=controls.rtol,
+        atol=controls.atol,
+        dtmin=controls.dtmin,
+        force_dtmin=False,
+        **controller_kwargs,
+    )
+    jumps = signal.jump_times()
+    if jumps is not None:
+        controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
+    saveat = diffrax.SaveAt(
+        subs=[
+            diffrax.SubSaveAt(ts=ts, fn=lambda t, y, args: sample(y)),
+            diffrax.SubSaveAt(t1=True, fn=lambda t, y, args: final(y)),
+        ]
+    )
+    event = diffrax.Event(
+        lambda t, y, args, **kwargs: margin(y),  # diffrax passes y by keyword
+        root_finder=optx.Newton(rtol=1e-12, atol=1e-14),
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(lambda t, y, args: rhs(t, y)),
+        solver,
+        t0=t0,
+        t1=t1,
+        dt0=None,
+        y0=y0,
+        saveat=saveat,
+        stepsize_controller=controller,
+        event=event,
+        max_steps=max_steps,
+        throw=False,
+        adjoint=diffrax.ForwardMode(),
+    )
+    (sample_ts, end_ts), (samples, end) = sol.ts, sol.ys
+    return Integration(
+        sample_ts=sample_ts,
+        samples=samples,
+        t_end=end_ts[0],
+        end=jax.tree.map(lambda e: e[0], end),
+        result=sol.result,
+        stats=sol.stats,
+    )
+
+
 def solve_core(
     form: Formulation,
     solver: diffrax.AbstractSolver,
@@ -154,17 +251,17 @@ def solve_core(
     signal: Signal,
     theta: Theta,
     x0: State,
+    t0: Any,
     t1: Any,
     ts: Any,
-    rtol: Any,
-    atol: Any,
-    dtmin: Any,
+    controls: Controls,
     coordinate_scales: tuple,
 ) -> RawSolution:
-    """Solve one model from the pressure state x0 over [0, t1], sampling outputs at ts.
+    """Solve one model from the pressure state x0 at t0 to t1, sampling outputs at ts.
 
     Unjitted and unbatched: `solve_point` jits it, and the sweep vmaps it. The solver works in
-    the formulation's coordinates divided by `coordinate_scales`.
+    the formulation's coordinates divided by `coordinate_scales`. Samples outside [t0, t_e]
+    are NaN (ts may start before t0: those are clipped for diffrax and blanked here).
     """
     TRACE_COUNTS[(form.model, type(form).__name__, type(solver).__name__)] += 1
 
@@ -174,52 +271,33 @@ def solve_core(
     def rescale(y):
         return tuple(yi / ci for yi, ci in zip(y, coordinate_scales, strict=True))
 
-    def rhs(t, z, args):
-        return rescale(form.rates(unscale(z), signal(t), theta))
+    def decode(z):
+        return form.decode(unscale(z), theta)
 
-    def margin(t, y, args, **kwargs):  # diffrax passes y by keyword
-        return jnp.min(jnp.stack(domain_margins(form.decode(unscale(y), theta), theta)))
-
-    def sample(t, z, args):
-        return outputs(form.decode(unscale(z), theta), theta)
-
-    def final_state(t, z, args):
-        return tuple(form.decode(unscale(z), theta))
-
-    controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmin=dtmin, force_dtmin=False)
-    jumps = signal.jump_times()
-    if jumps is not None:
-        controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
-    saveat = diffrax.SaveAt(
-        subs=[diffrax.SubSaveAt(ts=ts, fn=sample), diffrax.SubSaveAt(t1=True, fn=final_state)]
-    )
-    event = diffrax.Event(margin, root_finder=optx.Newton(rtol=1e-12, atol=1e-14))
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs),
-        solver,
-        t0=jnp.zeros_like(t1),
-        t1=t1,
-        dt0=None,
-        y0=rescale(form.encode(x0, theta)),
-        saveat=saveat,
-        stepsize_controller=controller,
-        event=event,
+    run = integrate(
+        lambda t, z: rescale(form.rates(unscale(z), signal(t), theta)),
+        rescale(form.encode(x0, theta)),
+        lambda z: jnp.min(jnp.stack(domain_margins(decode(z), theta))),
+        lambda z: outputs(decode(z), theta),
+        lambda z: tuple(decode(z)),
+        signal=signal,
+        solver=solver,
+        controls=controls,
         max_steps=max_steps,
-        throw=False,
-        adjoint=diffrax.ForwardMode(),
+        t0=t0,
+        t1=t1,
+        ts=jnp.clip(ts, t0, t1),
+        norm=None,
     )
-    (sample_ts, end_ts), (samples, end) = sol.ts, sol.ys
-    t_e = end_ts[0]
-    final = State(*(e[0] for e in end))
-    saved = jnp.isfinite(sample_ts)
-    samples = tuple(jnp.where(saved, ch, jnp.nan) for ch in samples)
+    final = State(*run.end)
+    saved = jnp.isfinite(run.sample_ts) & (ts >= t0)
     return RawSolution(
-        outputs=samples,
-        t_e=t_e,
-        status=_status_of(sol.result, final, theta),
-        num_steps=sol.stats["num_steps"],
-        num_accepted=sol.stats["num_accepted_steps"],
-        num_rejected=sol.stats["num_rejected_steps"],
+        outputs=tuple(jnp.where(saved, ch, jnp.nan) for ch in run.samples),
+        t_e=run.t_end,
+        status=status_of(run.result, final, theta),
+        num_steps=run.stats["num_steps"],
+        num_accepted=run.stats["num_accepted_steps"],
+        num_rejected=run.stats["num_rejected_steps"],
         final=final,
     )
 
@@ -332,11 +410,10 @@ def simulate(
         as_arrays(signal),
         params,
         x0,
+        jnp.asarray(0.0),
         jnp.asarray(t_u),
         ts,
-        jnp.asarray(settings.rtol),
-        jnp.asarray(settings.atol),
-        jnp.asarray(settings.stall_step * t_u),
+        Controls.from_settings(settings, t_u),
         form.coordinate_scales(sc.length, sc.velocity, sc.pressure, sc.volume),
     )
     return Simulation(
