@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from cylsweep.config import ConfigError
 from cylsweep.params import ParameterError
+from cylsweep.store import StoreError
 
 
 class UsageError(Exception):
@@ -44,6 +45,75 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rich_progress():
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from cylsweep.runner import Progress as Hooks
+
+    bar = Progress(
+        TextColumn("[bold]sweep"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("points"),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        transient=False,
+    )
+    state = {"task": None, "t0": 0.0, "done0": 0, "done": 0}
+
+    def start(total, done):
+        import time
+
+        bar.start()
+        state.update(t0=time.perf_counter(), done0=done, done=done)
+        state["task"] = bar.add_task("sweep", total=total, completed=done, rate="")
+
+    def advance(points):
+        import time
+
+        state["done"] += points
+        elapsed = time.perf_counter() - state["t0"]
+        rate = 2 * (state["done"] - state["done0"]) / elapsed if elapsed > 0 else 0.0
+        bar.update(state["task"], advance=points, rate=f"{rate:.1f} traj/s")
+
+    return Hooks(start=start, advance=advance, stop=bar.stop)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from cylsweep.config import load_job
+    from cylsweep.devices import configure_cpu_devices
+    from cylsweep.runner import apply_overrides, dry_run, run
+    from cylsweep.summary import format_summary
+    from cylsweep.sweep import plan
+
+    job, _ = load_job(args.config)
+    job = apply_overrides(job, args.output, args.tile_size)
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other; choose one")
+    configure_cpu_devices()
+    if args.dry_run:
+        estimate = dry_run(plan(job))
+        if args.json:
+            print(json.dumps(estimate, indent=2))
+        else:
+            for key, value in estimate.items():
+                print(f"{key:24s} {value}")
+        return 0
+    progress = None if args.quiet else _rich_progress()
+    summary = run(job, resume=args.resume, overwrite=args.overwrite, progress=progress)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cylsweep",
@@ -54,6 +124,17 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("config", help="YAML file with a theta: block (and optionally input:)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=_cmd_info)
+
+    run = sub.add_parser("run", help="run a sweep job and write its HDF5 result file")
+    run.add_argument("config", help="YAML job file (see the README)")
+    run.add_argument("--resume", action="store_true", help="continue an interrupted result file")
+    run.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    run.add_argument("--dry-run", action="store_true", help="print size and time estimate only")
+    run.add_argument("-o", "--output", help="result file (overrides the job's output)")
+    run.add_argument("--tile-size", type=int, help="points per tile (overrides tile_size)")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
     return parser
 
 
@@ -62,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, ParameterError, UsageError) as exc:
+    except (ConfigError, ParameterError, StoreError, UsageError) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

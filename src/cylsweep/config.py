@@ -6,11 +6,20 @@ names the key path, for example `theta.A_rod: A_rod must not exceed A_cap`.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from cylsweep.inputs import Chirp, Signal, Sine, Step, Tabulated
 from cylsweep.params import ParameterError, Theta
@@ -168,3 +177,207 @@ def parse(model: type[BaseModel], data: dict[str, Any], source: str | Path) -> A
 
 def load_info_config(path: str | Path) -> InfoConfig:
     return parse(InfoConfig, read_yaml(path), path)
+
+
+# --- sweep jobs ------------------------------------------------------------------------------
+
+AXIS_NAMES = {"D": "D*", "A": "A*", "P": "P*"}
+
+
+class AxisSpec(_Block):
+    """One grid axis: `{linspace: [lo, hi], num: N}`, `{logspace: [lo_exp, hi_exp], num: N}`
+    (base 10), or `{values: [...]}`."""
+
+    linspace: tuple[float, float] | None = None
+    logspace: tuple[float, float] | None = None
+    values: list[float] | None = None
+    num: int | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> AxisSpec:
+        given = [k for k in ("linspace", "logspace", "values") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of linspace, logspace or values")
+        if self.values is not None:
+            if self.num is not None:
+                raise ValueError("num is not used with values; remove it")
+            if len(self.values) < 1:
+                raise ValueError("the axis is empty; give at least one value")
+        elif self.num is None or self.num < 1:
+            raise ValueError("num must be an integer >= 1")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in ("linspace", "logspace", "values") if getattr(self, k) is not None)
+
+    def points(self) -> list[float]:
+        import numpy as np
+
+        if self.values is not None:
+            return [float(v) for v in self.values]
+        if self.linspace is not None:
+            return [float(v) for v in np.linspace(*self.linspace, self.num)]
+        return [float(v) for v in np.logspace(*self.logspace, self.num)]
+
+
+class _BoundedAxis(AxisSpec):
+    """An axis whose values must satisfy `_valid`; the error names the offending key."""
+
+    _symbol: ClassVar[str] = ""
+    _message: ClassVar[str] = ""
+
+    @classmethod
+    def _valid(cls, value: float) -> bool:
+        raise NotImplementedError
+
+    @field_validator("linspace", "values")
+    @classmethod
+    def _check_values(cls, values: Any) -> Any:
+        if values is not None and not all(cls._valid(float(v)) for v in values):
+            raise ValueError(cls._message)
+        return values
+
+    @field_validator("logspace")
+    @classmethod
+    def _check_exponents(cls, exponents: Any) -> Any:
+        if exponents is not None and not all(cls._valid(10.0 ** float(e)) for e in exponents):
+            raise ValueError(f"{cls._message} (the bounds are exponents of 10)")
+        return exponents
+
+
+class DAxis(_BoundedAxis):
+    _message: ClassVar[str] = "D* must be positive"
+
+    @classmethod
+    def _valid(cls, value: float) -> bool:
+        return math.isfinite(value) and value > 0
+
+
+class AAxis(_BoundedAxis):
+    _message: ClassVar[str] = "A* must lie in (0, 1]"
+
+    @classmethod
+    def _valid(cls, value: float) -> bool:
+        return 0 < value <= 1
+
+
+class PAxis(_BoundedAxis):
+    _message: ClassVar[str] = "P* must be positive"
+
+    @classmethod
+    def _valid(cls, value: float) -> bool:
+        return math.isfinite(value) and value > 0
+
+
+class GridSpec(_Block):
+    """The (D*, A*, P*) grid; every point is solved for every input."""
+
+    D: DAxis
+    A: AAxis
+    P: PAxis
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (len(self.D.points()), len(self.A.points()), len(self.P.points()))
+
+
+class _KeyedError(ValueError):
+    """A problem found across blocks, with the key path it belongs to."""
+
+    def __init__(self, loc: tuple[str, ...], message: str):
+        super().__init__(message)
+        self.loc = loc
+
+
+class DurationSpec(_Block):
+    """Test period: `{periods: N}` of a periodic input, or `{time: T}` in T_s."""
+
+    periods: PositiveFloat | None = None
+    time: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> DurationSpec:
+        if (self.periods is None) == (self.time is None):
+            raise ValueError("give exactly one of periods or time")
+        return self
+
+
+SolverName = Literal["tsit5", "dopri5", "dopri8", "kvaerno5"]
+
+
+class FallbackSpec(_Block):
+    """Re-solve points that exceed `after_steps` with `method` (an implicit solver for stiffness)."""
+
+    method: SolverName = "kvaerno5"
+    after_steps: int = Field(default=20_000, ge=1)
+
+
+class SolverSpec(_Block):
+    method: SolverName = "tsit5"
+    rtol: PositiveFloat = 1e-8
+    atol: PositiveFloat = 1e-10
+    max_steps: int = Field(default=1_000_000, ge=1)
+    stall_step: PositiveFloat = 1e-12
+    fallback: FallbackSpec | None = FallbackSpec()
+
+
+class StoreSpec(_Block):
+    trajectories: bool = True
+    dtype: Literal["float32", "float64"] = "float32"
+    compression: Literal["gzip", "lzf", "none"] = "gzip"
+
+
+class JobConfig(_Block):
+    """A sweep job; see the README for every key and its default."""
+
+    name: str = Field(min_length=1)
+    models: list[Literal["conventional", "proposed"]] = ["conventional", "proposed"]
+    grid: GridSpec
+    inputs: list[InputBlock] = Field(min_length=1)
+    duration: DurationSpec = DurationSpec(periods=5)
+    samples: int = Field(default=1000, ge=2)
+    initial_state: Literal["paper", "balanced"] | tuple[float, float, float, float] = "paper"
+    coordinates: Literal["pressure", "casimir"] = "pressure"
+    solver: SolverSpec = SolverSpec()
+    reference: Literal["conventional", "proposed"] = "conventional"
+    store: StoreSpec = StoreSpec()
+    tile_size: int = Field(default=64, ge=1)
+    output: str = "results/sweep.h5"
+
+    def cross_checks(self) -> None:
+        """Checks that span several blocks; raises `_KeyedError` with the key path."""
+        if sorted(self.models) != ["conventional", "proposed"]:
+            raise _KeyedError(("models",), "a sweep compares both models: [conventional, proposed]")
+        for i, spec in enumerate(self.inputs):
+            if self.duration.periods is not None and spec.kind != "sine":
+                raise _KeyedError(
+                    ("duration", "periods"),
+                    f"inputs.{i} ({spec.kind}) has no period; use duration: {{time: T}}",
+                )
+        if not isinstance(self.initial_state, str):
+            s, _, p_cap, p_rod = self.initial_state
+            p_min = min(self.grid.P.points())
+            if not (-0.5 < s < 0.5 and 0 < p_cap < p_min and 0 < p_rod < p_min):
+                raise _KeyedError(
+                    ("initial_state",),
+                    "an explicit state must lie strictly inside the domain at every grid point:"
+                    f" -1/2 < s < 1/2 and 0 < p < min P* = {p_min:g}",
+                )
+
+    def durations(self) -> list[float]:
+        """T_u of each input, in T_s."""
+        if self.duration.time is not None:
+            return [float(self.duration.time)] * len(self.inputs)
+        return [float(self.duration.periods) / spec.frequency for spec in self.inputs]
+
+
+def load_job(path: str | Path) -> tuple[JobConfig, dict[str, Any]]:
+    """A validated job and the raw mapping it came from."""
+    data = read_yaml(path)
+    job = parse(JobConfig, data, path)
+    try:
+        job.cross_checks()
+    except _KeyedError as exc:
+        raise ConfigError(f"{path}: {'.'.join(exc.loc)}: {exc}") from None
+    return job, data

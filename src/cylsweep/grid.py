@@ -1,0 +1,106 @@
+"""The sweep grid over (input, D*, A*, P*) and its tiles.
+
+A tile is a block of the grid for one input: `bD x bA x bP` consecutive points, filled from the
+last axis (P*) first, so that with the default size a tile is a few whole P* rows. Tiles are the
+unit of work, of storage chunks and of crash safety: a tile's data is written and flushed before
+the tile is marked done. Edge tiles are smaller and are padded to the full batch size for the
+solver, so that every tile of a job runs on one compiled kernel.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Axes of the sweep: D*, A*, P* values and the number of inputs."""
+
+    D: np.ndarray
+    A: np.ndarray
+    P: np.ndarray
+    n_inputs: int
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """(input, D, A, P)."""
+        return (self.n_inputs, len(self.D), len(self.A), len(self.P))
+
+    @property
+    def n_points(self) -> int:
+        return int(np.prod(self.shape))
+
+
+@dataclass(frozen=True)
+class Tile:
+    """A block of the grid: one input, and index ranges along D*, A*, P*."""
+
+    index: int
+    input: int
+    d: slice
+    a: slice
+    p: slice
+
+    @property
+    def region(self) -> tuple[int, slice, slice, slice]:
+        """Index into arrays laid out as (input, D, A, P)."""
+        return (self.input, self.d, self.a, self.p)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self.d.stop - self.d.start, self.a.stop - self.a.start, self.p.stop - self.p.start)
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    def points(self, grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """D*, A*, P* of the tile's points, flattened in (D, A, P) order."""
+        d, a, p = np.meshgrid(grid.D[self.d], grid.A[self.a], grid.P[self.p], indexing="ij")
+        return d.ravel(), a.ravel(), p.ravel()
+
+
+def block_shape(grid: Grid, tile_size: int) -> tuple[int, int, int]:
+    """(bD, bA, bP) of at most `tile_size` points, filling P*, then A*, then D*."""
+    _, n_d, n_a, n_p = grid.shape
+    b_p = min(n_p, tile_size)
+    b_a = min(n_a, tile_size // b_p) if b_p == n_p else 1
+    b_d = min(n_d, tile_size // (b_p * b_a)) if b_a == n_a else 1
+    return (max(b_d, 1), max(b_a, 1), b_p)
+
+
+def tiles(grid: Grid, tile_size: int) -> list[Tile]:
+    """All tiles of the grid, input-major, then in (D, A, P) order."""
+    b_d, b_a, b_p = block_shape(grid, tile_size)
+    n_in, n_d, n_a, n_p = grid.shape
+    out: list[Tile] = []
+    for i in range(n_in):
+        for d0 in range(0, n_d, b_d):
+            for a0 in range(0, n_a, b_a):
+                for p0 in range(0, n_p, b_p):
+                    out.append(
+                        Tile(
+                            index=len(out),
+                            input=i,
+                            d=slice(d0, min(d0 + b_d, n_d)),
+                            a=slice(a0, min(a0 + b_a, n_a)),
+                            p=slice(p0, min(p0 + b_p, n_p)),
+                        )
+                    )
+    return out
+
+
+def padded(values: np.ndarray, size: int) -> np.ndarray:
+    """`values` extended to `size` entries by repeating the last one (results are discarded)."""
+    if len(values) > size:
+        raise ValueError(f"{len(values)} values do not fit a batch of {size}")
+    return np.concatenate([values, np.repeat(values[-1:], size - len(values))])
+
+
+def batches(indices: np.ndarray, size: int) -> Iterator[np.ndarray]:
+    """Consecutive groups of at most `size` indices."""
+    for start in range(0, len(indices), size):
+        yield indices[start : start + size]

@@ -1,0 +1,147 @@
+"""`cylsweep run`: from a job file to a finished (or resumed) result file, with progress."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cylsweep import provenance
+from cylsweep.config import JobConfig
+from cylsweep.devices import describe, sweep_devices
+from cylsweep.store import StoreError
+from cylsweep.summary import summarize
+from cylsweep.sweep import FIT_METHOD, Engine, Plan, TileResult, open_store, pending_tiles, plan
+from cylsweep.sweep import resolved_yaml as _resolved_yaml
+
+
+@dataclass
+class Progress:
+    """Callbacks the command line wires to a progress bar; all optional."""
+
+    start: Callable[[int, int], None] = lambda total, done: None
+    advance: Callable[[int], None] = lambda points: None
+    stop: Callable[[], None] = lambda: None
+
+
+def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -> JobConfig:
+    changes: dict[str, Any] = {}
+    if output is not None:
+        changes["output"] = output
+    if tile_size is not None:
+        if tile_size < 1:
+            raise StoreError(f"--tile-size must be >= 1, got {tile_size}")
+        changes["tile_size"] = tile_size
+    return job.model_copy(update=changes) if changes else job
+
+
+def _provenance_attrs(p: Plan, devices: list[Any]) -> dict[str, Any]:
+    return {
+        "title": f"cylsweep sweep {p.job.name}",
+        "config_yaml": _resolved_yaml(p),
+        "config_hash": p.hash,
+        "versions": json.dumps(provenance.versions(), sort_keys=True),
+        "git_commit": provenance.git_commit(),
+        "cpu": provenance.cpu(),
+        "devices": describe(devices),
+        "created": provenance.now(),
+        "fit_method": FIT_METHOD,
+        "fit_reference": p.forms[0].model,
+        "fit_candidate": p.forms[1].model,
+        "tile_block": json.dumps(list(p.block)),
+        "Conventions": "CF-1.8",
+    }
+
+
+def dry_run(p: Plan) -> dict[str, Any]:
+    """Size and a rough time estimate from one pilot tile per input; writes nothing."""
+    devices = sweep_devices()
+    engine = Engine(p, devices)
+    per_input = []
+    for i in range(p.grid.n_inputs):
+        tiles = [t for t in p.tiles if t.input == i]
+        pilot = tiles[len(tiles) // 2]
+        t0 = time.perf_counter()
+        engine.finish(*engine.start(pilot, devices[0]))
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        engine.finish(*engine.start(pilot, devices[0]))
+        per_input.append((len(tiles), time.perf_counter() - t0, first))
+    run_s = sum(n * t for n, t, _ in per_input) / len(devices)
+    compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
+    n_points = p.grid.n_points
+    traj_bytes = 2 * n_points * p.job.samples * 5 * np.dtype(p.job.store.dtype).itemsize
+    other_bytes = n_points * (5 * 9 + 8 + 2 * (8 + 1 + 8) + 2)
+    return {
+        "grid": list(p.grid.shape),
+        "points": n_points,
+        "trajectories": 2 * n_points,
+        "tiles": len(p.tiles),
+        "tile_block": list(p.block),
+        "devices": describe(devices),
+        "file_bytes_uncompressed": int(
+            other_bytes + (traj_bytes if p.job.store.trajectories else 0)
+        ),
+        "estimated_run_s": run_s,
+        "estimated_compile_s": compile_s,
+        "note": "estimate from one pilot tile per input; the cost varies across the grid",
+    }
+
+
+def run(
+    job: JobConfig,
+    *,
+    resume: bool,
+    overwrite: bool,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run or resume `job`; returns the summary of the finished file."""
+    progress = progress or Progress()
+    p = plan(job)
+    output = Path(job.output)
+    devices = sweep_devices()
+    store = open_store(
+        p, output, resume=resume, overwrite=overwrite, attrs=_provenance_attrs(p, devices)
+    )
+    try:
+        todo = pending_tiles(p, store)
+        done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
+        progress.start(p.grid.n_points, done_points)
+        engine = Engine(p, devices)
+        t0 = time.perf_counter()
+
+        def write(result: TileResult) -> None:
+            store.write_tile(result.tile, result.data, result.stats)
+            progress.advance(result.tile.size)
+
+        engine.run(todo, write)
+        wall = time.perf_counter() - t0
+        progress.stop()
+        history = json.loads(store.file.attrs.get("run_history", "[]"))
+        history.append(
+            {
+                "finished": provenance.now(),
+                "tiles": len(todo),
+                "points": sum(t.size for t in todo),
+                "wall_s": wall,
+                "devices": describe(devices),
+                "resumed": bool(resume and done_points > 0),
+            }
+        )
+        total_wall = sum(h["wall_s"] for h in history)
+        store.set_attrs(
+            {
+                "run_history": json.dumps(history),
+                "wall_time_s": total_wall,
+                "trajectories_per_s": 2 * p.grid.n_points / total_wall if total_wall else 0.0,
+                "complete": int(store.done_mask().all()),
+            }
+        )
+    finally:
+        store.close()
+    return summarize(output)

@@ -1,0 +1,337 @@
+"""The HDF5 result file of a sweep: layout, provenance, crash-safe writes and resume.
+
+The file follows netCDF-4 conventions through HDF5 dimension scales, so that
+`xarray.open_dataset(path, engine="h5netcdf")` shows named dimensions and coordinates:
+
+    model (2), input, D, A, P, channel (5), sample, tile
+
+Every dataset is preallocated at creation and filled tile by tile. A tile's data is written and
+flushed before its points are set in `done`, and `done` is flushed after that; a killed run
+therefore leaves a file whose `done` points are complete, and `--resume` recomputes the rest.
+Nothing is ever unpickled: metadata are plain attributes, JSON or YAML text.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from cylsweep.fit import FitReason
+from cylsweep.grid import Grid, Tile
+from cylsweep.models import CHANNELS, MODELS
+from cylsweep.solve import Status
+
+FORMAT_VERSION = "1"
+STATUS_UNSET = 255
+STRING = h5py.string_dtype(encoding="utf-8")
+
+CHANNEL_UNITS = {"s": "L", "v": "L/T_s", "p_cap": "b", "p_rod": "b", "f": "b A_cap"}
+CHANNEL_NAMES = {
+    "s": "piston displacement",
+    "v": "piston velocity",
+    "p_cap": "cap-side pressure",
+    "p_rod": "rod-side pressure",
+    "f": "driving force",
+}
+
+
+class StoreError(ValueError):
+    """A result file that cannot be used as asked; the message is one line."""
+
+
+def config_hash(resolved: dict[str, Any]) -> str:
+    """SHA-256 of the resolved job, without `output` (where a result lives is not what it is)."""
+    identity = {k: v for k, v in resolved.items() if k != "output"}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Everything needed to create the file."""
+
+    grid: Grid
+    tiles: list[Tile]
+    block: tuple[int, int, int]
+    samples: int
+    times: np.ndarray  # (input, sample), T_s units
+    input_specs: list[dict[str, Any]]
+    axis_spacing: dict[str, str]
+    trajectories: bool
+    dtype: str
+    compression: str | None
+
+
+def _flag_attrs(enum: Any) -> dict[str, Any]:
+    members = list(enum)
+    return {
+        "flag_values": np.array([int(m) for m in members], dtype=np.uint8),
+        "flag_meanings": " ".join(getattr(m, "label", m.name.lower()) for m in members),
+    }
+
+
+class ResultStore:
+    """An open result file. Use `create` or `open_for_resume`; close with `close`."""
+
+    def __init__(self, file: h5py.File, path: Path):
+        self.file = file
+        self.path = path
+
+    # --- creation -----------------------------------------------------------------------
+
+    @classmethod
+    def create(cls, path: Path, layout: Layout, attrs: dict[str, Any]) -> ResultStore:
+        """Create a new file (the caller has checked that it may)."""
+        f = h5py.File(path, "w", libver=("earliest", "v110"))
+        try:
+            cls._build(f, layout, attrs)
+            f.flush()
+        except BaseException:
+            f.close()
+            path.unlink(missing_ok=True)
+            raise
+        return cls(f, path)
+
+    @staticmethod
+    def _build(f: h5py.File, layout: Layout, attrs: dict[str, Any]) -> None:
+        grid = layout.grid
+        n_in, n_d, n_a, n_p = grid.shape
+        b_d, b_a, b_p = layout.block
+        comp = {} if layout.compression is None else {"compression": layout.compression}
+        if layout.compression == "gzip":
+            comp["compression_opts"] = 4
+
+        def coord(name, values, dtype, **meta):
+            ds = f.create_dataset(name, data=np.asarray(values, dtype=dtype))
+            ds.make_scale(name)
+            for k, v in meta.items():
+                ds.attrs[k] = v
+            return ds
+
+        scales = {
+            "model": coord("model", list(MODELS), STRING, long_name="model"),
+            "input": coord("input", np.arange(n_in), np.int32, long_name="test input index"),
+            "D": coord(
+                "D",
+                grid.D,
+                np.float64,
+                long_name="D* = D sqrt(L/(M b A_cap))",
+                units="1",
+                spacing=layout.axis_spacing["D"],
+            ),
+            "A": coord(
+                "A",
+                grid.A,
+                np.float64,
+                long_name="A* = A_rod/A_cap",
+                units="1",
+                spacing=layout.axis_spacing["A"],
+            ),
+            "P": coord(
+                "P",
+                grid.P,
+                np.float64,
+                long_name="P* = P/b",
+                units="1",
+                spacing=layout.axis_spacing["P"],
+            ),
+            "channel": coord("channel", list(CHANNELS), STRING, long_name="output channel"),
+            "sample": coord(
+                "sample", np.arange(layout.samples), np.int32, long_name="output sample index"
+            ),
+            "tile": coord("tile", np.arange(len(layout.tiles)), np.int32, long_name="tile index"),
+        }
+
+        def var(name, dims, dtype, fill, chunks=None, long_name="", units=None, **extra):
+            shape = tuple(len(scales[d]) for d in dims)
+            kwargs = {"chunks": chunks} if chunks else {}
+            if chunks:
+                kwargs |= comp
+            ds = f.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, **kwargs)
+            for i, d in enumerate(dims):
+                ds.dims[i].attach_scale(scales[d])
+            ds.attrs["long_name"] = long_name
+            if units is not None:
+                ds.attrs["units"] = units
+            for k, v in extra.items():
+                ds.attrs[k] = v
+            return ds
+
+        point = ("input", "D", "A", "P")
+        point_chunks = (1, b_d, b_a, b_p)
+        model_chunks = (1, *point_chunks)
+
+        var("time", ("input", "sample"), np.float64, np.nan, long_name="time t*", units="T_s")
+        f["time"][...] = layout.times
+        var("input_spec", ("input",), STRING, "", long_name="test input (JSON)")
+        f["input_spec"][...] = [json.dumps(s, sort_keys=True) for s in layout.input_specs]
+        var("T_u", ("input",), np.float64, np.nan, long_name="test period T_u*", units="T_s")
+        f["T_u"][...] = layout.times[:, -1]
+        var("channel_units", ("channel",), STRING, "", long_name="scale of each channel")
+        f["channel_units"][...] = [CHANNEL_UNITS[c] for c in CHANNELS]
+
+        var(
+            "fit",
+            (*point, "channel"),
+            np.float64,
+            np.nan,
+            (*point_chunks, len(CHANNELS)),
+            long_name="FIT of the candidate model against the reference model",
+            units="percent",
+        )
+        var(
+            "fit_reason",
+            (*point, "channel"),
+            np.uint8,
+            255,
+            (*point_chunks, len(CHANNELS)),
+            long_name="why the FIT is what it is",
+            **_flag_attrs(FitReason),
+        )
+        var(
+            "t_fit",
+            point,
+            np.float64,
+            np.nan,
+            point_chunks,
+            long_name="T_e: end of the FIT window (earliest t_e of the two models)",
+            units="T_s",
+        )
+        var(
+            "t_e",
+            ("model", *point),
+            np.float64,
+            np.nan,
+            model_chunks,
+            long_name="end of numerical existence t_e",
+            units="T_s",
+        )
+        var(
+            "status",
+            ("model", *point),
+            np.uint8,
+            STATUS_UNSET,
+            model_chunks,
+            long_name="how the solve ended",
+            **_flag_attrs(Status),
+        )
+        var(
+            "num_steps",
+            ("model", *point),
+            np.int64,
+            -1,
+            model_chunks,
+            long_name="solver steps (accepted and rejected)",
+        )
+        var(
+            "solver_pass",
+            point,
+            np.uint8,
+            255,
+            point_chunks,
+            long_name="which solver produced the point",
+            flag_values=np.array([0, 1], dtype=np.uint8),
+            flag_meanings="primary stiff_fallback",
+        )
+        if layout.trajectories:
+            var(
+                "trajectories",
+                ("model", *point, "sample", "channel"),
+                layout.dtype,
+                np.nan,
+                (*model_chunks, layout.samples, len(CHANNELS)),
+                long_name="sampled outputs, NaN after t_e",
+                units="see channel_units",
+            )
+        var(
+            "done",
+            point,
+            np.uint8,
+            0,
+            point_chunks,
+            long_name="point written completely (set after its data)",
+        )
+        for name, long_name, dtype, fill in [
+            (
+                "tile_lockstep_efficiency",
+                "mean steps / max steps of the tile's batches",
+                np.float64,
+                np.nan,
+            ),
+            ("tile_wall_s", "wall time of the tile (solve and write)", np.float64, np.nan),
+            ("tile_max_steps", "largest step count in the tile", np.int64, -1),
+            ("tile_fallback_points", "points re-solved by the stiff fallback", np.int64, -1),
+        ]:
+            var(name, ("tile",), dtype, fill, long_name=long_name)
+        for key, value in attrs.items():
+            f.attrs[key] = value
+        f.attrs["format_version"] = FORMAT_VERSION
+
+    # --- resume -------------------------------------------------------------------------
+
+    @classmethod
+    def open_for_resume(cls, path: Path, expected_hash: str) -> ResultStore:
+        try:
+            f = h5py.File(path, "r+")
+        except OSError as exc:
+            raise StoreError(
+                f"{path}: cannot be opened for resume ({exc}); rerun with --overwrite"
+            ) from None
+        found = f.attrs.get("config_hash")
+        if found != expected_hash:
+            f.close()
+            raise StoreError(
+                f"{path} was written by a different config (hash {str(found)[:12]}, this config "
+                f"{expected_hash[:12]}); use --overwrite to replace it or -o for another file"
+            )
+        return cls(f, path)
+
+    def done_mask(self) -> np.ndarray:
+        return self.file["done"][...].astype(bool)
+
+    # --- writing ------------------------------------------------------------------------
+
+    def write_tile(self, tile: Tile, data: dict[str, np.ndarray], stats: dict[str, Any]) -> None:
+        """Write one tile's arrays, flush, then mark its points done and flush again.
+
+        `data` holds arrays shaped like the tile region: per-point arrays (bD, bA, bP, ...),
+        per-model arrays (2, bD, bA, bP, ...), in model order `MODELS`.
+        """
+        f = self.file
+        region = tile.region
+        for name in ("fit", "fit_reason", "t_fit", "solver_pass"):
+            f[name][region] = data[name]
+        for name in ("t_e", "status", "num_steps"):
+            f[name][(slice(None), *region)] = data[name]
+        if "trajectories" in f and "trajectories" in data:
+            f["trajectories"][(slice(None), *region)] = data["trajectories"]
+        for key, value in stats.items():
+            f[f"tile_{key}"][tile.index] = value
+        f.flush()
+        f["done"][region] = 1
+        f.flush()
+
+    def set_attrs(self, attrs: dict[str, Any]) -> None:
+        for key, value in attrs.items():
+            self.file.attrs[key] = value
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def check_writable(path: Path) -> None:
+    """Refuse early, before any work, if `path` cannot be created."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise StoreError(f"{path}: directory {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise StoreError(f"{path}: directory {parent} is not writable")
+    if path.exists() and path.is_dir():
+        raise StoreError(f"{path} is a directory; give a file name")

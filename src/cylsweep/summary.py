@@ -1,0 +1,89 @@
+"""The short summary of a result file: existence, worst FIT per channel, share above 90 %."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from cylsweep.models import CHANNELS, MODELS
+from cylsweep.solve import Status
+from cylsweep.store import STATUS_UNSET
+
+
+def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
+    i, d, a, p = index
+    return {
+        "input": int(i),
+        "input_spec": json.loads(f["input_spec"][i]),
+        "D": float(f["D"][d]),
+        "A": float(f["A"][a]),
+        "P": float(f["P"][p]),
+    }
+
+
+def summarize(path: str | Path) -> dict[str, Any]:
+    with h5py.File(path, "r") as f:
+        done = f["done"][...].astype(bool)
+        status = f["status"][...]
+        fit = f["fit"][...]
+        out: dict[str, Any] = {
+            "file": str(path),
+            "points": int(done.size),
+            "points_done": int(done.sum()),
+            "status": {},
+            "fit": {},
+        }
+        for m, model in enumerate(MODELS):
+            counts: dict[str, int] = {}
+            for code in np.unique(status[m][done]):
+                label = "unset" if code == STATUS_UNSET else Status(int(code)).label
+                counts[label] = int(np.sum(status[m][done] == code))
+            out["status"][model] = counts
+        channels = [*CHANNELS, "min"]
+        with np.errstate(invalid="ignore"):
+            fit_min = np.where(np.isnan(fit).all(-1), np.nan, np.nanmin(fit, axis=-1))
+        for name in channels:
+            values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
+            values = np.where(done, values, np.nan)
+            defined = np.isfinite(values)
+            entry: dict[str, Any] = {"defined": int(defined.sum())}
+            if defined.any():
+                flat = int(np.nanargmin(values))
+                index = np.unravel_index(flat, values.shape)
+                entry |= {
+                    "min": float(values[index]),
+                    "where": _location(f, index),
+                    "median": float(np.nanmedian(values)),
+                    "max": float(np.nanmax(values)),
+                    "fraction_above_90": float(np.mean(values[defined] > 90.0)),
+                }
+            out["fit"][name] = entry
+        out["wall_time_s"] = float(f.attrs.get("wall_time_s", np.nan))
+        out["trajectories_per_s"] = float(f.attrs.get("trajectories_per_s", np.nan))
+    return out
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    lines = [
+        f"{summary['file']}: {summary['points_done']}/{summary['points']} points "
+        f"(input x D* x A* x P*), {summary['wall_time_s']:.1f} s, "
+        f"{summary['trajectories_per_s']:.0f} trajectories/s"
+    ]
+    for model, counts in summary["status"].items():
+        parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+        lines.append(f"  {model:12s} {parts}")
+    lines.append("  FIT [%]   min (where: input, D*, A*, P*)              median   > 90 %")
+    for name, e in summary["fit"].items():
+        if "min" not in e:
+            lines.append(f"  {name:8s}  undefined everywhere")
+            continue
+        w = e["where"]
+        lines.append(
+            f"  {name:8s} {e['min']:8.3f} (in {w['input']}, {w['D']:.3g}, {w['A']:.3g}, "
+            f"{w['P']:.3g})   {e['median']:8.3f}   {100 * e['fraction_above_90']:5.1f} %"
+        )
+    return "\n".join(lines)
