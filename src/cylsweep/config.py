@@ -307,7 +307,7 @@ SolverName = Literal["tsit5", "dopri5", "dopri8", "kvaerno5"]
 
 
 class FallbackSpec(_Block):
-    """Re-solve points that exceed `after_steps` with `method` (an implicit solver for stiffness)."""
+    """Re-solve points that exceed `after_steps` steps with `method`, an implicit solver."""
 
     method: SolverName = "kvaerno5"
     after_steps: int = Field(default=20_000, ge=1)
@@ -342,7 +342,8 @@ class JobConfig(_Block):
     solver: SolverSpec = SolverSpec()
     reference: Literal["conventional", "proposed"] = "conventional"
     store: StoreSpec = StoreSpec()
-    tile_size: int = Field(default=64, ge=1)
+    tile_size: int = Field(default=256, ge=1)
+    batch_size: int = Field(default=32, ge=1)
     output: str = "results/sweep.h5"
 
     def cross_checks(self) -> None:

@@ -8,12 +8,13 @@ output channel i,
     S1_i = ∫ (y_i - c_i) dt,   S2_i = ∫ (y_i - c_i)^2 dt,   E_i = ∫ (ŷ_i - y_i)^2 dt
 
 with y the reference, ŷ the candidate and c = y(0) a shift that keeps S2 free of cancellation.
-The solve stops at T_e, the first boundary crossing of either model, and `fit.fit_from_integrals`
-turns the integrals into FIT.
+`fit.fit_from_integrals` turns them into FIT.
 
-A model that is still inside its domain at T_e is then continued alone to its own t_e
-(`continue_survivors`), so that each model has its own status, t_e and trajectory. When the pair
-stalls, both models are continued, and the one that cannot go on stalls again at once.
+A solve of the pair is a *segment*. The first segment starts both models at t = 0 and ends at
+T_e, where the first of them leaves its domain or stalls. A second segment, with the same
+compiled kernel, continues the other model alone (`alive` masks the one that ended: its rates
+are zero and its boundary is ignored) to its own t_e, so that each model gets its own status,
+t_e and trajectory. `merge_segments` assembles the per-model results on the host.
 """
 
 from __future__ import annotations
@@ -22,125 +23,136 @@ from typing import Any
 
 import diffrax
 import equinox as eqx
-import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from cylsweep.inputs import Signal
 from cylsweep.models import CHANNELS, Formulation, State, outputs
 from cylsweep.params import Theta
-from cylsweep.solve import (
-    TRACE_COUNTS,
-    Controls,
-    RawSolution,
-    Status,
-    domain_margins,
-    integrate,
-    solve_core,
-    status_of,
-)
+from cylsweep.solve import TRACE_COUNTS, Controls, Status, domain_margins, integrate
 
 N_CHANNELS = len(CHANNELS)
 
+#: How a segment ended (`PairSolution.ending`).
+ENDED_COMPLETED, ENDED_EVENT, ENDED_STALLED, ENDED_MAX_STEPS, ENDED_FAILURE = range(5)
+
 
 class PairSolution(eqx.Module):
-    """Result of `pair_core` for one point (batched under vmap)."""
+    """Result of one segment for one point (batched under vmap)."""
 
-    t_end: Any  # T_e: where the pair solve ended
-    result: Any  # diffrax result code of the pair solve
-    exited: Any  # (2,) bool: which model reached its boundary at T_e (event endings only)
-    status: Any  # (2,) int: the pair's ending assigned to each model, before continuation
-    final: Any  # (State, State) at T_e
-    samples: Any  # (ref outputs, cand outputs), each a tuple of 5 arrays over ts
-    s1: Any  # (5,) ∫ (y - y(0)) dt over [0, T_e]
-    s2: Any  # (5,) ∫ (y - y(0))^2 dt
-    err: Any  # (5,) ∫ (ŷ - y)^2 dt
+    t_end: Any  # where the segment ended
+    ending: Any  # ENDED_* code
+    margin: Any  # (2,) each model's smallest domain margin at t_end
+    boundary: Any  # (2,) index into solve.BOUNDARIES of that margin
+    final: Any  # (2, 4) pressure states at t_end
+    samples: Any  # (2, S, 5) outputs at ts (clipped to [t0, t1]; NaN past t_end)
+    s1: Any  # (5,)
+    s2: Any  # (5,)
+    err: Any  # (5,)
     num_steps: Any
 
 
+def _ending(result: Any) -> Any:
+    code = jnp.full((), ENDED_FAILURE)
+    code = jnp.where(result == diffrax.RESULTS.successful, ENDED_COMPLETED, code)
+    code = jnp.where(result == diffrax.RESULTS.event_occurred, ENDED_EVENT, code)
+    code = jnp.where(result == diffrax.RESULTS.dt_min_reached, ENDED_STALLED, code)
+    return jnp.where(result == diffrax.RESULTS.max_steps_reached, ENDED_MAX_STEPS, code)
+
+
 def pair_core(
-    ref_form: Formulation,
-    cand_form: Formulation,
+    forms: tuple[Formulation, Formulation],
     solver: diffrax.AbstractSolver,
     max_steps: int,
     signal: Signal,
     theta: Theta,
-    x0_ref: State,
-    x0_cand: State,
+    x0: Any,
+    alive: Any,
+    fit_weight: Any,
+    t0: Any,
     t1: Any,
     ts: Any,
     controls: Controls,
 ) -> PairSolution:
-    """Solve reference and candidate together over [0, T_e], with the FIT integrals.
+    """One segment of the pair (reference, candidate) from pressure states x0 (2, 4) at t0.
 
-    The error control covers the two model states only; the integrals are quadratures of
-    their outputs and inherit their accuracy.
+    `alive` (2,) is 1 for a model that moves and 0 for one that is frozen; `fit_weight` is 1
+    to accumulate the FIT integrals and 0 not to. The error control covers the two model
+    states only: the integrals are quadratures of their outputs and inherit their accuracy.
     """
-    TRACE_COUNTS[("pair", ref_form.model, cand_form.model, type(solver).__name__)] += 1
-    c = jnp.stack(outputs(x0_ref, theta))
+    TRACE_COUNTS[("pair", forms[0].model, forms[1].model, type(solver).__name__)] += 1
+    ref, cand = forms
+    x_ref, x_cand = State(*x0[0]), State(*x0[1])
+    c = jnp.stack(outputs(x_ref, theta))
 
     def rhs(t, z):
         y_ref, y_cand, _ = z
         u = signal(t)
-        o_ref = jnp.stack(outputs(ref_form.decode(y_ref, theta), theta))
-        o_cand = jnp.stack(outputs(cand_form.decode(y_cand, theta), theta))
+        o_ref = jnp.stack(outputs(ref.decode(y_ref, theta), theta))
+        o_cand = jnp.stack(outputs(cand.decode(y_cand, theta), theta))
         dev = o_ref - c
         return (
-            ref_form.rates(y_ref, u, theta),
-            cand_form.rates(y_cand, u, theta),
-            (dev, dev**2, (o_cand - o_ref) ** 2),
+            tuple(alive[0] * r for r in ref.rates(y_ref, u, theta)),
+            tuple(alive[1] * r for r in cand.rates(y_cand, u, theta)),
+            (fit_weight * dev, fit_weight * dev**2, fit_weight * (o_cand - o_ref) ** 2),
         )
 
-    def margins(z):
+    def model_margins(z):
         y_ref, y_cand, _ = z
-        m_ref = jnp.min(jnp.stack(domain_margins(ref_form.decode(y_ref, theta), theta)))
-        m_cand = jnp.min(jnp.stack(domain_margins(cand_form.decode(y_cand, theta), theta)))
-        return m_ref, m_cand
+        per_model = []
+        for form, y in ((ref, y_ref), (cand, y_cand)):
+            per_model.append(jnp.stack(domain_margins(form.decode(y, theta), theta)))
+        return jnp.stack(per_model)  # (2, 6)
+
+    def margin(z):
+        smallest = jnp.min(model_margins(z), axis=1)
+        return jnp.min(jnp.where(alive > 0, smallest, 1.0))
 
     def sample(z):
         y_ref, y_cand, _ = z
-        return (
-            outputs(ref_form.decode(y_ref, theta), theta),
-            outputs(cand_form.decode(y_cand, theta), theta),
+        return jnp.stack(
+            [
+                jnp.stack(outputs(ref.decode(y_ref, theta), theta)),
+                jnp.stack(outputs(cand.decode(y_cand, theta), theta)),
+            ]
         )
 
     def final(z):
         y_ref, y_cand, q = z
-        return (tuple(ref_form.decode(y_ref, theta)), tuple(cand_form.decode(y_cand, theta)), q)
+        states = jnp.stack(
+            [
+                jnp.stack(tuple(ref.decode(y_ref, theta))),
+                jnp.stack(tuple(cand.decode(y_cand, theta))),
+            ]
+        )
+        return states, model_margins(z), q
 
     zeros = jnp.zeros(N_CHANNELS)
     run = integrate(
         rhs,
-        (ref_form.encode(x0_ref, theta), cand_form.encode(x0_cand, theta), (zeros, zeros, zeros)),
-        lambda z: jnp.minimum(*margins(z)),
+        (ref.encode(x_ref, theta), cand.encode(x_cand, theta), (zeros, zeros, zeros)),
+        margin,
         sample,
         final,
         signal=signal,
         solver=solver,
         controls=controls,
         max_steps=max_steps,
-        t0=jnp.zeros_like(t1),
+        t0=t0,
         t1=t1,
-        ts=ts,
+        ts=jnp.clip(ts, t0, t1),
         norm=lambda e: optx.rms_norm((e[0], e[1])),
     )
-    end_ref, end_cand, (s1, s2, err) = run.end
-    final_ref, final_cand = State(*end_ref), State(*end_cand)
-    m_ref = jnp.min(jnp.stack(domain_margins(final_ref, theta)))
-    m_cand = jnp.min(jnp.stack(domain_margins(final_cand, theta)))
-    is_event = run.result == diffrax.RESULTS.event_occurred
-    exited = jnp.stack([is_event & (m_ref <= m_cand), is_event & (m_cand < m_ref)])
-    status = jnp.stack(
-        [status_of(run.result, final_ref, theta), status_of(run.result, final_cand, theta)]
-    )
-    saved = jnp.isfinite(run.sample_ts)
-    samples = jax.tree.map(lambda ch: jnp.where(saved, ch, jnp.nan), run.samples)
+    states, margins, (s1, s2, err) = run.end
+    saved = jnp.isfinite(run.sample_ts) & (ts >= t0)
+    samples = jnp.where(saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
     return PairSolution(
         t_end=run.t_end,
-        result=run.result,
-        exited=exited,
-        status=status,
-        final=(final_ref, final_cand),
+        ending=_ending(run.result),
+        margin=jnp.min(margins, axis=1),
+        boundary=jnp.argmin(margins, axis=1),
+        final=states,
         samples=samples,
         s1=s1,
         s2=s2,
@@ -149,81 +161,74 @@ def pair_core(
     )
 
 
-def needs_continuation(pair: PairSolution) -> Any:
-    """(2,) bool: which model goes on alone after T_e.
+# --- host side ---------------------------------------------------------------------------
 
-    After an event, the model that did not cross goes on. After a stall, both go on (the one
-    that caused it stalls again at once). After a completed solve, or an exhausted step budget
-    or a solver failure, neither does.
+
+def _status(ending: np.ndarray, boundary: np.ndarray) -> np.ndarray:
+    table = {
+        ENDED_COMPLETED: int(Status.COMPLETED),
+        ENDED_STALLED: int(Status.STALLED),
+        ENDED_MAX_STEPS: int(Status.MAX_STEPS),
+        ENDED_FAILURE: int(Status.SOLVER_FAILURE),
+    }
+    out = np.full(ending.shape, int(Status.SOLVER_FAILURE), dtype=np.uint8)
+    for code, status in table.items():
+        out[ending == code] = status
+    event = ending == ENDED_EVENT
+    out[event] = 1 + boundary[event]
+    return out
+
+
+def first_to_end(seg: dict[str, np.ndarray]) -> np.ndarray:
+    """(B,) index of the model that ended the first segment (after an event or a stall).
+
+    After an event it is the model that crossed its boundary; after a stall, the one nearer to
+    its boundary, which is where the step size collapses (physics.md §7).
     """
-    event = pair.result == diffrax.RESULTS.event_occurred
-    stalled = pair.result == diffrax.RESULTS.dt_min_reached
-    return (event & ~pair.exited) | stalled
+    return np.argmin(seg["margin"], axis=1)
 
 
-def continue_survivors(
-    forms: tuple[Formulation, Formulation],
-    solver: diffrax.AbstractSolver,
-    max_steps: int,
-    signal: Signal,
-    theta: Theta,
-    pair: PairSolution,
-    t1: Any,
-    ts: Any,
-    controls: Controls,
-) -> tuple[RawSolution, RawSolution]:
-    """Continue each model that is still alive from T_e to t1 (a zero-length solve otherwise)."""
-    go_on = needs_continuation(pair)
-    scales = (1.0, 1.0, 1.0, 1.0)
-    out = []
-    for i, form in enumerate(forms):
-        t0 = jnp.where(go_on[i], pair.t_end, t1)
-        out.append(
-            solve_core(
-                form, solver, max_steps, signal, theta, pair.final[i], t0, t1, ts, controls, scales
-            )
-        )
-    return out[0], out[1]
+def survivors(seg: dict[str, np.ndarray]) -> np.ndarray:
+    """(B, 2) bool: models to continue alone after the first segment."""
+    ends_one = np.isin(seg["ending"], (ENDED_EVENT, ENDED_STALLED))
+    out = np.zeros(seg["margin"].shape, dtype=bool)
+    rows = np.flatnonzero(ends_one)
+    out[rows, 1 - first_to_end(seg)[rows]] = True
+    return out
 
 
-class ModelResult(eqx.Module):
-    """Per-model outcome of a pair solve and its continuation."""
+def merge_segments(
+    first: dict[str, np.ndarray], second: dict[str, np.ndarray] | None, ts: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Per-model status, t_e, steps and trajectories, models in (reference, candidate) order."""
+    go_on = survivors(first)
+    ending = np.repeat(first["ending"][:, None], 2, axis=1)
+    boundary = first["boundary"].copy()
+    t_e = np.repeat(first["t_end"][:, None], 2, axis=1)
+    steps = np.repeat(first["num_steps"][:, None], 2, axis=1).astype(np.int64)
+    samples = first["samples"].copy()
+    # The model that ended the first segment keeps that ending; a survivor takes the second's.
+    if second is not None:
+        for m in range(2):
+            rows = go_on[:, m]
+            ending[rows, m] = second["ending"][rows]
+            boundary[rows, m] = second["boundary"][rows, m]
+            t_e[rows, m] = second["t_end"][rows]
+            steps[rows, m] += second["num_steps"][rows]
+            later = ts[None, :] > first["t_end"][:, None]
+            take = rows[:, None] & later
+            samples[:, m][take] = second["samples"][:, m][take]
+    elif go_on.any():
+        raise ValueError("a second segment is needed for the surviving models")
+    status = _status(ending, boundary)
+    past = ts[None, None, :] > t_e[:, :, None]
+    samples[past] = np.nan
+    return {
+        "status": status,
+        "t_e": t_e,
+        "num_steps": steps,
+        "samples": samples,
+        "t_fit": first["t_end"],
+    }
 
-    status: Any
-    t_e: Any
-    num_steps: Any
-    samples: Any  # tuple of 5 arrays over ts
 
-
-def merge(
-    pair: PairSolution, cont: tuple[RawSolution, RawSolution], ts: Any
-) -> tuple[ModelResult, ModelResult]:
-    """Each model's status, t_e, steps and trajectory from the pair solve and its continuation."""
-    go_on = needs_continuation(pair)
-    results = []
-    for i in range(2):
-        c = cont[i]
-        status = jnp.where(go_on[i], c.status, pair.status[i])
-        # A continuation that stalls where it starts is the pair's own stall.
-        t_e = jnp.where(go_on[i], c.t_e, pair.t_end)
-        after = ts > pair.t_end
-        samples = tuple(
-            jnp.where(after & go_on[i], c_ch, p_ch)
-            for c_ch, p_ch in zip(c.outputs, pair.samples[i], strict=True)
-        )
-        steps = pair.num_steps + jnp.where(go_on[i], c.num_steps, 0)
-        results.append(
-            ModelResult(status=status.astype(jnp.uint8), t_e=t_e, num_steps=steps, samples=samples)
-        )
-    return results[0], results[1]
-
-
-__all__ = [
-    "ModelResult",
-    "PairSolution",
-    "Status",
-    "continue_survivors",
-    "merge",
-    "needs_continuation",
-    "pair_core",
-]

@@ -67,12 +67,12 @@ def dry_run(p: Plan) -> dict[str, Any]:
         tiles = [t for t in p.tiles if t.input == i]
         pilot = tiles[len(tiles) // 2]
         t0 = time.perf_counter()
-        engine.finish(*engine.start(pilot, devices[0]))
+        engine.solve(pilot)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        engine.finish(*engine.start(pilot, devices[0]))
+        engine.solve(pilot)
         per_input.append((len(tiles), time.perf_counter() - t0, first))
-    run_s = sum(n * t for n, t, _ in per_input) / len(devices)
+    run_s = sum(n * t for n, t, _ in per_input)
     compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
     n_points = p.grid.n_points
     traj_bytes = 2 * n_points * p.job.samples * 5 * np.dtype(p.job.store.dtype).itemsize
@@ -84,12 +84,10 @@ def dry_run(p: Plan) -> dict[str, Any]:
         "tiles": len(p.tiles),
         "tile_block": list(p.block),
         "devices": describe(devices),
-        "file_bytes_uncompressed": int(
-            other_bytes + (traj_bytes if p.job.store.trajectories else 0)
-        ),
+        "file_bytes_uncompressed": int(other_bytes + (traj_bytes if p.job.store.trajectories else 0)),
         "estimated_run_s": run_s,
         "estimated_compile_s": compile_s,
-        "note": "estimate from one pilot tile per input; the cost varies across the grid",
+        "note": "estimate from one tile per input, run twice; the cost varies across the grid",
     }
 
 

@@ -101,7 +101,7 @@ class ResultStore:
     @staticmethod
     def _build(f: h5py.File, layout: Layout, attrs: dict[str, Any]) -> None:
         grid = layout.grid
-        n_in, n_d, n_a, n_p = grid.shape
+        n_in = grid.n_inputs
         b_d, b_a, b_p = layout.block
         comp = {} if layout.compression is None else {"compression": layout.compression}
         if layout.compression == "gzip":

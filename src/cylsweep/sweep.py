@@ -2,23 +2,24 @@
 
 One pass per tile:
 
-1. the primary solver (the job's `solver.method`) runs the whole tile as one vmapped batch,
-   with the step budget `solver.fallback.after_steps` when a stiff fallback is configured;
-2. points that ran out of that budget are stiff (physics.md §7: pressures near zero make the
-   valve's square root stiff) and are solved again from the start by the fallback solver, in
-   small padded batches, with the full budget `solver.max_steps`;
-3. the tile is written and flushed, then marked done.
+1. a pilot (a capped, loose-tolerance solve of the reference model) ranks the tile's points by
+   cost, and flags as stiff those that run out of its cap or stall;
+2. the primary solver (the job's `solver.method`) solves the other points in batches of
+   similar cost, with the step budget `solver.fallback.after_steps` when a fallback is set;
+3. stiff points, and points that ran out of that budget, are solved from the start by the
+   fallback solver (an implicit one: pressures near zero make the valve's square root stiff,
+   physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
+4. the tile is written and flushed, then marked done.
 
-Tiles are dispatched round-robin to the local devices (one host device per core on a CPU, see
-`devices.py`), with one tile in flight per device; the driver is the only writer.
+Each batch is split across the local devices (one host device per core on a CPU, see
+`devices.py`) by the kernels of `tile.py`; the driver is the only writer.
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,12 +29,15 @@ import numpy as np
 import yaml
 
 from cylsweep.config import JobConfig
+from cylsweep.fit import fit_from_integrals
 from cylsweep.grid import Grid, Tile, batches, block_shape, padded, tiles
 from cylsweep.inputs import Signal, as_arrays
-from cylsweep.models import MODELS, Formulation, formulation
-from cylsweep.solve import SOLVERS, Controls, SolverSettings, Status
+from cylsweep.models import MODELS, Formulation, State, formulation, outputs
+from cylsweep.pair import merge_segments, survivors
+from cylsweep.params import ThetaStar
+from cylsweep.solve import Controls, SolverSettings, Status, initial_state
 from cylsweep.store import Layout, ResultStore, StoreError, check_writable, config_hash
-from cylsweep.tile import TileOutput, solve_tile
+from cylsweep.tile import DeviceSplit, pair_kernel, pilot_kernel
 
 FIT_METHOD = (
     "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
@@ -138,33 +142,8 @@ def _initial(job: JobConfig) -> str | tuple[float, ...]:
     return job.initial_state if isinstance(job.initial_state, str) else tuple(job.initial_state)
 
 
-def _dispatch(
-    p: Plan,
-    settings: SolverSettings,
-    max_steps: int,
-    input_index: int,
-    D: np.ndarray,
-    A: np.ndarray,
-    P: np.ndarray,
-    device: Any,
-) -> TileOutput:
-    """Start one vmapped kernel on `device`; returns without waiting (JAX dispatch is async)."""
-    t_u = p.durations[input_index]
-    args = (
-        p.signals[input_index],
-        jnp.asarray(D),
-        jnp.asarray(A),
-        jnp.asarray(P),
-        jnp.asarray(t_u),
-        jnp.asarray(p.times[input_index]),
-        Controls.from_settings(settings, t_u),
-    )
-    args = jax.device_put(args, device)
-    return solve_tile(p.forms, SOLVERS[settings.method](), max_steps, _initial(p.job), *args)
-
-
-def _to_numpy(out: TileOutput) -> dict[str, np.ndarray]:
-    return {k: np.asarray(v) for k, v in vars(out).items()}
+#: The pilot: a loose-tolerance, capped solve of the reference model that ranks points by cost.
+PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=3000)
 
 
 @dataclass
@@ -174,88 +153,160 @@ class TileResult:
     stats: dict[str, Any]
 
 
-@dataclass
-class RunStats:
-    """Counters of one `run` call."""
+class _Lockstep:
+    """Useful vs paid point-steps of the batches of a tile (efficiency = useful / paid)."""
 
-    tiles_total: int = 0
-    tiles_done_before: int = 0
-    tiles_run: int = 0
-    points_run: int = 0
-    fallback_points: int = 0
-    wall_s: float = 0.0
-    steps: list[float] = field(default_factory=list)
+    def __init__(self, n_devices: int):
+        self.n_devices = n_devices
+        self.useful = 0.0
+        self.paid = 0.0
+
+    def add(self, steps: np.ndarray, real: int) -> None:
+        for chunk_index, chunk in enumerate(np.array_split(steps, self.n_devices)):
+            start = chunk_index * len(chunk)
+            self.paid += float(chunk.max(initial=0)) * len(chunk)
+            self.useful += float(chunk[: max(0, min(len(chunk), real - start))].sum())
 
     @property
-    def trajectories_per_s(self) -> float:
-        return 2 * self.points_run / self.wall_s if self.wall_s > 0 else float("nan")
+    def efficiency(self) -> float:
+        return self.useful / self.paid if self.paid > 0 else 1.0
 
 
 class Engine:
-    """Solves the tiles of a plan on the local devices."""
+    """Solves the tiles of a plan on the local devices.
 
-    FALLBACK_BATCH = 8
+    Within a tile the points are ranked by a pilot solve and solved in batches of similar
+    cost; points the pilot finds stiff (it ran out of its step cap or stalled) go straight to
+    the fallback solver, and so do points that exhaust the primary solver's budget.
+    """
+
+    FALLBACK_PER_DEVICE = 4
 
     def __init__(self, p: Plan, devices: list[Any] | None = None):
         self.plan = p
-        self.devices = devices or jax.local_devices()
+        self.devices = tuple(devices or jax.local_devices())
+        self.split = DeviceSplit(self.devices)
+        n = len(self.devices)
+        self.call_size = p.job.batch_size * n
+        self.fallback_size = self.FALLBACK_PER_DEVICE * n
 
     def _primary_budget(self) -> int:
         p = self.plan
         return p.fallback_after if p.fallback_after is not None else p.settings.max_steps
 
-    def start(self, tile: Tile, device: Any) -> tuple[Tile, TileOutput, float, Any]:
+    def pilot(self, tile: Tile, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
         p = self.plan
-        D, A, P = (padded(x, p.batch_size) for x in tile.points(p.grid))
-        out = _dispatch(p, p.settings, self._primary_budget(), tile.input, D, A, P, device)
-        return tile, out, time.perf_counter(), device
-
-    def finish(self, tile: Tile, out: TileOutput, started: float, device: Any) -> TileResult:
-        p = self.plan
-        n = tile.size
-        data = {k: v[:n] for k, v in _to_numpy(out).items()}
-        cost = data["num_steps"].max(axis=1).astype(float)
-        efficiency = float(cost.mean() / cost.max()) if cost.max() > 0 else 1.0
-        solver_pass = np.zeros(n, dtype=np.uint8)
-        stiff = (
-            np.flatnonzero((data["status"] == int(Status.MAX_STEPS)).any(axis=1))
-            if p.fallback is not None
-            else np.array([], dtype=int)
+        kernel = pilot_kernel(p.forms[0], PILOT.max_steps)
+        t_u = p.durations[tile.input]
+        controls = Controls.from_settings(
+            SolverSettings(rtol=PILOT.rtol, atol=PILOT.atol, stall_step=p.settings.stall_step),
+            t_u,
         )
-        if len(stiff):
-            D, A, P = tile.points(p.grid)
-            for group in batches(stiff, self.FALLBACK_BATCH):
-                redo = _dispatch(
-                    p,
-                    p.fallback,
-                    p.fallback.max_steps,
-                    tile.input,
-                    padded(D[group], self.FALLBACK_BATCH),
-                    padded(A[group], self.FALLBACK_BATCH),
-                    padded(P[group], self.FALLBACK_BATCH),
-                    device,
-                )
-                again = _to_numpy(redo)
-                for k in data:
-                    data[k][group] = again[k][: len(group)]
-            solver_pass[stiff] = 1
-        result = self._shape(tile, data, solver_pass)
-        stats = {
-            "lockstep_efficiency": efficiency,
-            "wall_s": time.perf_counter() - started,
-            "max_steps": int(data["num_steps"].max()),
-            "fallback_points": len(stiff),
+        steps, status = np.zeros(len(D), dtype=np.int64), np.zeros(len(D), dtype=np.uint8)
+        for group in batches(np.arange(len(D)), self.call_size):
+            idx = padded(group, self.call_size)
+            s, st = self.split(
+                kernel,
+                (p.signals[tile.input],),
+                (D[idx], A[idx], P[idx], x0[idx, 0]),
+                (jnp.asarray(t_u), controls),
+            )
+            steps[group] = s[: len(group)]
+            status[group] = st[: len(group)]
+        return steps, status
+
+    def _solve_group(
+        self, tile: Tile, group: np.ndarray, settings: SolverSettings, size: int,
+        points: tuple, x0: np.ndarray, out: dict, lockstep: _Lockstep | None,
+    ) -> None:
+        p = self.plan
+        D, A, P = points
+        t_u = p.durations[tile.input]
+        ts = p.times[tile.input]
+        budget = self._primary_budget() if settings is p.settings else settings.max_steps
+        kernel = pair_kernel(p.forms, settings.method, budget)
+        controls = Controls.from_settings(settings, t_u)
+        idx = padded(group, size)
+        tail = (jnp.asarray(t_u), jnp.asarray(ts), controls)
+
+        def segment(x_start, alive, fit_weight, t0):
+            shared = (p.signals[tile.input], jnp.asarray(fit_weight))
+            batched = (D[idx], A[idx], P[idx], x_start, alive.astype(float), t0)
+            return to_host_dict(self.split(kernel, shared, batched, tail))
+
+        first = segment(x0[idx], np.ones((size, 2)), 1.0, np.zeros(size))
+        go_on = survivors(first)
+        second = None
+        if go_on.any():
+            t0 = np.where(go_on.any(axis=1), first["t_end"], t_u)
+            second = segment(first["final"], go_on, 0.0, t0)
+        merged = merge_segments(first, second, ts)
+        theta = _theta_of((None, D[idx], A[idx], P[idx]))
+        offset = np.stack([np.asarray(c) for c in outputs(State(*x0[idx, 0].T), theta)], -1)
+        fit, reason = fit_from_integrals(
+            first["s1"], first["s2"], first["err"], offset, first["t_end"]
+        )
+        n = len(group)
+        out["fit"][group] = np.asarray(fit)[:n]
+        out["fit_reason"][group] = np.asarray(reason)[:n]
+        out["t_fit"][group] = merged["t_fit"][:n]
+        for key in ("status", "t_e", "num_steps", "samples"):
+            out[key][group] = merged[key][:n]
+        if lockstep is not None:
+            lockstep.add(first["num_steps"], n)
+            if second is not None:
+                lockstep.add(np.where(go_on.any(axis=1), second["num_steps"], 0), n)
+
+    def solve(self, tile: Tile) -> TileResult:
+        p = self.plan
+        started = time.perf_counter()
+        points = tile.points(p.grid)
+        n = tile.size
+        theta = _theta_of((None, *points))
+        x_init = np.stack([np.asarray(c, dtype=float) * np.ones(n)
+                           for c in initial_state(_initial(p.job), theta)], -1)
+        x0 = np.repeat(x_init[:, None, :], 2, axis=1)
+        samples = p.job.samples
+        out = {
+            "fit": np.full((n, 5), np.nan),
+            "fit_reason": np.zeros((n, 5), dtype=np.uint8),
+            "t_fit": np.full(n, np.nan),
+            "status": np.zeros((n, 2), dtype=np.uint8),
+            "t_e": np.full((n, 2), np.nan),
+            "num_steps": np.zeros((n, 2), dtype=np.int64),
+            "samples": np.full((n, 2, samples, 5), np.nan),
         }
-        return TileResult(tile=tile, data=result, stats=stats)
+        cost, pilot_status = self.pilot(tile, *points, x0)
+        stiff = np.zeros(n, dtype=bool)
+        if p.fallback is not None:
+            stiff = np.isin(pilot_status, (int(Status.MAX_STEPS), int(Status.STALLED)))
+        order = np.flatnonzero(~stiff)[np.argsort(cost[~stiff], kind="stable")]
+        lockstep = _Lockstep(len(self.devices))
+        for group in batches(order, self.call_size):
+            self._solve_group(tile, group, p.settings, self.call_size, points, x0, out, lockstep)
+        solver_pass = np.zeros(n, dtype=np.uint8)
+        if p.fallback is not None:
+            exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
+            redo = np.flatnonzero(stiff | exhausted)
+            for group in batches(redo, self.fallback_size):
+                self._solve_group(tile, group, p.fallback, self.fallback_size, points, x0, out, None)
+            solver_pass[redo] = 1
+        stats = {
+            "lockstep_efficiency": lockstep.efficiency,
+            "wall_s": time.perf_counter() - started,
+            "max_steps": int(out["num_steps"].max()),
+            "fallback_points": int(solver_pass.sum()),
+        }
+        return TileResult(tile=tile, data=self._shape(tile, out, solver_pass), stats=stats)
 
     def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
-        """Reshape flat (B, ...) arrays to the tile block, models in `MODELS` order."""
+        """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
         p = self.plan
         shape = tile.shape
         order = p.model_order
         dtype = np.dtype(p.job.store.dtype)
 
-        def per_model(x):  # (B, 2, ...) -> (2, bD, bA, bP, ...)
+        def per_model(x):  # (n, 2, ...) -> (2, bD, bA, bP, ...)
             x = np.moveaxis(x, 1, 0)[order]
             return x.reshape((2, *shape, *x.shape[2:]))
 
@@ -270,19 +321,15 @@ class Engine:
             "trajectories": per_model(data["samples"]).astype(dtype),
         }
 
-    def run(
-        self,
-        todo: list[Tile],
-        write: Callable[[TileResult], None],
-    ) -> None:
-        """Solve `todo`, one tile in flight per device, calling `write` as each finishes."""
-        pending: deque = deque()
-        for k, tile in enumerate(todo):
-            if len(pending) == len(self.devices):
-                write(self.finish(*pending.popleft()))
-            pending.append(self.start(tile, self.devices[k % len(self.devices)]))
-        while pending:
-            write(self.finish(*pending.popleft()))
+    def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
+        """Solve `todo` in order, calling `write` as each tile finishes."""
+        for tile in todo:
+            write(self.solve(tile))
+
+
+def _theta_of(args: tuple) -> Any:
+    _, D, A, P = args
+    return ThetaStar(jnp.asarray(D), jnp.asarray(A), jnp.asarray(P)).as_theta()
 
 
 def resolved_yaml(p: Plan) -> str:
@@ -306,3 +353,7 @@ def open_store(p: Plan, output: Path, *, resume: bool, overwrite: bool, attrs: d
 def pending_tiles(p: Plan, store: ResultStore) -> list[Tile]:
     done = store.done_mask()
     return [t for t in p.tiles if not done[t.region].all()]
+
+
+def to_host_dict(seg: Any) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in vars(seg).items()}

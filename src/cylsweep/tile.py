@@ -1,90 +1,97 @@
-"""Solve one tile: a batch of (D*, A*, P*) points for one input, both models, FIT included.
+"""The compiled batch kernels of a sweep, and their split across the local devices.
 
-`solve_tile` is jit-compiled once per (formulations, solver, step budget, initial state kind,
-input kind, batch size); parameters, input values, tolerances and sample times are traced. It
-returns float64 arrays in memory; the store decides what to keep and at which precision.
+Each kernel is `jit(vmap(point function))`, built once per (formulations, solver, step budget)
+and compiled once per (input kind, batch shape, device); parameters, states, times and
+tolerances are traced arguments. `split_call` cuts a batch into one slice per device and runs
+the slices from one thread each, so the devices step independently, and their first compiles
+overlap.
+
+`jax.shard_map` would compile once for all devices, but equinox's closure conversion, which
+the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
+(diffrax issue 765, equinox pull request 1261, open as of this writing).
+
+- `pair_kernel`: one segment of the pair solve (see `cylsweep.pair`).
+- `pilot_kernel`: a cheap, capped solve of the reference model that predicts each point's cost.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 from typing import Any
 
-import diffrax
-import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from cylsweep.fit import fit_from_integrals
-from cylsweep.inputs import Signal
-from cylsweep.models import Formulation, outputs
-from cylsweep.pair import continue_survivors, merge, pair_core
+from cylsweep.models import Formulation, State
+from cylsweep.pair import PairSolution, pair_core
 from cylsweep.params import ThetaStar
-from cylsweep.solve import Controls, initial_state
+from cylsweep.solve import SOLVERS, solve_core
 
 
-class TileOutput(eqx.Module):
-    """Per point of the tile; the model axis is (reference, candidate)."""
-
-    fit: Any  # (B, 5)
-    fit_reason: Any  # (B, 5) uint8
-    status: Any  # (B, 2) uint8
-    t_e: Any  # (B, 2)
-    num_steps: Any  # (B, 2)
-    t_fit: Any  # (B,) T_e, the window of the FIT
-    samples: Any  # (B, 2, S, 5)
+def _theta(D: Any, A: Any, P: Any) -> Any:
+    return ThetaStar(D, A, P).as_theta()
 
 
-def _solve_point(
-    forms: tuple[Formulation, Formulation],
-    solver: diffrax.AbstractSolver,
-    max_steps: int,
-    initial: str | Sequence[float],
-    signal: Signal,
-    D: Any,
-    A: Any,
-    P: Any,
-    t1: Any,
-    ts: Any,
-    controls: Controls,
-) -> TileOutput:
-    theta = ThetaStar(D, A, P).as_theta()
-    x0 = initial_state(initial, theta)
-    pair = pair_core(forms[0], forms[1], solver, max_steps, signal, theta, x0, x0, t1, ts, controls)
-    cont = continue_survivors(forms, solver, max_steps, signal, theta, pair, t1, ts, controls)
-    ref, cand = merge(pair, cont, ts)
-    fit, reason = fit_from_integrals(
-        pair.s1, pair.s2, pair.err, jnp.stack(outputs(x0, theta)), pair.t_end
-    )
-    return TileOutput(
-        fit=fit,
-        fit_reason=reason,
-        status=jnp.stack([ref.status, cand.status]),
-        t_e=jnp.stack([ref.t_e, cand.t_e]),
-        num_steps=jnp.stack([ref.num_steps, cand.num_steps]),
-        t_fit=pair.t_end,
-        samples=jnp.stack([jnp.stack(ref.samples, axis=-1), jnp.stack(cand.samples, axis=-1)]),
-    )
+@lru_cache(maxsize=32)
+def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: int) -> Any:
+    """`kernel(signal, fit_weight, D, A, P, x0, alive, t0, t1, ts, controls) -> PairSolution`.
 
+    Batched arguments: D, A, P, t0 (N,), x0 (N, 2, 4), alive (N, 2).
+    """
+    solver = SOLVERS[method]()
 
-@eqx.filter_jit
-def solve_tile(
-    forms: tuple[Formulation, Formulation],
-    solver: diffrax.AbstractSolver,
-    max_steps: int,
-    initial: str | tuple[float, ...],
-    signal: Signal,
-    D: Any,
-    A: Any,
-    P: Any,
-    t1: Any,
-    ts: Any,
-    controls: Controls,
-) -> TileOutput:
-    """Solve a batch of points (D, A, P of shape (B,)) for one input; see `TileOutput`."""
-    point = jax.vmap(
-        lambda d, a, p: _solve_point(
-            forms, solver, max_steps, initial, signal, d, a, p, t1, ts, controls
+    def point(signal, fit_weight, d, a, p, x0, alive, t0, t1, ts, controls) -> PairSolution:
+        return pair_core(
+            forms, solver, max_steps, signal, _theta(d, a, p), x0, alive, fit_weight, t0, t1,
+            ts, controls,
         )
-    )
-    return point(D, A, P)
+
+    return jax.jit(jax.vmap(point, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None)))
+
+
+@lru_cache(maxsize=32)
+def pilot_kernel(form: Formulation, max_steps: int) -> Any:
+    """`kernel(signal, D, A, P, x0, t1, controls) -> (num_steps, status)` of one model."""
+    solver = SOLVERS["tsit5"]()
+    unit = (1.0, 1.0, 1.0, 1.0)
+
+    def point(signal, d, a, p, x0, t1, controls):
+        zero = jnp.zeros_like(t1)
+        out = solve_core(
+            form, solver, max_steps, signal, _theta(d, a, p), State(*x0), zero, t1,
+            jnp.stack([zero, t1]), controls, unit,
+        )
+        return out.num_steps, out.status
+
+    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, None, None)))
+
+
+class DeviceSplit:
+    """Runs a kernel on equal slices of a batch, one slice per device, one thread per slice."""
+
+    def __init__(self, devices: tuple[Any, ...]):
+        self.devices = devices
+        self.pool = ThreadPoolExecutor(max_workers=len(devices))
+
+    def __call__(self, kernel: Any, shared: tuple, batched: tuple, tail: tuple) -> Any:
+        """kernel(*shared, *batched, *tail) with `batched` arrays cut along their first axis.
+
+        Returns the outputs as host numpy arrays, concatenated in batch order.
+        """
+        n = len(self.devices)
+        size = len(batched[0])
+        if size % n:
+            raise ValueError(f"batch of {size} does not split over {n} devices")
+        step = size // n
+
+        def run(k: int) -> Any:
+            device = self.devices[k]
+            part = tuple(np.asarray(b)[k * step : (k + 1) * step] for b in batched)
+            args = jax.device_put((shared, part, tail), device)
+            out = kernel(*args[0], *args[1], *args[2])
+            return jax.tree.map(np.asarray, out)
+
+        parts = list(self.pool.map(run, range(n)))
+        return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *parts)
