@@ -16,7 +16,7 @@ solver:
   rtol: 1.0e-8
   atol: 1.0e-10
   max_steps: 1000000
-  fallback: {method: kvaerno5, after_steps: 20000}
+  fallback: {method: kvaerno5, after_steps: 10000}
 reference: conventional                # FIT reference model
 store: {trajectories: true, dtype: float32, compression: gzip}
 tile_size: 144

@@ -9,6 +9,7 @@ import time
 import h5py
 import numpy as np
 import pytest
+
 from sweep_helpers import write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
@@ -17,7 +18,10 @@ ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 def cylsweep(*args, **kw):
     return subprocess.run(
         [sys.executable, "-m", "cylsweep", *map(str, args)],
-        capture_output=True, text=True, env=ENV, **kw,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        **kw,
     )
 
 
@@ -52,7 +56,9 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
     out = tmp_path / "killed.h5"
     proc = subprocess.Popen(
         [sys.executable, "-m", "cylsweep", "run", str(job), "-q"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=ENV,
     )
     total = 18
     deadline = time.time() + 300
@@ -101,18 +107,54 @@ BAD = [
     ("malformed", "name: [x\n", "malformed YAML"),
     ("unknown", {"colour": "red"}, "colour: unknown key"),
     ("type", {"samples": "many"}, "samples: Input should be a valid integer"),
-    ("empty", {"grid": {**{"D": {"values": []}}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
-     "grid.D: Value error, the axis is empty"),
-    ("num", {"grid": {"D": {"linspace": [0.1, 1], "num": 0}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
-     "grid.D: Value error, num must be an integer >= 1"),
-    ("A", {"grid": {"D": {"values": [0.1]}, "A": {"linspace": [0.5, 1.5], "num": 3}, "P": {"values": [0.1]}}},
-     "grid.A.linspace: A* must lie in (0, 1]"),
-    ("D", {"grid": {"D": {"values": [0.0, 1.0]}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
-     "grid.D.values: D* must be positive"),
-    ("P", {"grid": {"D": {"values": [0.1]}, "A": {"values": [1.0]}, "P": {"linspace": [-1, 1], "num": 2}}},
-     "grid.P.linspace: P* must be positive"),
-    ("freq", {"inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": -0.1}]},
-     "inputs.0.frequency: Input should be greater than 0"),
+    (
+        "empty",
+        {"grid": {**{"D": {"values": []}}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
+        "grid.D: Value error, the axis is empty",
+    ),
+    (
+        "num",
+        {
+            "grid": {
+                "D": {"linspace": [0.1, 1], "num": 0},
+                "A": {"values": [1.0]},
+                "P": {"values": [0.1]},
+            }
+        },
+        "grid.D: Value error, num must be an integer >= 1",
+    ),
+    (
+        "A",
+        {
+            "grid": {
+                "D": {"values": [0.1]},
+                "A": {"linspace": [0.5, 1.5], "num": 3},
+                "P": {"values": [0.1]},
+            }
+        },
+        "grid.A.linspace: A* must lie in (0, 1]",
+    ),
+    (
+        "D",
+        {"grid": {"D": {"values": [0.0, 1.0]}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
+        "grid.D.values: D* must be positive",
+    ),
+    (
+        "P",
+        {
+            "grid": {
+                "D": {"values": [0.1]},
+                "A": {"values": [1.0]},
+                "P": {"linspace": [-1, 1], "num": 2},
+            }
+        },
+        "grid.P.linspace: P* must be positive",
+    ),
+    (
+        "freq",
+        {"inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": -0.1}]},
+        "inputs.0.frequency: Input should be greater than 0",
+    ),
     ("samples", {"samples": 0}, "samples: Input should be greater than or equal to 2"),
 ]
 

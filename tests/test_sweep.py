@@ -7,13 +7,13 @@ import h5py
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import write_job
 
 import cylsweep as cs
 from cylsweep.config import load_job
 from cylsweep.fit import fit_ratio
 from cylsweep.runner import run
 from cylsweep.solve import TRACE_COUNTS
+from sweep_helpers import write_job
 
 
 def _run(path, **kw):
@@ -55,13 +55,24 @@ def test_file_opens_in_xarray_with_named_dimensions(small_sweep):
         assert ds["fit"].attrs["units"] == "percent"
         assert "long_name" in ds["status"].attrs
         assert ds["done"].dtype == np.uint8 and int(ds["done"].min()) == 1
-        for key in ("config_yaml", "config_hash", "versions", "git_commit", "cpu", "devices",
-                    "wall_time_s", "trajectories_per_s", "fit_method"):
+        for key in (
+            "config_yaml",
+            "config_hash",
+            "versions",
+            "git_commit",
+            "cpu",
+            "devices",
+            "wall_time_s",
+            "trajectories_per_s",
+            "fit_method",
+        ):
             assert key in ds.attrs
         assert "continuous" in ds.attrs["fit_method"]
         assert np.all(np.isfinite(ds["tile_lockstep_efficiency"].values))
-        assert np.all((ds["tile_lockstep_efficiency"].values > 0)
-                      & (ds["tile_lockstep_efficiency"].values <= 1))
+        assert np.all(
+            (ds["tile_lockstep_efficiency"].values > 0)
+            & (ds["tile_lockstep_efficiency"].values <= 1)
+        )
 
 
 def test_chunks_follow_tiles(small_sweep):
@@ -86,7 +97,11 @@ def test_sweep_points_equal_single_solves(small_sweep):
                 theta = cs.ThetaStar(f["D"][d], f["A"][a], f["P"][p])
                 for m, model in enumerate(cs.MODELS):
                     sim = cs.simulate(
-                        model, theta, cs.Sine(0.01, freq), duration=2 / freq, samples=120,
+                        model,
+                        theta,
+                        cs.Sine(0.01, freq),
+                        duration=2 / freq,
+                        samples=120,
                         settings=settings,
                     )
                     assert f["status"][m, i, d, a, p] == sim.status
@@ -95,7 +110,9 @@ def test_sweep_points_equal_single_solves(small_sweep):
                     ok = np.isfinite(sim.outputs[:, 0])
                     assert np.all(np.isnan(stored[~ok]))
                     peak = np.max(np.abs(sim.outputs[ok]), axis=0)
-                    assert np.all(np.max(np.abs(stored[ok] - sim.outputs[ok]), axis=0) <= 1e-4 * peak)
+                    assert np.all(
+                        np.max(np.abs(stored[ok] - sim.outputs[ok]), axis=0) <= 1e-4 * peak
+                    )
 
 
 def test_fit_is_the_limit_of_the_sampled_fit(small_sweep):
@@ -137,5 +154,7 @@ def test_summary_reports_existence_and_worst_fit(small_sweep):
         fit = f["fit"][...]
     worst = summary["fit"]["p_cap"]
     assert worst["min"] == pytest.approx(np.nanmin(fit[..., 2]))
-    assert worst["fraction_above_90"] == pytest.approx(np.mean(fit[..., 2][np.isfinite(fit[..., 2])] > 90))
+    assert worst["fraction_above_90"] == pytest.approx(
+        np.mean(fit[..., 2][np.isfinite(fit[..., 2])] > 90)
+    )
     assert summary["fit"]["min"]["min"] == pytest.approx(np.nanmin(fit))

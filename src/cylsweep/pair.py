@@ -92,9 +92,10 @@ def pair_core(
         o_ref = jnp.stack(outputs(ref.decode(y_ref, theta), theta))
         o_cand = jnp.stack(outputs(cand.decode(y_cand, theta), theta))
         dev = o_ref - c
+        # `where`, not a product: a frozen model may sit where its rates are infinite.
         return (
-            tuple(alive[0] * r for r in ref.rates(y_ref, u, theta)),
-            tuple(alive[1] * r for r in cand.rates(y_cand, u, theta)),
+            tuple(jnp.where(alive[0] > 0, r, 0.0) for r in ref.rates(y_ref, u, theta)),
+            tuple(jnp.where(alive[1] > 0, r, 0.0) for r in cand.rates(y_cand, u, theta)),
             (fit_weight * dev, fit_weight * dev**2, fit_weight * (o_cand - o_ref) ** 2),
         )
 
@@ -230,5 +231,3 @@ def merge_segments(
         "samples": samples,
         "t_fit": first["t_end"],
     }
-
-

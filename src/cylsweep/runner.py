@@ -84,7 +84,9 @@ def dry_run(p: Plan) -> dict[str, Any]:
         "tiles": len(p.tiles),
         "tile_block": list(p.block),
         "devices": describe(devices),
-        "file_bytes_uncompressed": int(other_bytes + (traj_bytes if p.job.store.trajectories else 0)),
+        "file_bytes_uncompressed": int(
+            other_bytes + (traj_bytes if p.job.store.trajectories else 0)
+        ),
         "estimated_run_s": run_s,
         "estimated_compile_s": compile_s,
         "note": "estimate from one tile per input, run twice; the cost varies across the grid",

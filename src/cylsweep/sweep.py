@@ -3,7 +3,7 @@
 One pass per tile:
 
 1. a pilot (a capped, loose-tolerance solve of the reference model) ranks the tile's points by
-   cost, and flags as stiff those that run out of its cap or stall;
+   cost, and flags as stiff those that run out of its cap;
 2. the primary solver (the job's `solver.method`) solves the other points in batches of
    similar cost, with the step budget `solver.fallback.after_steps` when a fallback is set;
 3. stiff points, and points that ran out of that budget, are solved from the start by the
@@ -143,7 +143,7 @@ def _initial(job: JobConfig) -> str | tuple[float, ...]:
 
 
 #: The pilot: a loose-tolerance, capped solve of the reference model that ranks points by cost.
-PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=3000)
+PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=8000)
 
 
 @dataclass
@@ -176,11 +176,11 @@ class Engine:
     """Solves the tiles of a plan on the local devices.
 
     Within a tile the points are ranked by a pilot solve and solved in batches of similar
-    cost; points the pilot finds stiff (it ran out of its step cap or stalled) go straight to
-    the fallback solver, and so do points that exhaust the primary solver's budget.
+    cost; points the pilot finds stiff (they ran out of its step cap) go straight to the
+    fallback solver, and so do points that exhaust the primary solver's budget.
     """
 
-    FALLBACK_PER_DEVICE = 4
+    FALLBACK_PER_DEVICE = 2
 
     def __init__(self, p: Plan, devices: list[Any] | None = None):
         self.plan = p
@@ -216,8 +216,15 @@ class Engine:
         return steps, status
 
     def _solve_group(
-        self, tile: Tile, group: np.ndarray, settings: SolverSettings, size: int,
-        points: tuple, x0: np.ndarray, out: dict, lockstep: _Lockstep | None,
+        self,
+        tile: Tile,
+        group: np.ndarray,
+        settings: SolverSettings,
+        size: int,
+        points: tuple,
+        x0: np.ndarray,
+        out: dict,
+        lockstep: _Lockstep | None,
     ) -> None:
         p = self.plan
         D, A, P = points
@@ -238,7 +245,10 @@ class Engine:
         go_on = survivors(first)
         second = None
         if go_on.any():
-            t0 = np.where(go_on.any(axis=1), first["t_end"], t_u)
+            # Lanes with nothing to continue run a frozen (all-zero) solve over the whole
+            # period, which ends in a few steps. A zero-length solve (t0 = t1) would leave the
+            # lane's save loop spinning over its unsaved times on every step of the others.
+            t0 = np.where(go_on.any(axis=1), first["t_end"], 0.0)
             second = segment(first["final"], go_on, 0.0, t0)
         merged = merge_segments(first, second, ts)
         theta = _theta_of((None, D[idx], A[idx], P[idx]))
@@ -263,8 +273,13 @@ class Engine:
         points = tile.points(p.grid)
         n = tile.size
         theta = _theta_of((None, *points))
-        x_init = np.stack([np.asarray(c, dtype=float) * np.ones(n)
-                           for c in initial_state(_initial(p.job), theta)], -1)
+        x_init = np.stack(
+            [
+                np.asarray(c, dtype=float) * np.ones(n)
+                for c in initial_state(_initial(p.job), theta)
+            ],
+            -1,
+        )
         x0 = np.repeat(x_init[:, None, :], 2, axis=1)
         samples = p.job.samples
         out = {
@@ -279,7 +294,7 @@ class Engine:
         cost, pilot_status = self.pilot(tile, *points, x0)
         stiff = np.zeros(n, dtype=bool)
         if p.fallback is not None:
-            stiff = np.isin(pilot_status, (int(Status.MAX_STEPS), int(Status.STALLED)))
+            stiff = pilot_status == int(Status.MAX_STEPS)
         order = np.flatnonzero(~stiff)[np.argsort(cost[~stiff], kind="stable")]
         lockstep = _Lockstep(len(self.devices))
         for group in batches(order, self.call_size):
@@ -289,7 +304,9 @@ class Engine:
             exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
             for group in batches(redo, self.fallback_size):
-                self._solve_group(tile, group, p.fallback, self.fallback_size, points, x0, out, None)
+                self._solve_group(
+                    tile, group, p.fallback, self.fallback_size, points, x0, out, None
+                )
             solver_pass[redo] = 1
         stats = {
             "lockstep_efficiency": lockstep.efficiency,

@@ -44,8 +44,18 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
 
     def point(signal, fit_weight, d, a, p, x0, alive, t0, t1, ts, controls) -> PairSolution:
         return pair_core(
-            forms, solver, max_steps, signal, _theta(d, a, p), x0, alive, fit_weight, t0, t1,
-            ts, controls,
+            forms,
+            solver,
+            max_steps,
+            signal,
+            _theta(d, a, p),
+            x0,
+            alive,
+            fit_weight,
+            t0,
+            t1,
+            ts,
+            controls,
         )
 
     return jax.jit(jax.vmap(point, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None)))
@@ -60,8 +70,17 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
     def point(signal, d, a, p, x0, t1, controls):
         zero = jnp.zeros_like(t1)
         out = solve_core(
-            form, solver, max_steps, signal, _theta(d, a, p), State(*x0), zero, t1,
-            jnp.stack([zero, t1]), controls, unit,
+            form,
+            solver,
+            max_steps,
+            signal,
+            _theta(d, a, p),
+            State(*x0),
+            zero,
+            t1,
+            jnp.stack([zero, t1]),
+            controls,
+            unit,
         )
         return out.num_steps, out.status
 
