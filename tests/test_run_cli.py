@@ -110,7 +110,7 @@ BAD = [
     (
         "empty",
         {"grid": {**{"D": {"values": []}}, "A": {"values": [1.0]}, "P": {"values": [0.1]}}},
-        "grid.D: Value error, the axis is empty",
+        "grid.D: the axis is empty",
     ),
     (
         "num",
@@ -121,7 +121,7 @@ BAD = [
                 "P": {"values": [0.1]},
             }
         },
-        "grid.D: Value error, num must be an integer >= 1",
+        "grid.D: num must be an integer >= 1",
     ),
     (
         "A",
