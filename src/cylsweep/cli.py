@@ -62,28 +62,42 @@ def _rich_progress():
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("points"),
+        TextColumn("{task.fields[tiles]}"),
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
         transient=False,
     )
-    state = {"task": None, "t0": 0.0, "done0": 0, "done": 0}
+    state = {"task": None, "t0": 0.0, "done0": 0, "done": 0, "tiles": 0, "tiles_total": 0}
 
-    def start(total, done):
+    def start(total, done, tiles_total=0, tiles_done=0):
         import time
 
         bar.start()
         state.update(t0=time.perf_counter(), done0=done, done=done)
-        state["task"] = bar.add_task("sweep", total=total, completed=done, rate="")
+        state.update(tiles=tiles_done, tiles_total=tiles_total)
+        state["task"] = bar.add_task(
+            "sweep",
+            total=total,
+            completed=done,
+            rate="",
+            tiles=f"tiles {tiles_done}/{tiles_total}",
+        )
 
     def advance(points):
         import time
 
         state["done"] += points
+        state["tiles"] += 1
         elapsed = time.perf_counter() - state["t0"]
         rate = 2 * (state["done"] - state["done0"]) / elapsed if elapsed > 0 else 0.0
-        bar.update(state["task"], advance=points, rate=f"{rate:.1f} traj/s")
+        bar.update(
+            state["task"],
+            advance=points,
+            rate=f"{rate:.1f} traj/s",
+            tiles=f"tiles {state['tiles']}/{state['tiles_total']}",
+        )
 
     return Hooks(start=start, advance=advance, stop=bar.stop)
 

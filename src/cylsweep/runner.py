@@ -24,7 +24,7 @@ from cylsweep.sweep import resolved_yaml as _resolved_yaml
 class Progress:
     """Callbacks the command line wires to a progress bar; all optional."""
 
-    start: Callable[[int, int], None] = lambda total, done: None
+    start: Callable[..., None] = lambda total, done, tiles_total=0, tiles_done=0: None
     advance: Callable[[int], None] = lambda points: None
     stop: Callable[[], None] = lambda: None
 
@@ -111,7 +111,7 @@ def run(
     try:
         todo = pending_tiles(p, store)
         done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
-        progress.start(p.grid.n_points, done_points)
+        progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
         engine = Engine(p, devices)
         t0 = time.perf_counter()
 

@@ -4,8 +4,8 @@ A solve ends in one of these ways (`Status`):
 
 - `completed`: it reached the end of the test period.
 - `left_domain:<boundary>`: the state reached the boundary of the model's domain,
-  s in (-L/2, L/2) and p_cap, p_rod in [0, P]. A continuous event locates the crossing with
-  a Newton root-find on the dense output, so t_e is the crossing time.
+  s in (-L/2, L/2) and p_cap, p_rod in [0, P]. A continuous event locates the crossing by
+  bisection on the dense output of the step, so t_e is the crossing time.
 - `stalled`: the step-size controller asked for a step below the floor `dtmin`
   (`stall_step` times the test period). This is numerical existence ending where the solver
   cannot go on, for example at the end of the stroke, where V -> 0 (physics.md §7).
@@ -217,7 +217,9 @@ def integrate(
     )
     event = diffrax.Event(
         lambda t, y, args, **kwargs: margin(y),  # diffrax passes y by keyword
-        root_finder=optx.Newton(rtol=1e-12, atol=1e-14),
+        # Bisection, not Newton: the margin is a minimum of six functions and has kinks, and
+        # Newton left the bracket and failed at some crossings of p_cap = 0.
+        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12),
     )
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(lambda t, y, args: rhs(t, y)),

@@ -180,7 +180,7 @@ class Engine:
     fallback solver, and so do points that exhaust the primary solver's budget.
     """
 
-    FALLBACK_PER_DEVICE = 2
+    FALLBACK_PER_DEVICE = 4
 
     def __init__(self, p: Plan, devices: list[Any] | None = None):
         self.plan = p
