@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
+import numpy as np
 import yaml
 from pydantic import (
     BaseModel,
@@ -212,8 +213,6 @@ class AxisSpec(_Block):
         return next(k for k in ("linspace", "logspace", "values") if getattr(self, k) is not None)
 
     def points(self) -> list[float]:
-        import numpy as np
-
         if self.values is not None:
             return [float(v) for v in self.values]
         if self.linspace is not None:
@@ -224,7 +223,6 @@ class AxisSpec(_Block):
 class _BoundedAxis(AxisSpec):
     """An axis whose values must satisfy `_valid`; the error names the offending key."""
 
-    _symbol: ClassVar[str] = ""
     _message: ClassVar[str] = ""
 
     @classmethod
@@ -246,12 +244,14 @@ class _BoundedAxis(AxisSpec):
         return exponents
 
 
-class DAxis(_BoundedAxis):
-    _message: ClassVar[str] = "D* must be positive"
-
+class _PositiveAxis(_BoundedAxis):
     @classmethod
     def _valid(cls, value: float) -> bool:
         return math.isfinite(value) and value > 0
+
+
+class DAxis(_PositiveAxis):
+    _message: ClassVar[str] = "D* must be positive"
 
 
 class AAxis(_BoundedAxis):
@@ -262,12 +262,8 @@ class AAxis(_BoundedAxis):
         return 0 < value <= 1
 
 
-class PAxis(_BoundedAxis):
+class PAxis(_PositiveAxis):
     _message: ClassVar[str] = "P* must be positive"
-
-    @classmethod
-    def _valid(cls, value: float) -> bool:
-        return math.isfinite(value) and value > 0
 
 
 class GridSpec(_Block):

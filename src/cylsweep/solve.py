@@ -218,8 +218,10 @@ def integrate(
     event = diffrax.Event(
         lambda t, y, args, **kwargs: margin(y),  # diffrax passes y by keyword
         # Bisection, not Newton: the margin is a minimum of six functions and has kinks, and
-        # Newton left the bracket and failed at some crossings of p_cap = 0.
-        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12),
+        # Newton left the bracket and failed at some crossings of p_cap = 0. The margin falls
+        # through zero, so the direction is known (flip=True); "detect" would raise, not
+        # report, when interpolation puts both ends of the step on one side.
+        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12, flip=True),
     )
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(lambda t, y, args: rhs(t, y)),

@@ -32,6 +32,11 @@ FORMAT_VERSION = "1"
 STATUS_UNSET = 255
 STRING = h5py.string_dtype(encoding="utf-8")
 
+AXIS_LONG_NAMES = {
+    "D": "D* = D sqrt(L/(M b A_cap))",
+    "A": "A* = A_rod/A_cap",
+    "P": "P* = P/b",
+}
 CHANNEL_UNITS = {"s": "L", "v": "L/T_s", "p_cap": "b", "p_rod": "b", "f": "b A_cap"}
 CHANNEL_NAMES = {
     "s": "piston displacement",
@@ -117,30 +122,17 @@ class ResultStore:
         scales = {
             "model": coord("model", list(MODELS), STRING, long_name="model"),
             "input": coord("input", np.arange(n_in), np.int32, long_name="test input index"),
-            "D": coord(
-                "D",
-                grid.D,
-                np.float64,
-                long_name="D* = D sqrt(L/(M b A_cap))",
-                units="1",
-                spacing=layout.axis_spacing["D"],
-            ),
-            "A": coord(
-                "A",
-                grid.A,
-                np.float64,
-                long_name="A* = A_rod/A_cap",
-                units="1",
-                spacing=layout.axis_spacing["A"],
-            ),
-            "P": coord(
-                "P",
-                grid.P,
-                np.float64,
-                long_name="P* = P/b",
-                units="1",
-                spacing=layout.axis_spacing["P"],
-            ),
+            **{
+                name: coord(
+                    name,
+                    getattr(grid, name),
+                    np.float64,
+                    long_name=AXIS_LONG_NAMES[name],
+                    units="1",
+                    spacing=layout.axis_spacing[name],
+                )
+                for name in ("D", "A", "P")
+            },
             "channel": coord("channel", list(CHANNELS), STRING, long_name="output channel"),
             "sample": coord(
                 "sample", np.arange(layout.samples), np.int32, long_name="output sample index"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +45,9 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 counts[label] = int(np.sum(status[m][done] == code))
             out["status"][model] = counts
         channels = [*CHANNELS, "min"]
-        with np.errstate(invalid="ignore"):
-            fit_min = np.where(np.isnan(fit).all(-1), np.nan, np.nanmin(fit, axis=-1))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # points with no defined FIT
+            fit_min = np.nanmin(fit, axis=-1)
         for name in channels:
             values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
             values = np.where(done, values, np.nan)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -198,10 +198,7 @@ class Engine:
         p = self.plan
         kernel = pilot_kernel(p.forms[0], PILOT.max_steps)
         t_u = p.durations[tile.input]
-        controls = Controls.from_settings(
-            SolverSettings(rtol=PILOT.rtol, atol=PILOT.atol, stall_step=p.settings.stall_step),
-            t_u,
-        )
+        controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
         steps, status = np.zeros(len(D), dtype=np.int64), np.zeros(len(D), dtype=np.uint8)
         for group in batches(np.arange(len(D)), self.call_size):
             idx = padded(group, self.call_size)
@@ -251,7 +248,7 @@ class Engine:
             t0 = np.where(go_on.any(axis=1), first["t_end"], 0.0)
             second = segment(first["final"], go_on, 0.0, t0)
         merged = merge_segments(first, second, ts)
-        theta = _theta_of((None, D[idx], A[idx], P[idx]))
+        theta = _theta_of(D[idx], A[idx], P[idx])
         offset = np.stack([np.asarray(c) for c in outputs(State(*x0[idx, 0].T), theta)], -1)
         fit, reason = fit_from_integrals(
             first["s1"], first["s2"], first["err"], offset, first["t_end"]
@@ -272,7 +269,7 @@ class Engine:
         started = time.perf_counter()
         points = tile.points(p.grid)
         n = tile.size
-        theta = _theta_of((None, *points))
+        theta = _theta_of(*points)
         x_init = np.stack(
             [
                 np.asarray(c, dtype=float) * np.ones(n)
@@ -344,8 +341,7 @@ class Engine:
             write(self.solve(tile))
 
 
-def _theta_of(args: tuple) -> Any:
-    _, D, A, P = args
+def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
     return ThetaStar(jnp.asarray(D), jnp.asarray(A), jnp.asarray(P)).as_theta()
 
 

@@ -2,7 +2,7 @@
 
 Each kernel is `jit(vmap(point function))`, built once per (formulations, solver, step budget)
 and compiled once per (input kind, batch shape, device); parameters, states, times and
-tolerances are traced arguments. `split_call` cuts a batch into one slice per device and runs
+tolerances are traced arguments. `DeviceSplit` cuts a batch into one slice per device and runs
 the slices from one thread each, so the devices step independently, and their first compiles
 overlap.
 
