@@ -142,12 +142,11 @@ def pair_core(
         max_steps=max_steps,
         t0=t0,
         t1=t1,
-        ts=jnp.clip(ts, t0, t1),
+        ts=ts,
         norm=lambda e: optx.rms_norm((e[0], e[1])),
     )
     states, margins, (s1, s2, err) = run.end
-    saved = jnp.isfinite(run.sample_ts) & (ts >= t0)
-    samples = jnp.where(saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
+    samples = jnp.where(run.saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
     return PairSolution(
         t_end=run.t_end,
         ending=_ending(run.result),

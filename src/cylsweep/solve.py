@@ -169,6 +169,7 @@ class Integration(eqx.Module):
     """The raw result of `integrate`."""
 
     sample_ts: Any
+    saved: Any  # True where a sample time lies in [t0, t_end]
     samples: Any
     t_end: Any
     end: Any
@@ -197,6 +198,8 @@ def integrate(
     `rhs(t, y)` is the vector field, `margin(y)` the smallest distance to the domain boundary
     (the solve ends where it crosses zero), `sample(y)` what is saved at `ts`, `final(y)` what
     is saved at the end time. `norm` restricts the error control to part of the state.
+    Sample times before t0 are allowed: diffrax sees them clipped to t0, and `saved` is False
+    there.
     """
     controller_kwargs = {} if norm is None else {"norm": norm}
     controller = diffrax.PIDController(
@@ -211,7 +214,7 @@ def integrate(
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
     saveat = diffrax.SaveAt(
         subs=[
-            diffrax.SubSaveAt(ts=ts, fn=lambda t, y, args: sample(y)),
+            diffrax.SubSaveAt(ts=jnp.clip(ts, t0, t1), fn=lambda t, y, args: sample(y)),
             diffrax.SubSaveAt(t1=True, fn=lambda t, y, args: final(y)),
         ]
     )
@@ -240,6 +243,7 @@ def integrate(
     (sample_ts, end_ts), (samples, end) = sol.ts, sol.ys
     return Integration(
         sample_ts=sample_ts,
+        saved=jnp.isfinite(sample_ts) & (ts >= t0),
         samples=samples,
         t_end=end_ts[0],
         end=jax.tree.map(lambda e: e[0], end),
@@ -290,13 +294,12 @@ def solve_core(
         max_steps=max_steps,
         t0=t0,
         t1=t1,
-        ts=jnp.clip(ts, t0, t1),
+        ts=ts,
         norm=None,
     )
     final = State(*run.end)
-    saved = jnp.isfinite(run.sample_ts) & (ts >= t0)
     return RawSolution(
-        outputs=tuple(jnp.where(saved, ch, jnp.nan) for ch in run.samples),
+        outputs=tuple(jnp.where(run.saved, ch, jnp.nan) for ch in run.samples),
         t_e=run.t_end,
         status=status_of(run.result, final, theta),
         num_steps=run.stats["num_steps"],
