@@ -182,8 +182,6 @@ def load_info_config(path: str | Path) -> InfoConfig:
 
 # --- sweep jobs ------------------------------------------------------------------------------
 
-AXIS_NAMES = {"D": "D*", "A": "A*", "P": "P*"}
-
 
 class AxisSpec(_Block):
     """One grid axis: `{linspace: [lo, hi], num: N}`, `{logspace: [lo_exp, hi_exp], num: N}`

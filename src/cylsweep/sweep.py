@@ -66,10 +66,6 @@ class Plan:
     fallback_after: int | None
 
     @property
-    def batch_size(self) -> int:
-        return int(np.prod(self.block))
-
-    @property
     def model_order(self) -> list[int]:
         """Index into (reference, candidate) for each model of `MODELS`."""
         names = [f.model for f in self.forms]
