@@ -7,6 +7,7 @@ import json
 import sys
 from collections.abc import Sequence
 
+from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
 from cylsweep.params import ParameterError
 from cylsweep.store import StoreError
@@ -128,6 +129,112 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _session(args: argparse.Namespace):
+    from cylsweep.analysis.commands import Session
+    from cylsweep.devices import configure_cpu_devices
+
+    configure_cpu_devices()
+    return Session(args.results, args.output)
+
+
+def _theta_arg(path: str | None):
+    if path is None:
+        return None
+    from cylsweep.config import load_info_config
+
+    return load_info_config(path).theta.to_theta()
+
+
+def _cmd_fitmap(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.fitmap import format_summary
+
+    s = _session(args)
+    stats = s.fitmap(sample=args.sample)
+    if args.json:
+        print(json.dumps(stats, indent=2))
+        return 0
+    print(format_summary(stats))
+    print(f"  {stats['numerical_uncertainty']}")
+    print(f"  {len(stats['figures'])} figures in {s.out_dir}/")
+    return 0
+
+
+def _cmd_worst(args: argparse.Namespace) -> int:
+    s = _session(args)
+    theta = _theta_arg(args.theta)
+    out = s.worst(channel=args.channel, theta=theta, sample=args.sample)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{s.rf.path}: worst FIT ({args.channel}), {out['numerical_uncertainty_statement']}")
+    for label, w in (("grid", out["grid_worst"]), ("refined", out["refined_worst"])):
+        print(
+            f"  {label:8s} FIT {w['fit']:9.4f} %  at D* = {w['D']:.5g}, A* = {w['A']:.5g}, "
+            f"P* = {w['P']:.5g}  ({w['input_label']})"
+        )
+    for e in out["per_input"]:
+        g, r = e["grid_worst"], e["refined_worst"]
+        print(
+            f"  input {g['input']} ({g['input_label']}): grid {g['fit']:.4f} %, refined "
+            f"{r['fit']:.4f} % in {r['search']['iterations']} iterations, "
+            f"{r['search']['batched_calls']} batched calls"
+        )
+    print(
+        f"  refined worst at 100x tighter tolerances: {out['refined_fit_tighter']:.4f} %, "
+        f"at MATLAB-default-like tolerances: {out['refined_fit_matlab']:.4f} %"
+    )
+    print(
+        f"  max displacement error {out['max_displacement_error_mm']:.4g} mm "
+        f"at t = {out['max_displacement_error_time_s']:.4g} s (experiment scale)"
+    )
+    print(f"  figures: {', '.join(out['figures'])}")
+    return 0
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    s = _session(args)
+    cert = s.certify(size=args.sample, seed=args.seed)
+    if args.json:
+        print(json.dumps(cert, indent=2))
+        return 0
+    from cylsweep.analysis.certificate import verdict
+
+    print(f"{s.rf.path}: {verdict(cert)}")
+    print(f"  written to {s.out_dir / 'certificate.json'}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.commands import default_output_dir
+    from cylsweep.analysis.report import write
+    from cylsweep.devices import configure_cpu_devices
+
+    configure_cpu_devices()
+    from pathlib import Path
+
+    target = args.output or str(default_output_dir(Path(args.results)) / "report.html")
+    path = write(args.results, target, theta=_theta_arg(args.theta), sample=args.sample)
+    print(f"report written to {path}")
+    return 0
+
+
+def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentParser:
+    cmd = sub.add_parser(name, help=help_text)
+    cmd.add_argument("results", help="HDF5 result file of `cylsweep run`")
+    cmd.add_argument(
+        "-o", "--output", help="output directory (default results/<file stem>/)", default=None
+    )
+    cmd.add_argument(
+        "--sample",
+        type=int,
+        default=64,
+        help="random grid points the certificate re-solves (default 64)",
+    )
+    cmd.add_argument("--json", action="store_true", help="print one JSON object")
+    cmd.set_defaults(func=func)
+    return cmd
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cylsweep",
@@ -149,6 +256,37 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
+
+    _analysis_parser(
+        sub, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %", _cmd_fitmap
+    )
+    worst = _analysis_parser(
+        sub, "worst", "worst FIT on the grid, refined by a direct search", _cmd_worst
+    )
+    worst.add_argument(
+        "--channel",
+        default="min",
+        choices=["s", "v", "p_cap", "p_rod", "f", "min"],
+        help="channel whose FIT is minimised (default: the minimum over the channels)",
+    )
+    worst.add_argument(
+        "--theta",
+        help="YAML file with a theta: block whose scales give the figure's units "
+        "(default: the seed's experimental θ)",
+    )
+    certify = _analysis_parser(
+        sub, "certify", "re-solve a sample at tighter and at MATLAB-like tolerances", _cmd_certify
+    )
+    certify.add_argument("--seed", type=int, default=0, help="seed of the random sample")
+
+    report = sub.add_parser("report", help="one self-contained HTML page of a sweep")
+    report.add_argument("results", help="HDF5 result file of `cylsweep run`")
+    report.add_argument(
+        "-o", "--output", help="the HTML file (default results/<file stem>/report.html)"
+    )
+    report.add_argument("--sample", type=int, default=64, help="certificate sample (default 64)")
+    report.add_argument("--theta", help="YAML file with a theta: block for the figure's units")
+    report.set_defaults(func=_cmd_report)
     return parser
 
 
@@ -157,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, ParameterError, StoreError, UsageError) as exc:
+    except (AnalysisError, ConfigError, ParameterError, StoreError, UsageError) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -143,6 +143,19 @@ PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=8000)
 
 
 @dataclass
+class PointResults:
+    """What `Engine.solve_points` returns: flat per-point arrays (see there)."""
+
+    data: dict[str, np.ndarray]
+    solver_pass: np.ndarray  # 0 primary, 1 stiff fallback
+    lockstep_efficiency: float
+
+    def by_model(self, key: str, order: list[int]) -> np.ndarray:
+        """A per-model array (n, 2, ...) with its model axis in `MODELS` order."""
+        return self.data[key][:, order]
+
+
+@dataclass
 class TileResult:
     tile: Tile
     data: dict[str, np.ndarray]
@@ -190,17 +203,17 @@ class Engine:
         p = self.plan
         return p.fallback_after if p.fallback_after is not None else p.settings.max_steps
 
-    def pilot(self, tile: Tile, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
+    def pilot(self, input_index: int, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
         p = self.plan
         kernel = pilot_kernel(p.forms[0], PILOT.max_steps)
-        t_u = p.durations[tile.input]
+        t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
         steps, status = np.zeros(len(D), dtype=np.int64), np.zeros(len(D), dtype=np.uint8)
         for group in batches(np.arange(len(D)), self.call_size):
             idx = padded(group, self.call_size)
             s, st = self.split(
                 kernel,
-                (p.signals[tile.input],),
+                (p.signals[input_index],),
                 (D[idx], A[idx], P[idx], x0[idx, 0]),
                 (jnp.asarray(t_u), controls),
             )
@@ -210,7 +223,7 @@ class Engine:
 
     def _solve_group(
         self,
-        tile: Tile,
+        input_index: int,
         group: np.ndarray,
         settings: SolverSettings,
         size: int,
@@ -221,8 +234,8 @@ class Engine:
     ) -> None:
         p = self.plan
         D, A, P = points
-        t_u = p.durations[tile.input]
-        ts = p.times[tile.input]
+        t_u = p.durations[input_index]
+        ts = p.times[input_index]
         budget = self._primary_budget() if settings is p.settings else settings.max_steps
         kernel = pair_kernel(p.forms, settings.method, budget)
         controls = Controls.from_settings(settings, t_u)
@@ -230,7 +243,7 @@ class Engine:
         tail = (jnp.asarray(t_u), jnp.asarray(ts), controls)
 
         def segment(x_start, alive, fit_weight, t0):
-            shared = (p.signals[tile.input], jnp.asarray(fit_weight))
+            shared = (p.signals[input_index], jnp.asarray(fit_weight))
             batched = (D[idx], A[idx], P[idx], x_start, alive.astype(float), t0)
             return to_host_dict(self.split(kernel, shared, batched, tail))
 
@@ -260,11 +273,18 @@ class Engine:
             if second is not None:
                 lockstep.add(np.where(go_on.any(axis=1), second["num_steps"], 0), n)
 
-    def solve(self, tile: Tile) -> TileResult:
+    def solve_points(
+        self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
+    ) -> PointResults:
+        """Solve the pair at arbitrary points (D*, A*, P*) for one input of the plan.
+
+        Arrays are flat (n,), per-model arrays (n, 2, ...) in (reference, candidate) order;
+        `by_model` reorders them to `MODELS`.
+        """
         p = self.plan
-        started = time.perf_counter()
-        points = tile.points(p.grid)
-        n = tile.size
+        D, A, P = (np.asarray(x, dtype=float).ravel() for x in (D, A, P))
+        points = (D, A, P)
+        n = len(D)
         theta = _theta_of(*points)
         x_init = np.stack(
             [
@@ -274,7 +294,6 @@ class Engine:
             -1,
         )
         x0 = np.repeat(x_init[:, None, :], 2, axis=1)
-        samples = p.job.samples
         out = {
             "fit": np.full((n, 5), np.nan),
             "fit_reason": np.zeros((n, 5), dtype=np.uint8),
@@ -282,32 +301,41 @@ class Engine:
             "status": np.zeros((n, 2), dtype=np.uint8),
             "t_e": np.full((n, 2), np.nan),
             "num_steps": np.zeros((n, 2), dtype=np.int64),
-            "samples": np.full((n, 2, samples, 5), np.nan),
+            "samples": np.full((n, 2, p.job.samples, 5), np.nan),
         }
-        cost, pilot_status = self.pilot(tile, *points, x0)
+        cost, pilot_status = self.pilot(input_index, *points, x0)
         stiff = np.zeros(n, dtype=bool)
         if p.fallback is not None:
             stiff = pilot_status == int(Status.MAX_STEPS)
         order = np.flatnonzero(~stiff)[np.argsort(cost[~stiff], kind="stable")]
         lockstep = _Lockstep(len(self.devices))
         for group in batches(order, self.call_size):
-            self._solve_group(tile, group, p.settings, self.call_size, points, x0, out, lockstep)
+            self._solve_group(
+                input_index, group, p.settings, self.call_size, points, x0, out, lockstep
+            )
         solver_pass = np.zeros(n, dtype=np.uint8)
         if p.fallback is not None:
             exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
             for group in batches(redo, self.fallback_size):
                 self._solve_group(
-                    tile, group, p.fallback, self.fallback_size, points, x0, out, None
+                    input_index, group, p.fallback, self.fallback_size, points, x0, out, None
                 )
             solver_pass[redo] = 1
+        return PointResults(
+            data=out, solver_pass=solver_pass, lockstep_efficiency=lockstep.efficiency
+        )
+
+    def solve(self, tile: Tile) -> TileResult:
+        started = time.perf_counter()
+        res = self.solve_points(tile.input, *tile.points(self.plan.grid))
         stats = {
-            "lockstep_efficiency": lockstep.efficiency,
+            "lockstep_efficiency": res.lockstep_efficiency,
             "wall_s": time.perf_counter() - started,
-            "max_steps": int(out["num_steps"].max()),
-            "fallback_points": int(solver_pass.sum()),
+            "max_steps": int(res.data["num_steps"].max()),
+            "fallback_points": int(res.solver_pass.sum()),
         }
-        return TileResult(tile=tile, data=self._shape(tile, out, solver_pass), stats=stats)
+        return TileResult(tile=tile, data=self._shape(tile, res.data, res.solver_pass), stats=stats)
 
     def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
         """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""

@@ -1,0 +1,1 @@
+"""Analysis of sweep result files: FIT maps, worst case, certificate, report."""

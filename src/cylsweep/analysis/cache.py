@@ -1,0 +1,48 @@
+"""JSON results of slow analysis steps, kept beside the figures and reused while valid.
+
+The certificate and the worst-case search each take a minute or more. Their results are
+stored in the output directory with a key (the result file's config hash, how many of its
+points are done, and the step's own parameters); a later command with the same key reuses
+them, any change of key recomputes. Writes are atomic.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def _jsonable(value: Any) -> Any:
+    """NaN and infinities as null, so the file is strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def write_json(path: Path, value: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_text(json.dumps(_jsonable(value), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+
+
+def cached(path: Path, key: dict[str, Any], compute: Callable[[], Any]) -> tuple[Any, bool]:
+    """The value stored at `path` under `key`, or `compute()` stored there; (value, reused)."""
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text())
+            if stored.get("key") == _jsonable(key):
+                return stored["value"], True
+        except (OSError, ValueError, AttributeError):
+            pass  # unreadable or foreign: recompute
+    value = compute()
+    write_json(path, {"key": key, "value": value})
+    return _jsonable(value), False

@@ -1,0 +1,159 @@
+"""The analysis commands: fitmap, worst, certify and report, as library calls.
+
+Each reads a result file, writes into an output directory and returns a JSON-able summary;
+`cylsweep.cli` only parses arguments and prints. The certificate and the worst-case search are
+cached in the output directory (`cache.py`), so a report after `worst` does not search again.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cylsweep.analysis import certificate, fitmap, responses
+from cylsweep.analysis.cache import cached, write_json
+from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
+from cylsweep.analysis.figures import save
+from cylsweep.analysis.results import CHANNEL_CHOICES, AnalysisError, ResultFile, load
+from cylsweep.analysis.worst import channel_value, grid_worst, refine
+from cylsweep.params import EXPERIMENT_THETA, Theta, scales, to_star
+
+
+def default_output_dir(results: Path) -> Path:
+    """results/<file stem>/: where a command writes without -o."""
+    return Path("results") / results.stem
+
+
+def _key(rf: ResultFile, **extra: Any) -> dict[str, Any]:
+    return {"config_hash": rf.config_hash, "points_done": int(rf.done.sum()), **extra}
+
+
+class Session:
+    """One result file under analysis, with a lazily built evaluator shared by the steps."""
+
+    def __init__(self, results: str | Path, out_dir: str | Path | None = None):
+        self.rf = load(results)
+        self.out_dir = Path(out_dir) if out_dir is not None else default_output_dir(Path(results))
+        if self.out_dir.exists() and not self.out_dir.is_dir():
+            raise AnalysisError(f"-o {self.out_dir}: exists and is not a directory")
+        self._evaluator: PointEvaluator | None = None
+
+    @property
+    def evaluator(self) -> PointEvaluator:
+        if self._evaluator is None:
+            self._evaluator = PointEvaluator(self.rf.job)
+        return self._evaluator
+
+    # --- certificate -------------------------------------------------------------------
+
+    def certify(self, size: int = certificate.DEFAULT_SAMPLE, seed: int = 0) -> dict:
+        if size < 0:
+            raise AnalysisError(f"--sample must be >= 0, got {size}")
+        value, _ = cached(
+            self.out_dir / "certificate.json",
+            _key(self.rf, size=size, seed=seed),
+            lambda: certificate.certify(self.rf, self.evaluator, size, seed),
+        )
+        return value
+
+    # --- fitmap -----------------------------------------------------------------------
+
+    def fitmap(self, sample: int = certificate.DEFAULT_SAMPLE) -> dict[str, Any]:
+        cert = self.certify(sample)
+        stats = fitmap.summary(self.rf)
+        stats["numerical_uncertainty"] = certificate.statement(cert)
+        files = fitmap.write_maps(self.rf, self.out_dir, certificate.statement(cert))
+        stats["figures"] = [str(p) for p in files]
+        write_json(self.out_dir / "fitmap_summary.json", stats)
+        (self.out_dir / "fitmap_summary.txt").write_text(
+            fitmap.format_summary(stats) + "\n" + stats["numerical_uncertainty"] + "\n"
+        )
+        return stats
+
+    # --- worst ------------------------------------------------------------------------
+
+    def worst(
+        self,
+        channel: str = "min",
+        theta: Theta | None = None,
+        sample: int = certificate.DEFAULT_SAMPLE,
+        max_iterations: int = 40,
+    ) -> dict[str, Any]:
+        if channel not in CHANNEL_CHOICES:
+            raise AnalysisError(
+                f"--channel {channel!r} is unknown; choose one of {', '.join(CHANNEL_CHOICES)}"
+            )
+        theta = theta or EXPERIMENT_THETA
+        cert = self.certify(sample)
+        search, _ = cached(
+            self.out_dir / f"worst_{channel}.json",
+            _key(self.rf, channel=channel, max_iterations=max_iterations),
+            lambda: self._search(channel, max_iterations),
+        )
+        refined = search["refined_worst"]
+        ev_dense = self.evaluator(
+            refined["input"],
+            [refined["D"]],
+            [refined["A"]],
+            [refined["P"]],
+            samples=responses.DENSE_SAMPLES,
+        )
+        r = responses.in_display_units(ev_dense, 0, theta)
+        err_mm, t_err = r.max_error("s")
+        uncertainty = max(
+            float(cert["uncertainty"] or 0.0), float(search["refined_tighter_change"] or 0.0)
+        )
+        statement = f"numerical FIT uncertainty ≤ {uncertainty:.3g} %"
+        star = to_star(theta)
+        title = (
+            f"worst case ({channel}): FIT {refined['fit']:.2f} % at (D*, A*, P*) = "
+            f"({refined['D']:.3g}, {refined['A']:.3g}, {refined['P']:.3g}), "
+            f"{refined['input_label']}\nmax displacement error {err_mm:.3g} mm; {statement}"
+        )
+        note = (
+            f"conventional: dots, proposed: circles; dashed: T_e\nunits of θ with (D*, A*, P*) = "
+            f"({float(star.D):.3g}, {float(star.A):.3g}, {float(star.P):.3g}), "
+            f"L = {float(theta.L) * 1e3:g} mm, b = {float(theta.b) * 1e-6:g} MPa, "
+            f"T_s = {float(scales(theta).time) * 1e3:.4g} ms"
+        )
+        files = save(responses.draw(r, title, note), self.out_dir / f"worst_{channel}_responses")
+        out = dict(search)
+        out |= {
+            "max_displacement_error_mm": err_mm,
+            "max_displacement_error_time_s": t_err,
+            "display_theta": theta.as_dict(),
+            "numerical_uncertainty": uncertainty,
+            "numerical_uncertainty_statement": statement,
+            "certificate_uncertainty": cert["uncertainty"],
+            "figures": [str(p) for p in files],
+        }
+        write_json(self.out_dir / f"worst_{channel}_report.json", out)
+        return out
+
+    def _search(self, channel: str, max_iterations: int) -> dict[str, Any]:
+        rf = self.rf
+        per_input = []
+        for i in range(rf.n_inputs):
+            if not rf.done[i].any():
+                continue
+            g = grid_worst(rf, channel, i)
+            refined, _ = refine(rf, self.evaluator, channel, i, max_iterations=max_iterations)
+            per_input.append({"grid_worst": g, "refined_worst": refined})
+        overall = grid_worst(rf, channel)
+        best = min(per_input, key=lambda e: e["refined_worst"]["fit"])
+        refined = best["refined_worst"]
+        checks = {}
+        for key, tol in (("tighter", tighter(rf.job)), ("matlab", MATLAB_DEFAULTS)):
+            ev = self.evaluator(
+                refined["input"], [refined["D"]], [refined["A"]], [refined["P"]], tolerances=tol
+            )
+            checks[key] = float(channel_value(ev, channel)[0])
+        return {
+            "grid_worst": overall,
+            "refined_worst": refined,
+            "per_input": per_input,
+            "refined_fit_tighter": checks["tighter"],
+            "refined_tighter_change": abs(checks["tighter"] - refined["fit"]),
+            "refined_fit_matlab": checks["matlab"],
+            "refined_matlab_change": abs(checks["matlab"] - refined["fit"]),
+        }

@@ -1,0 +1,120 @@
+"""Re-solve chosen points of a sweep with the sweep's own engine, at its settings or others.
+
+The worst-case search, the certificate and the time-response figures all need the pair solve
+at points of their choosing: off the grid, at other tolerances, or with denser samples. They
+get it from the same `Engine.solve_points` that wrote the result file, with the job read back
+from the file, so an analysis never solves a different problem than the sweep did.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cylsweep.config import JobConfig
+from cylsweep.devices import sweep_devices
+from cylsweep.sweep import Engine, plan
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """A named set of solver settings to re-solve with."""
+
+    label: str
+    method: str
+    rtol: float
+    atol: float
+
+
+def job_tolerances(job: JobConfig) -> Tolerances:
+    s = job.solver
+    return Tolerances("sweep", s.method, s.rtol, s.atol)
+
+
+def tighter(job: JobConfig, factor: float = 100.0) -> Tolerances:
+    """The sweep's method at `factor` times smaller rtol and atol."""
+    s = job.solver
+    return Tolerances(f"{factor:g}x tighter", s.method, s.rtol / factor, s.atol / factor)
+
+
+#: What a MATLAB user gets without touching the options: ode45 (Dormand-Prince 5(4)) at
+#: RelTol 1e-3, AbsTol 1e-6. The seed used ode113 (Adams); diffrax has no Adams method, so the
+#: Dormand-Prince pair stands in for "default tolerances of a variable-step explicit solver".
+MATLAB_DEFAULTS = Tolerances("MATLAB-default-like", "dopri5", 1e-3, 1e-6)
+
+
+@dataclass
+class Evaluation:
+    """Results at n points; per-model arrays in `MODELS` order."""
+
+    fit: np.ndarray  # (n, channel)
+    fit_reason: np.ndarray
+    status: np.ndarray  # (n, model)
+    t_e: np.ndarray  # (n, model)
+    t_fit: np.ndarray  # (n,)
+    num_steps: np.ndarray  # (n, model)
+    samples: np.ndarray  # (n, model, sample, channel)
+    times: np.ndarray  # (sample,) in T_s
+    solver_pass: np.ndarray  # (n,)
+
+    def fit_min(self) -> np.ndarray:
+        finite = np.where(np.isfinite(self.fit), self.fit, np.inf)
+        low = finite.min(axis=-1)
+        return np.where(np.isfinite(low), low, np.nan)
+
+
+class PointEvaluator:
+    """Solves the pair at arbitrary (D*, A*, P*) for one job, at chosen tolerances.
+
+    One evaluator holds one engine per (tolerances, samples) it was asked for; the kernels
+    behind them are compiled once per process (`cylsweep.tile`).
+    """
+
+    def __init__(self, job: JobConfig, devices: list[Any] | None = None):
+        self.job = job
+        self.devices = devices or sweep_devices()
+        self._engines: dict[tuple, Engine] = {}
+
+    def _engine(self, tol: Tolerances | None, samples: int | None) -> Engine:
+        key = (tol, samples)
+        if key not in self._engines:
+            job = self.job
+            updates: dict[str, Any] = {}
+            if tol is not None:
+                updates["solver"] = job.solver.model_copy(
+                    update={"method": tol.method, "rtol": tol.rtol, "atol": tol.atol}
+                )
+            if samples is not None:
+                updates["samples"] = samples
+            if updates:
+                job = job.model_copy(update=updates)
+            self._engines[key] = Engine(plan(job), self.devices)
+        return self._engines[key]
+
+    def __call__(
+        self,
+        input_index: int,
+        D: Any,
+        A: Any,
+        P: Any,
+        tolerances: Tolerances | None = None,
+        samples: int | None = None,
+    ) -> Evaluation:
+        """Solve at the points (D[k], A[k], P[k]) of input `input_index`."""
+        engine = self._engine(tolerances, samples)
+        p = engine.plan
+        res = engine.solve_points(input_index, np.asarray(D), np.asarray(A), np.asarray(P))
+        order = p.model_order
+        return Evaluation(
+            fit=res.data["fit"],
+            fit_reason=res.data["fit_reason"],
+            status=res.by_model("status", order),
+            t_e=res.by_model("t_e", order),
+            t_fit=res.data["t_fit"],
+            num_steps=res.by_model("num_steps", order),
+            samples=res.by_model("samples", order),
+            times=p.times[input_index],
+            solver_pass=res.solver_pass,
+        )

@@ -1,0 +1,216 @@
+"""FIT heatmaps over (D*, A*, P*) and the statistics of the FIT over the space.
+
+The cube is shown as small multiples: one D* x A* heatmap per P* value. With more than
+`MAX_PANELS` values of P*, the panels show `MAX_PANELS` of them, evenly spaced in index from
+the first to the last, with the slice that holds the figure's worst point swapped in for its
+nearest neighbour in that list. All panels of all figures of one file share one colour scale,
+centred on 90 % so that the seed's threshold is where the colours turn; a contour marks it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.colors import TwoSlopeNorm
+
+from cylsweep.analysis.figures import new_figure, save
+from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
+
+MAX_PANELS = 8
+THRESHOLD = 90.0
+CHANNEL_TITLES = {
+    "s": "displacement s",
+    "v": "velocity v",
+    "p_cap": "cap-side pressure p+",
+    "p_rod": "rod-side pressure p-",
+    "f": "force f",
+    "min": "minimum over the five channels",
+}
+
+
+def _stats(values: np.ndarray) -> dict[str, Any]:
+    defined = np.isfinite(values)
+    entry: dict[str, Any] = {"points": int(values.size), "defined": int(defined.sum())}
+    if defined.any():
+        v = values[defined]
+        entry |= {
+            "fraction_above_90": float(np.mean(v > THRESHOLD)),
+            "min": float(v.min()),
+            "median": float(np.median(v)),
+            "max": float(v.max()),
+        }
+    return entry
+
+
+def summary(rf: ResultFile) -> dict[str, Any]:
+    """Fraction of the space with FIT > 90 %, min, median, max: per input and channel."""
+    exists = rf.exists_whole_period()
+    out: dict[str, Any] = {"file": str(rf.path), "inputs": [], "all_inputs": {}}
+    for i in range(rf.n_inputs):
+        done = rf.done[i]
+        out["inputs"].append(
+            {
+                "input": i,
+                "label": rf.input_label(i),
+                "points_done": int(done.sum()),
+                "exists_whole_period": float(exists[i][done].mean()) if done.any() else 0.0,
+                "channels": {c: _stats(rf.values(c)[i][done]) for c in CHANNEL_CHOICES},
+            }
+        )
+    out["all_inputs"] = {c: _stats(rf.values(c)[rf.done]) for c in CHANNEL_CHOICES}
+    out["exists_whole_period"] = float(exists[rf.done].mean())
+    return out
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    lines = [f"{s['file']}: FIT of the candidate against the reference model [%]"]
+    header = f"  {'input':22s} {'channel':8s} {'> 90 %':>8s} {'min':>9s} {'median':>9s} {'max':>9s}"
+    lines.append(header)
+    rows = [(e["label"], e["channels"]) for e in s["inputs"]] + [("all", s["all_inputs"])]
+    for label, channels in rows:
+        for c, e in channels.items():
+            if "min" not in e:
+                lines.append(f"  {label:22s} {c:8s} {'undefined':>8s}")
+                continue
+            lines.append(
+                f"  {label:22s} {c:8s} {100 * e['fraction_above_90']:7.1f}% {e['min']:9.3f} "
+                f"{e['median']:9.3f} {e['max']:9.3f}"
+            )
+    lines.append(
+        f"  both models exist over the whole test period at "
+        f"{100 * s['exists_whole_period']:.1f} % of the points"
+    )
+    return "\n".join(lines)
+
+
+def cell_edges(values: np.ndarray, log: bool) -> np.ndarray:
+    """Cell boundaries around grid values: midpoints, geometric on a log axis."""
+    v = np.log10(values) if log else np.asarray(values, dtype=float)
+    if len(v) == 1:
+        half = 0.5 if log else max(abs(v[0]) * 0.05, 0.05)
+        edges = np.array([v[0] - half, v[0] + half])
+    else:
+        mid = (v[1:] + v[:-1]) / 2
+        edges = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+    return 10.0**edges if log else edges
+
+
+def panel_indices(n: int, must: int | None) -> list[int]:
+    """Which P* slices to draw (see the module docstring)."""
+    if n <= MAX_PANELS:
+        return list(range(n))
+    picks = sorted(set(np.rint(np.linspace(0, n - 1, MAX_PANELS)).astype(int).tolist()))
+    if must is not None and must not in picks:
+        nearest = min(range(len(picks)), key=lambda k: abs(picks[k] - must))
+        picks[nearest] = must
+    return sorted(set(picks))
+
+
+def colour_norm(rf: ResultFile) -> TwoSlopeNorm:
+    """One scale for every map of the file: 90 % at the centre, floored at 0 %."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        low = float(np.nanmin(rf.values("min")))
+    vmin = min(max(np.floor(low / 10) * 10, 0.0), THRESHOLD - 10)
+    return TwoSlopeNorm(vmin=vmin, vcenter=THRESHOLD, vmax=100.0)
+
+
+def draw(
+    rf: ResultFile,
+    input_index: int,
+    channel: str,
+    norm: TwoSlopeNorm,
+    uncertainty: str,
+) -> Any:
+    """The small-multiples figure of one input and channel."""
+    values = rf.values(channel)[input_index]
+    outside = ~rf.exists_whole_period()[input_index] & rf.done[input_index]
+    worst = None
+    if np.isfinite(values).any():
+        worst = np.unravel_index(int(np.nanargmin(values)), values.shape)
+    panels = panel_indices(len(rf.P), None if worst is None else int(worst[2]))
+    cols = min(4, len(panels))
+    rows = int(np.ceil(len(panels) / cols))
+    fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
+    d_log, a_log = rf.is_log("D"), rf.is_log("A")
+    d_edges, a_edges = cell_edges(rf.D, d_log), cell_edges(rf.A, a_log)
+    cmap = _cmap()
+    mesh = None
+    for k, ax in enumerate(axes.flat):
+        if k >= len(panels):
+            ax.set_visible(False)
+            continue
+        p = panels[k]
+        z = np.ma.masked_invalid(values[:, :, p].T)  # rows A*, columns D*
+        mesh = ax.pcolormesh(d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat")
+        if np.isfinite(values[:, :, p]).sum() >= 4 and len(rf.D) > 1 and len(rf.A) > 1:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ax.contour(rf.D, rf.A, z, levels=[THRESHOLD], colors="k", linewidths=0.6)
+        dd, aa = np.nonzero(outside[:, :, p])
+        if dd.size:
+            ax.scatter(rf.D[dd], rf.A[aa], marker="x", s=7, c="0.15", linewidths=0.5, zorder=3)
+        if worst is not None and worst[2] == p:
+            ax.scatter(
+                rf.D[worst[0]],
+                rf.A[worst[1]],
+                marker="*",
+                s=90,
+                facecolor="white",
+                edgecolor="red",
+                linewidths=1.0,
+                zorder=4,
+            )
+        ax.set_xscale("log" if d_log else "linear")
+        ax.set_yscale("log" if a_log else "linear")
+        ax.set_title(f"P* = {rf.P[p]:.3g}")
+        if k % cols == 0:
+            ax.set_ylabel("A*")
+        if k // cols == rows - 1 or k + cols >= len(panels):
+            ax.set_xlabel("D*")
+    if mesh is not None:
+        bar = fig.colorbar(mesh, ax=axes.ravel().tolist(), extend="min", shrink=0.9)
+        bar.set_label("FIT [%]")
+    worst_text = ""
+    if worst is not None:
+        worst_text = (
+            f"; worst ★ {values[worst]:.2f} % at (D*, A*, P*) = "
+            f"({rf.D[worst[0]]:.3g}, {rf.A[worst[1]]:.3g}, {rf.P[worst[2]]:.3g})"
+        )
+    fig.suptitle(
+        f"FIT of {rf.attrs.get('fit_candidate', 'proposed')} vs "
+        f"{rf.attrs.get('fit_reference', 'conventional')} model: {CHANNEL_TITLES[channel]}, "
+        f"{rf.input_label(input_index)}{worst_text}\n"
+        f"× no existence of both models over the whole test period; grey: FIT undefined; "
+        f"black line: 90 %; {uncertainty}",
+        fontsize=8,
+    )
+    return fig
+
+
+def _cmap() -> Any:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["RdYlBu"].copy()
+    cmap.set_bad("0.8")
+    cmap.set_under("#5e0016")
+    return cmap
+
+
+def figure_stem(out_dir: Path, channel: str, input_index: int) -> Path:
+    return out_dir / f"fitmap_{channel}_input{input_index}"
+
+
+def write_maps(rf: ResultFile, out_dir: Path, uncertainty: str) -> list[Path]:
+    """All maps of the file: each input, each channel and the minimum; PNG and SVG."""
+    norm = colour_norm(rf)
+    written: list[Path] = []
+    for i in range(rf.n_inputs):
+        for channel in CHANNEL_CHOICES:
+            fig = draw(rf, i, channel, norm, uncertainty)
+            written += save(fig, figure_stem(out_dir, channel, i))
+    return written

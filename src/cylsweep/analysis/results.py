@@ -1,0 +1,170 @@
+"""A sweep result file opened for analysis: checked, loaded into memory, with its job.
+
+Every analysis command starts here. `load` refuses, with a one-line `AnalysisError`, a path
+that does not exist, a file that is not HDF5, an HDF5 file that `cylsweep run` did not write,
+and a file with no FIT computed yet. Trajectories are not loaded (they can be large); the
+analysis re-solves the few points it draws.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import yaml
+
+from cylsweep.config import ConfigError, JobConfig, parse
+from cylsweep.models import CHANNELS, MODELS
+from cylsweep.solve import Status
+
+#: The channel names an analysis accepts: the five outputs, and their minimum.
+CHANNEL_CHOICES = (*CHANNELS, "min")
+
+AXES = ("D", "A", "P")
+
+
+class AnalysisError(ValueError):
+    """A result file or request that cannot be analysed; the message is one line."""
+
+
+@dataclass
+class ResultFile:
+    """The per-point arrays of a result file, laid out (input, D, A, P[, channel])."""
+
+    path: Path
+    job: JobConfig
+    attrs: dict[str, Any]
+    D: np.ndarray
+    A: np.ndarray
+    P: np.ndarray
+    spacing: dict[str, str]  # per axis: linspace | logspace | values
+    input_specs: list[dict[str, Any]]
+    T_u: np.ndarray  # (input,)
+    fit: np.ndarray  # (input, D, A, P, channel)
+    fit_reason: np.ndarray
+    status: np.ndarray  # (model, input, D, A, P), models in MODELS order
+    t_e: np.ndarray
+    t_fit: np.ndarray  # (input, D, A, P)
+    done: np.ndarray  # (input, D, A, P) bool
+    solver_pass: np.ndarray
+    has_trajectories: bool
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_specs)
+
+    @property
+    def config_hash(self) -> str:
+        return str(self.attrs.get("config_hash", ""))
+
+    def values(self, channel: str) -> np.ndarray:
+        """FIT of `channel` (or the minimum over channels), NaN where not done or undefined."""
+        if channel not in CHANNEL_CHOICES:
+            raise AnalysisError(
+                f"unknown channel {channel!r}; choose one of {', '.join(CHANNEL_CHOICES)}"
+            )
+        if channel == "min":
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
+                v = np.nanmin(self.fit, axis=-1)
+        else:
+            v = self.fit[..., CHANNELS.index(channel)]
+        return np.where(self.done, v, np.nan)
+
+    def exists_whole_period(self) -> np.ndarray:
+        """(input, D, A, P): both models completed the whole test period."""
+        return np.all(self.status == int(Status.COMPLETED), axis=0)
+
+    def is_log(self, axis: str) -> bool:
+        """Whether an axis is logarithmic (its spacing, or its values, say so)."""
+        if self.spacing.get(axis) == "logspace":
+            return True
+        if self.spacing.get(axis) == "linspace":
+            return False
+        v = getattr(self, axis)
+        if len(v) < 3 or np.any(v <= 0):
+            return False
+        return bool(np.allclose(np.diff(np.log(v)), np.log(v[1] / v[0]), rtol=1e-6))
+
+    def input_label(self, i: int) -> str:
+        """A short label of input i, such as 'sine f* = 0.002'."""
+        spec = self.input_specs[i]
+        kind = spec.get("kind", "input")
+        if "frequency" in spec:
+            return f"{kind} f* = {spec['frequency']:g}"
+        if "f_start" in spec:
+            return f"{kind} f* = {spec['f_start']:g} to {spec['f_end']:g}"
+        return f"{kind} #{i}"
+
+    def status_label(self, model: str, index: tuple[int, ...]) -> str:
+        code = int(self.status[(MODELS.index(model), *index)])
+        return Status(code).label if code in {int(s) for s in Status} else "unset"
+
+
+def _require(f: h5py.File, path: Path, names: tuple[str, ...]) -> None:
+    missing = [n for n in names if n not in f]
+    if missing:
+        raise AnalysisError(
+            f"{path}: not a complete cylsweep result file (no {', '.join(missing)}); "
+            "write it with `cylsweep run`"
+        )
+
+
+def load(path: str | Path) -> ResultFile:
+    """Open and check a result file of `cylsweep run`."""
+    path = Path(path)
+    if not path.exists():
+        raise AnalysisError(f"{path}: no such file; give the HDF5 file that `cylsweep run` wrote")
+    if path.is_dir():
+        raise AnalysisError(f"{path} is a directory; give the HDF5 result file")
+    if not h5py.is_hdf5(path):
+        raise AnalysisError(f"{path}: not an HDF5 file; give the result file of `cylsweep run`")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise AnalysisError(f"{path}: cannot be opened ({exc})") from None
+    with f:
+        if "config_yaml" not in f.attrs or "format_version" not in f.attrs:
+            raise AnalysisError(
+                f"{path}: an HDF5 file, but not one written by `cylsweep run` "
+                "(no config_yaml/format_version attributes)"
+            )
+        _require(f, path, ("fit", "status", "done", "D", "A", "P", "input_spec"))
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        try:
+            raw = yaml.safe_load(attrs["config_yaml"])
+            job = parse(JobConfig, raw, f"{path} (stored config)")
+        except (yaml.YAMLError, ConfigError) as exc:
+            raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
+        done = f["done"][...].astype(bool)
+        if not done.any():
+            raise AnalysisError(
+                f"{path}: holds no finished point yet, so no FIT; run or resume the sweep first "
+                f"(cylsweep run CONFIG --resume -o {path})"
+            )
+        spacing = {a: str(f[a].attrs.get("spacing", "values")) for a in AXES}
+        return ResultFile(
+            path=path,
+            job=job,
+            attrs=attrs,
+            D=f["D"][...],
+            A=f["A"][...],
+            P=f["P"][...],
+            spacing=spacing,
+            input_specs=[json.loads(s) for s in f["input_spec"].asstr()[...]],
+            T_u=f["T_u"][...],
+            fit=f["fit"][...],
+            fit_reason=f["fit_reason"][...],
+            status=f["status"][...],
+            t_e=f["t_e"][...],
+            t_fit=f["t_fit"][...],
+            done=done,
+            solver_pass=f["solver_pass"][...],
+            has_trajectories="trajectories" in f,
+        )
