@@ -1,0 +1,62 @@
+"""The committed reference result (results/reference/coarse.h5) is recomputed and compared.
+
+A change of the physics, the FIT or the existence logic moves these numbers far more than the
+tolerances below, which only absorb floating-point differences between machines. After an
+intended change, regenerate the file with scripts/make_reference.py.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from cylsweep.config import load_job
+from cylsweep.runner import apply_overrides, run
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
+REFERENCE = ROOT / "results" / "reference" / "coarse.h5"
+
+FIT_ATOL = 1e-3  # percentage points
+T_E_RTOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def recomputed(tmp_path_factory) -> Path:
+    job, _ = load_job(CONFIG)
+    out = tmp_path_factory.mktemp("reference") / "coarse.h5"
+    run(apply_overrides(job, str(out), None), resume=False, overwrite=False)
+    return out
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in ("fit", "fit_reason", "status", "t_e", "t_fit", "done")}
+
+
+def test_reference_file_is_complete_and_from_this_config():
+    with h5py.File(REFERENCE, "r") as f:
+        assert f["done"][...].all()
+        assert "trajectories" not in f
+        stored = f.attrs["config_hash"]
+    from cylsweep.sweep import plan
+
+    job, _ = load_job(CONFIG)
+    assert stored == plan(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"
+
+
+def test_status_and_existence_match(recomputed):
+    new, ref = _read(recomputed), _read(REFERENCE)
+    np.testing.assert_array_equal(new["status"], ref["status"])
+    np.testing.assert_allclose(new["t_e"], ref["t_e"], rtol=T_E_RTOL)
+    np.testing.assert_allclose(new["t_fit"], ref["t_fit"], rtol=T_E_RTOL)
+
+
+def test_fit_matches(recomputed):
+    new, ref = _read(recomputed), _read(REFERENCE)
+    np.testing.assert_array_equal(new["fit_reason"], ref["fit_reason"])
+    np.testing.assert_array_equal(np.isnan(new["fit"]), np.isnan(ref["fit"]))
+    np.testing.assert_allclose(new["fit"], ref["fit"], atol=FIT_ATOL, equal_nan=True)
