@@ -28,6 +28,10 @@ class FitReason(IntEnum):
     OK = 0
     CONSTANT_REFERENCE = 1
     EMPTY_WINDOW = 2  # fewer than two samples, or T_e = 0
+    # The error integral is negative or not finite: an explicit Runge-Kutta quadrature with a
+    # negative weight (Dopri5 has one) over steps far too long for the integrand (seen at loose
+    # tolerances), or a solve that failed. The FIT is then unresolved, not 100.
+    UNRESOLVED_INTEGRAL = 3
 
 
 def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, Any]:
@@ -87,8 +91,12 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     reason = jnp.where(
         empty,
         int(FitReason.EMPTY_WINDOW),
-        jnp.where(constant, int(FitReason.CONSTANT_REFERENCE), int(FitReason.OK)),
+        jnp.where(
+            constant,
+            int(FitReason.CONSTANT_REFERENCE),
+            jnp.where(err >= 0, int(FitReason.OK), int(FitReason.UNRESOLVED_INTEGRAL)),
+        ),
     )
     ok = reason == int(FitReason.OK)
-    fit = 100.0 * (1.0 - jnp.sqrt(err / jnp.where(ok, spread2, 1.0)))
+    fit = 100.0 * (1.0 - jnp.sqrt(jnp.where(ok, err, 0.0) / jnp.where(ok, spread2, 1.0)))
     return jnp.where(ok, fit, jnp.nan), reason.astype(jnp.uint8)

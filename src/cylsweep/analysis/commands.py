@@ -25,7 +25,13 @@ def default_output_dir(results: Path) -> Path:
 
 
 def _key(rf: ResultFile, **extra: Any) -> dict[str, Any]:
-    return {"config_hash": rf.config_hash, "points_done": int(rf.done.sum()), **extra}
+    # `created` tells two runs of one config apart: a fresh sweep never reuses old results.
+    return {
+        "config_hash": rf.config_hash,
+        "created": str(rf.attrs.get("created", "")),
+        "points_done": int(rf.done.sum()),
+        **extra,
+    }
 
 
 class Session:

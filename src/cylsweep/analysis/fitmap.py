@@ -146,14 +146,25 @@ def draw(
             continue
         p = panels[k]
         z = np.ma.masked_invalid(values[:, :, p].T)  # rows A*, columns D*
-        mesh = ax.pcolormesh(d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat")
+        mesh = ax.pcolormesh(
+            d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat", rasterized=True
+        )
         if np.isfinite(values[:, :, p]).sum() >= 4 and len(rf.D) > 1 and len(rf.A) > 1:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 ax.contour(rf.D, rf.A, z, levels=[THRESHOLD], colors="k", linewidths=0.6)
         dd, aa = np.nonzero(outside[:, :, p])
         if dd.size:
-            ax.scatter(rf.D[dd], rf.A[aa], marker="x", s=7, c="0.15", linewidths=0.5, zorder=3)
+            ax.scatter(
+                rf.D[dd],
+                rf.A[aa],
+                marker="x",
+                s=7,
+                c="0.15",
+                linewidths=0.5,
+                zorder=3,
+                rasterized=True,
+            )
         if worst is not None and worst[2] == p:
             ax.scatter(
                 rf.D[worst[0]],
