@@ -206,10 +206,7 @@ def draw(
 def _cmap() -> Any:
     import matplotlib
 
-    cmap = matplotlib.colormaps["RdYlBu"].copy()
-    cmap.set_bad("0.8")
-    cmap.set_under("#5e0016")
-    return cmap
+    return matplotlib.colormaps["RdYlBu"].with_extremes(bad="0.8", under="#5e0016")
 
 
 def figure_stem(out_dir: Path, channel: str, input_index: int) -> Path:

@@ -27,6 +27,22 @@ CHANNEL_CHOICES = (*CHANNELS, "min")
 
 AXES = ("D", "A", "P")
 
+#: The datasets an analysis reads; a file without one of them is refused.
+REQUIRED = (
+    "fit",
+    "fit_reason",
+    "status",
+    "t_e",
+    "t_fit",
+    "done",
+    "solver_pass",
+    "T_u",
+    "D",
+    "A",
+    "P",
+    "input_spec",
+)
+
 
 class AnalysisError(ValueError):
     """A result file or request that cannot be analysed; the message is one line."""
@@ -135,7 +151,7 @@ def load(path: str | Path) -> ResultFile:
                 f"{path}: an HDF5 file, but not one written by `cylsweep run` "
                 "(no config_yaml/format_version attributes)"
             )
-        _require(f, path, ("fit", "status", "done", "D", "A", "P", "input_spec"))
+        _require(f, path, REQUIRED)
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         try:
             raw = yaml.safe_load(attrs["config_yaml"])
