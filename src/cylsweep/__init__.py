@@ -1,8 +1,14 @@
 """cylsweep: the conventional and the proposed hydraulic-cylinder models, side by side.
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
-which single precision cannot resolve.
+which single precision cannot resolve. It also makes equinox's runtime checks return NaN
+instead of raising through a host callback (unless `EQX_ON_ERROR` is set already), which keeps
+compiled kernels cacheable on disk (see `cylsweep.compilation_cache`).
 """
+
+import os
+
+os.environ.setdefault("EQX_ON_ERROR", "nan")  # before equinox is first imported
 
 import jax
 

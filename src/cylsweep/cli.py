@@ -218,6 +218,37 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from cylsweep.devices import configure_cpu_devices
+
+    configure_cpu_devices()  # before JAX starts: one host device per core
+    from pathlib import Path
+
+    from cylsweep.bench.command import run_bench, stderr_log
+
+    result = run_bench(quick=args.quick, out_dir=Path(args.output), log=stderr_log)
+    if args.json:
+        print((Path(args.output) / "bench.json").read_text(), end="")
+    else:
+        st, sw = result["steady"], result["sweep"]
+        print(
+            f"steady: {st['traj_per_s']:.0f} traj/s (batch {st['best']['batch']}, "
+            f"{st['best']['devices']} device(s)); {st['speedup_vs_scipy_lsoda']:.1f}x scipy "
+            f"LSODA, {st['speedup_vs_scipy_dop853']:.1f}x DOP853, "
+            f"{st['speedup_vs_plain_vmap']:.2f}x plain vmap"
+        )
+        print(
+            f"sweep:  {sw['traj_per_s']:.1f} traj/s, {sw['wall_s']:.1f} s compiled, "
+            f"{sw['compile_s']:.1f} s compile, lockstep {sw['lockstep_efficiency']:.3f}"
+        )
+        print(f"files in {args.output}/")
+    failure = result["accuracy"]["failure"]
+    if failure:
+        print(f"cylsweep bench: error: {failure}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentParser:
     cmd = sub.add_parser(name, help=help_text)
     cmd.add_argument("results", help="HDF5 result file of `cylsweep run`")
@@ -287,12 +318,24 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--sample", type=int, default=64, help="certificate sample (default 64)")
     report.add_argument("--theta", help="YAML file with a theta: block for the figure's units")
     report.set_defaults(func=_cmd_report)
+
+    bench = sub.add_parser("bench", help="throughput of the solver against baselines")
+    bench.add_argument("--quick", action="store_true", help="a smaller run, about a minute")
+    bench.add_argument("--json", action="store_true", help="print bench.json to stdout")
+    bench.add_argument(
+        "-o", "--output", default="results/bench", help="output directory (default results/bench/)"
+    )
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command != "bench":  # the benchmark measures compilation, so it never skips it
+        from cylsweep import compilation_cache
+
+        compilation_cache.enable()
     try:
         return args.func(args)
     except (AnalysisError, ConfigError, ParameterError, StoreError, UsageError) as exc:

@@ -1,0 +1,277 @@
+"""`cylsweep bench` as a library call: run the workloads and baselines, write the files.
+
+Everything is measured in one process, one after the other, so that ratios compare like with
+like on a machine that other work shares: steady kernel runs, then the baselines, then the
+accuracy check, then the sweep. Call `cylsweep.devices.configure_cpu_devices()` before JAX
+starts (the command line does), or only one host device exists to split over.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from cylsweep import provenance
+from cylsweep.bench import accuracy, baselines, report
+from cylsweep.bench.measure import measure_steady, peak_rss_mb
+from cylsweep.bench.sweep_workload import measure_sweep
+from cylsweep.bench.workloads import BOX, STEADY, STEADY_SEED, draw_points
+from cylsweep.devices import describe, sweep_devices
+from cylsweep.store import StoreError
+from cylsweep.tile import DeviceSplit
+
+#: Where the files go without -o.
+DEFAULT_OUTPUT = Path("results/bench")
+
+
+class BenchError(StoreError):
+    """Bad input to the benchmark: an output directory it cannot write, a missing dependency.
+
+    A `StoreError` (a ValueError), so that `cylsweep.cli` reports it on one line with exit
+    code 2, as it reports an unwritable result file of `cylsweep run`.
+    """
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How much the benchmark does; `FULL` is the record, `QUICK` a check in about a minute."""
+
+    points: int
+    batches: tuple[int, ...]
+    repeats: int
+    subsample: int
+    scipy_repeats: int
+    sweep_config: str
+
+
+FULL = Sizes(
+    points=4096,
+    batches=(64, 256, 1024, 4096, 16384),
+    repeats=3,
+    subsample=16,
+    scipy_repeats=5,
+    sweep_config="configs/quick.yaml",
+)
+QUICK = Sizes(
+    points=256,
+    batches=(64, 256),
+    repeats=2,
+    subsample=4,
+    scipy_repeats=3,
+    sweep_config="configs/smoke.yaml",
+)
+
+#: The issue's goals, recorded beside the measurements (never asserted).
+TARGETS = {
+    "steady_speedup_vs_scipy_lsoda": (">=", 200.0),
+    "steady_speedup_vs_plain_vmap": (">=", 2.5),
+    "sweep_lockstep_efficiency": (">=", 0.8),
+    "sweep_wall_s_without_compile": ("<", 30.0),
+}
+
+
+def check_output_dir(out_dir: Path) -> None:
+    """Refuse, before any work, a directory that cannot be created or written."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BenchError(f"-o {out_dir}: exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".bench-write-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise BenchError(f"-o {out_dir}: cannot write there ({exc.strerror or exc})") from None
+
+
+def _config_path(name: str) -> Path:
+    """A shipped job: relative to the working directory, else to the source checkout."""
+    for base in (Path.cwd(), Path(__file__).resolve().parents[3]):
+        if (base / name).is_file():
+            return base / name
+    raise BenchError(f"{name} not found; run cylsweep bench from the repository root")
+
+
+def machine() -> dict[str, Any]:
+    """CPU, cores, JAX devices and package versions of this run."""
+    devices = sweep_devices()
+    versions = provenance.versions()
+    for name in ("scipy", "matplotlib"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "cpu": provenance.cpu(),
+        "cores": cores,
+        "platform": platform.platform(),
+        "devices": describe(devices),
+        "device_count": len(devices),
+        "versions": versions,
+        "git_commit": provenance.git_commit(),
+    }
+
+
+def _targets(steady: dict[str, Any], sweep: dict[str, Any], quick: bool) -> dict[str, Any]:
+    measured = {
+        "steady_speedup_vs_scipy_lsoda": steady["speedup_vs_scipy_lsoda"],
+        "steady_speedup_vs_plain_vmap": steady["speedup_vs_plain_vmap"],
+        "sweep_lockstep_efficiency": sweep["lockstep_efficiency"],
+        "sweep_wall_s_without_compile": sweep["wall_s"],
+    }
+    out = {}
+    for key, (op, goal) in TARGETS.items():
+        value = measured[key]
+        # The sweep goals are for configs/quick.yaml; --quick runs the smoke job instead.
+        applies = not (quick and key.startswith("sweep_"))
+        out[key] = {
+            "op": op,
+            "goal": goal,
+            "measured": value,
+            "met": bool(value >= goal if op == ">=" else value < goal),
+            "applies": applies,
+        }
+    return out
+
+
+def _steady(
+    sizes: Sizes, log: Callable[[str], None]
+) -> tuple[dict[str, Any], tuple[np.ndarray, ...], np.ndarray]:
+    """The steady runs; returns the section, the points and cylsweep's subsample outputs."""
+    points = draw_points(sizes.points)
+    devices = tuple(sweep_devices())
+    splits = [devices[:1]] + ([devices] if len(devices) > 1 else [])
+    runs, kept = [], None
+    for split_devices in splits:
+        split = DeviceSplit(split_devices)
+        for batch in sizes.batches:
+            if batch % len(split_devices):
+                log(f"steady: batch {batch} skipped on {len(split_devices)} devices")
+                continue
+            entry, out = measure_steady(split, points, batch, sizes.repeats, keep=sizes.subsample)
+            runs.append(entry)
+            kept = out.outputs if kept is None else kept
+            log(
+                f"steady: batch {batch:6d} on {len(split_devices)} device(s): "
+                f"{entry['traj_per_s']:9.0f} traj/s, lockstep {entry['lockstep_efficiency']:.3f},"
+                f" compile {entry['compile_s']:.1f} s"
+            )
+    best = max(runs, key=lambda r: r["traj_per_s"])
+    status = runs[0]["status"]
+    if set(status) != {"completed"}:
+        log(f"steady: WARNING, not every point completed the test period: {status}")
+    section = {
+        "problem": {**asdict(STEADY), "duration": STEADY.duration},
+        "points": {
+            "count": sizes.points,
+            "seed": STEADY_SEED,
+            "box": {k: list(v) for k, v in BOX.items()},
+            "draw": "numpy default_rng(0): log10 D* ~ U[-1, 0], then A* ~ U[0.7, 0.9], then "
+            "log10 P* ~ U[-2.5, -2], each a vector of 4096; the first `count` are used",
+        },
+        "status": status,
+        "all_completed": set(status) == {"completed"},
+        "runs": runs,
+        "best": {"batch": best["batch"], "devices": best["devices"]},
+        "traj_per_s": best["traj_per_s"],
+        "element_steps_per_s": best["element_steps_per_s"],
+        "lockstep_efficiency": best["lockstep_efficiency"],
+        "compile_s": best["compile_s"],
+        "peak_rss_mb": peak_rss_mb(),
+    }
+    assert kept is not None
+    return section, points, kept
+
+
+def run_bench(
+    quick: bool = False,
+    out_dir: Path = DEFAULT_OUTPUT,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark and write its files into `out_dir`; returns the bench.json object.
+
+    A failed accuracy gate does not raise here: it is recorded (`accuracy.passed`,
+    `accuracy.failure`) in files that are written anyway, for the caller to act on.
+    """
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    check_output_dir(out_dir)
+    try:
+        import scipy  # noqa: F401
+    except ImportError:
+        raise BenchError("the baselines need scipy: pip install scipy") from None
+    sizes = QUICK if quick else FULL
+    sweep_config = _config_path(sizes.sweep_config)
+
+    def say(message: str) -> None:
+        if log is not None:
+            log(f"[bench {time.perf_counter() - started:6.1f} s] {message}")
+
+    info = machine()
+    say(f"{info['cpu']}, {info['devices']}, {'quick' if quick else 'full'} run")
+    steady, points, kept = _steady(sizes, say)
+
+    sub = tuple(x[: sizes.subsample] for x in points)
+    base: dict[str, Any] = {"points": sizes.subsample}
+    outputs: dict[str, np.ndarray] = {}
+    for method in baselines.SCIPY_METHODS:
+        key = f"scipy_{method.lower()}"
+        base[key], outputs[key] = baselines.scipy_baseline(method, sub, sizes.scipy_repeats)
+        say(f"baseline {key}: {base[key]['traj_per_s']:.1f} traj/s")
+    base["plain_vmap"], plain_out = baselines.plain_vmap_baseline(
+        points, sizes.repeats, device=jax.local_devices()[0]
+    )
+    outputs["plain_vmap"] = plain_out[: sizes.subsample]
+    say(f"baseline plain_vmap: {base['plain_vmap']['traj_per_s']:.0f} traj/s")
+    steady["baselines"] = base
+    for key in ("scipy_lsoda", "scipy_dop853", "plain_vmap"):
+        steady[f"speedup_vs_{key}"] = steady["traj_per_s"] / base[key]["traj_per_s"]
+    # Like for like: cylsweep on one device at the plain baseline's batch size, so that the
+    # ratio isolates the kernel (scalar-tuple state, event, stall floor) from the device split.
+    same = [r for r in steady["runs"] if r["devices"] == 1 and r["batch"] == sizes.points]
+    steady["speedup_vs_plain_vmap_same_batch"] = (
+        same[0]["traj_per_s"] / base["plain_vmap"]["traj_per_s"] if same else None
+    )
+    steady["peak_rss_mb_after_baselines"] = peak_rss_mb()
+
+    say("accuracy: reference solves")
+    reference = accuracy.reference_outputs(sub)
+    acc = accuracy.summarise(
+        accuracy.channel_errors(kept, reference),
+        {k: accuracy.channel_errors(v, reference) for k, v in outputs.items()},
+        sizes.subsample,
+        relative=accuracy.channel_errors(kept, reference, relative=True),
+    )
+    worst_rel = max(acc["cylsweep_relative_to_peak"].values())
+    say(f"accuracy: max error {acc['max_gated']:.3g} (non-dimensional), {worst_rel:.3g} of peak")
+
+    sweep = {**measure_sweep(sweep_config, say), "config": sizes.sweep_config}
+    result = {
+        "schema": "cylsweep-bench/1",
+        "mode": "quick" if quick else "full",
+        "created": provenance.now(),
+        "machine": info,
+        "steady": steady,
+        "accuracy": acc,
+        "sweep": sweep,
+        "targets": _targets(steady, sweep, quick),
+        "total_wall_s": time.perf_counter() - started,
+    }
+    paths = report.write(result, out_dir)
+    say(f"wrote {', '.join(str(p) for p in paths)}")
+    return result
+
+
+def stderr_log(message: str) -> None:
+    """Progress to stderr, so that --json keeps stdout for the result."""
+    print(message, file=sys.stderr, flush=True)
