@@ -1,14 +1,15 @@
 """cylsweep: the conventional and the proposed hydraulic-cylinder models, side by side.
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
-which single precision cannot resolve. It also makes equinox's runtime checks return NaN
-instead of raising through a host callback (unless `EQX_ON_ERROR` is set already), which keeps
-compiled kernels cacheable on disk (see `cylsweep.compilation_cache`).
+which single precision cannot resolve. When the persistent compilation cache is asked for
+(`CYLSWEEP_COMPILATION_CACHE`, see `cylsweep.compilation_cache`), it also makes equinox's
+runtime checks return NaN instead of raising through a host callback, which JAX cannot cache.
 """
 
 import os
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")  # before equinox is first imported
+if os.environ.get("CYLSWEEP_COMPILATION_CACHE", "off").lower() != "off":
+    os.environ.setdefault("EQX_ON_ERROR", "nan")  # before equinox is first imported
 
 import jax
 

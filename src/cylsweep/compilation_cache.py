@@ -1,19 +1,25 @@
-"""A persistent cache of compiled kernels, so that later runs on a machine skip compilation.
+"""An opt-in persistent cache of compiled kernels, so that later runs skip compilation.
 
 Compiling the pair kernel takes 6–15 s per device and the stiff-fallback kernel about 30 s
-(docs/performance.md); a sweep of the quick job spends about half its first run compiling.
-JAX can keep compiled executables on disk, keyed by the program, the jaxlib version, the
-backend, the flags and the devices, and reuse them in any later process.
+(docs/performance.md). JAX can keep compiled executables on disk, keyed by the program, the
+jaxlib version, the backend, the flags and the devices, and reuse them in later processes:
+measured on the 2-core machine, the quick job's sweep goes from 101 s (cold) to 70 s (warm),
+and its peak RSS from 2.2 GB to 1.0 GB.
 
-Two things make it work here:
+It is off by default, because jaxlib 0.10's CPU loader prints a long error-level message on
+every cache hit ("Target machine feature +prefer-no-gather is not supported on the host
+machine ... could lead to execution errors such as SIGILL"): a false positive on tuning
+flags, reported as openxla/xla#44565 and jax-ml/jax#38445, which the loader then ignores.
+Only `TF_CPP_MIN_LOG_LEVEL=3` silences it, and that hides every other XLA error too.
 
-- JAX refuses to cache programs with host callbacks, and equinox's runtime checks are host
-  callbacks unless `EQX_ON_ERROR=nan`. `cylsweep/__init__.py` sets that default before
-  equinox is imported: a failed check then yields NaN, which the sweep records as a failed
-  point, instead of raising (a failed solve is data, never an exception).
-- The cache is enabled by the `cylsweep` command (`enable`). It lives in
-  `$XDG_CACHE_HOME/cylsweep/jax` (default `~/.cache/cylsweep/jax`); the environment variable
-  `CYLSWEEP_COMPILATION_CACHE` names another directory, or `off` disables it.
+Turn it on with `CYLSWEEP_COMPILATION_CACHE=default` (the directory
+`$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax`) or `=DIR`. Then:
+
+- `cylsweep/__init__.py` sets `EQX_ON_ERROR=nan` before equinox is imported, because JAX
+  refuses to cache programs with host callbacks and equinox's runtime checks are callbacks
+  otherwise; a failed check then yields NaN, which the sweep records as a failed point.
+- The `cylsweep` command calls `enable` before it compiles anything (`bench` does not: it
+  measures compilation).
 
 The cache is trusted code: a directory others can write to lets them run code in your
 process, so it is created private to the user.
@@ -38,15 +44,17 @@ def default_dir() -> Path:
 
 
 def enable(path: str | os.PathLike[str] | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache; returns its directory, or None if off.
+    """Turn on JAX's persistent compilation cache at `path`, or as `CYLSWEEP_COMPILATION_CACHE`
+    says; returns its directory, or None if off.
 
     Must run before the first compilation of the process to take effect. A directory that
     cannot be created disables the cache rather than failing the command.
     """
-    setting = os.environ.get(ENV_VAR, "")
+    setting = os.environ.get(ENV_VAR, "off")
     if path is None and setting.lower() == "off":
         return None
-    directory = Path(path or setting or default_dir()).expanduser()
+    chosen = path or (default_dir() if setting.lower() == "default" else setting)
+    directory = Path(chosen).expanduser()
     try:
         directory.mkdir(parents=True, exist_ok=True, mode=0o700)
     except OSError:
