@@ -34,6 +34,9 @@ bench.json (one object; times in seconds, rates per second of wall time):
   `steps_mean`, `lockstep_efficiency`, `first_call_s`, `compile_s`);
   `speedup_vs_scipy_lsoda`, `speedup_vs_scipy_dop853`, `speedup_vs_plain_vmap` (of `best`),
   `speedup_vs_plain_vmap_same_batch` (cylsweep on one device at the plain baseline's batch);
+  `coordinates` (`pressure`, `casimir`, `volume`: the best configuration in each state
+  coordinate system, with `traj_per_s`, `speedup_vs_pressure`, `steps_mean`,
+  `max_abs_diff_vs_pressure`, and the other fields of a run);
   `peak_rss_mb`, `peak_rss_mb_after_baselines` (process peak so far, MiB).
 - `accuracy`: `points`, `reference`, `norm`, `bound`, `gated_channels`, `cylsweep` (error per
   channel), `max_gated`, `cylsweep_relative_to_peak`, `baselines` (errors per channel of each

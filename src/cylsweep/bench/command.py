@@ -193,6 +193,37 @@ def _steady(
     return section, points, kept
 
 
+#: The seed claims the Casimir coordinates (Prop. 8) make the computation faster; the volume
+#: coordinates (Prop. 6) are the other square-root-free state of the proposed model.
+OTHER_COORDINATES = ("casimir", "volume")
+
+
+def _coordinates(
+    steady: dict[str, Any],
+    points: tuple[np.ndarray, ...],
+    kept: np.ndarray,
+    sizes: Any,
+    log: Callable[[str], None],
+) -> dict[str, Any]:
+    """The best steady configuration again in the other state coordinates of the model."""
+    best = steady["best"]
+    devices = tuple(sweep_devices())[: best["devices"]]
+    split = DeviceSplit(devices)
+    out: dict[str, Any] = {"pressure": {"traj_per_s": steady["traj_per_s"]}}
+    for coords in OTHER_COORDINATES:
+        entry, other = measure_steady(
+            split, points, best["batch"], sizes.repeats, keep=len(kept), coordinates=coords
+        )
+        entry["speedup_vs_pressure"] = entry["traj_per_s"] / steady["traj_per_s"]
+        entry["max_abs_diff_vs_pressure"] = float(np.nanmax(np.abs(other.outputs - kept)))
+        out[coords] = entry
+        log(
+            f"steady in {coords} coordinates: {entry['traj_per_s']:.0f} traj/s "
+            f"({entry['speedup_vs_pressure']:.2f}x pressure), steps mean {entry['steps_mean']:.0f}"
+        )
+    return out
+
+
 def run_bench(
     quick: bool = False,
     out_dir: Path = DEFAULT_OUTPUT,
@@ -220,6 +251,8 @@ def run_bench(
     info = machine()
     say(f"{info['cpu']}, {info['devices']}, {'quick' if quick else 'full'} run")
     steady, points, kept = _steady(sizes, say)
+
+    steady["coordinates"] = _coordinates(steady, points, kept, sizes, say)
 
     sub = tuple(x[: sizes.subsample] for x in points)
     base: dict[str, Any] = {"points": sizes.subsample}

@@ -64,6 +64,7 @@ def measure_steady(
     repeats: int,
     work: Steady = STEADY,
     keep: int = 0,
+    coordinates: str = "pressure",
 ) -> tuple[dict[str, Any], KernelOutput]:
     """Time the steady kernel at one batch size on one device split (see the module text).
 
@@ -77,7 +78,7 @@ def measure_steady(
         raise ValueError(f"batch {batch} does not split over {devices} devices")
     calls = math.ceil(n / batch)
     lanes = np.arange(calls * batch) % n
-    kernel = steady_kernel(work.model, work.method, work.max_steps)
+    kernel = steady_kernel(work.model, work.method, work.max_steps, coordinates)
     shared = (work.signal(),)
     tail = steady_tail(work)
 
@@ -116,6 +117,7 @@ def measure_steady(
     wall = statistics.median(pass_s)
     trajectories = calls * batch
     entry = {
+        "coordinates": coordinates,
         "batch": batch,
         "devices": devices,
         "calls_per_pass": calls,

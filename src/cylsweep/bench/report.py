@@ -137,6 +137,30 @@ def markdown(result: dict[str, Any]) -> str:
             f"{_num(st['speedup_vs_plain_vmap_same_batch'])}× plain vmap.",
             "",
         ]
+    coords = st.get("coordinates")
+    if coords:
+        out += [
+            "### State coordinates",
+            "",
+            "The best configuration again, integrating the "
+            "Casimir (Prop. 8) or volume (Prop. 6) state instead of the pressures.",
+            "",
+        ]
+        out += _table(
+            ["coordinates", "traj/s", "× pressure", "steps mean", "max |Δ| vs pressure"],
+            [["pressure", coords["pressure"]["traj_per_s"], 1.0, "", ""]]
+            + [
+                [
+                    c,
+                    e["traj_per_s"],
+                    e["speedup_vs_pressure"],
+                    e["steps_mean"],
+                    e["max_abs_diff_vs_pressure"],
+                ]
+                for c, e in coords.items()
+                if c != "pressure"
+            ],
+        )
     out += ["## Accuracy", "", f"{acc['reference']}; {acc['norm']}; {acc['points']} points.", ""]
     channels = list(acc["cylsweep"])
     out += _table(

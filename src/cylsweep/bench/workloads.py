@@ -110,15 +110,17 @@ class KernelOutput(eqx.Module):
 
 
 @lru_cache(maxsize=8)
-def steady_kernel(model: str, method: str, max_steps: int) -> Any:
+def steady_kernel(model: str, method: str, max_steps: int, coordinates: str = "pressure") -> Any:
     """`kernel(signal, D, A, P, t1, ts, controls) -> KernelOutput`, batched over D, A, P.
 
     The sweep's single-model core (`cylsweep.solve.solve_core`: domain event, stall floor,
     `SaveAt(ts)`), jit(vmap)-ed over points like `cylsweep.tile.pilot_kernel`. The initial
     state is built inside from the point, as the sweep builds it. Coordinate scales are 1:
     in the special representation (M = L = A_cap = b = 1) every scale of θ* is 1.
+    `coordinates` picks the state the solver integrates (pressure, casimir, volume; see
+    `cylsweep.models.formulation`); the outputs are the same channels in every case.
     """
-    form = formulation(model)
+    form = formulation(model, coordinates)
     solver = SOLVERS[method]()
     unit = (1.0, 1.0, 1.0, 1.0)
 
