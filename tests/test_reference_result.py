@@ -15,6 +15,7 @@ import pytest
 
 from cylsweep.config import load_job
 from cylsweep.runner import apply_overrides, run
+from cylsweep.solve import Status
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
@@ -48,10 +49,19 @@ def test_reference_file_is_complete_and_from_this_config():
     assert stored == plan(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"
 
 
+#: Ends of existence whose label may flip at the same t_e: a point that reaches a boundary
+#: within the last steps can end by the event or by the stall floor, and which one comes first
+#: depends on floating-point details of the batch layout (docs/performance.md).
+EARLY_END = {int(s) for s in Status if s.is_left_domain} | {int(Status.STALLED)}
+
+
 def test_status_and_existence_match(recomputed):
     new, ref = _read(recomputed), _read(REFERENCE)
-    np.testing.assert_array_equal(new["status"], ref["status"])
     np.testing.assert_allclose(new["t_e"], ref["t_e"], rtol=T_E_RTOL)
+    same = new["status"] == ref["status"]
+    flip = np.isin(new["status"], list(EARLY_END)) & np.isin(ref["status"], list(EARLY_END))
+    assert (same | flip).all(), "a solve ended differently (completed, max_steps or failure)"
+    assert same.mean() > 0.95, "too many end-of-existence labels changed"
     np.testing.assert_allclose(new["t_fit"], ref["t_fit"], rtol=T_E_RTOL)
 
 
