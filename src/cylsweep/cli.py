@@ -289,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_cmd_run)
 
     _analysis_parser(
-        sub, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %", _cmd_fitmap
+        sub, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %%", _cmd_fitmap
     )
     worst = _analysis_parser(
         sub, "worst", "worst FIT on the grid, refined by a direct search", _cmd_worst
