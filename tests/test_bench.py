@@ -14,10 +14,10 @@ import pytest
 from cylsweep.bench import accuracy, baselines, report
 from cylsweep.bench.accuracy import AccuracyError, channel_errors, gate
 from cylsweep.bench.command import machine
-from cylsweep.bench.measure import lockstep, measure_steady
+from cylsweep.bench.measure import measure_steady
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_POINTS, draw_points, solve_steady
 from cylsweep.cli import main
-from cylsweep.tile import DeviceSplit
+from cylsweep.tile import DeviceSplit, lane_steps
 from scipy_reference import reference_solve
 
 # At the workload's own tolerances (rtol 1e-8, atol 1e-10) atol dominates (the states are
@@ -114,8 +114,10 @@ def test_accuracy_gate_can_fail(points, reference, kernel_tight):
 
 
 def test_lockstep_counts_each_device_slice():
-    useful, paid = lockstep(np.array([1, 3, 2, 2]), slices=2)
+    useful, paid = lane_steps(np.array([1, 3, 2, 2]), slices=2)
     assert (useful, paid) == (8.0, 3 * 2 + 2 * 2)
+    # The sweep's padding lanes (from `real` on) are paid for but do no useful work.
+    assert lane_steps(np.array([1, 3, 2, 2]), slices=2, real=3) == (6.0, 3 * 2 + 2 * 2)
 
 
 def test_measure_steady_fills_batches_cyclically(points):

@@ -13,10 +13,12 @@ integrals, the limit of the sampled ratio as the sampling is refined. The sweep 
 
 from __future__ import annotations
 
+import warnings
 from enum import IntEnum
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 
 #: A reference whose spread is below this fraction of its magnitude counts as constant.
 CONSTANT_TOLERANCE = 1e-12
@@ -100,3 +102,11 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     ok = reason == int(FitReason.OK)
     fit = 100.0 * (1.0 - jnp.sqrt(jnp.where(ok, err, 0.0) / jnp.where(ok, spread2, 1.0)))
     return jnp.where(ok, fit, jnp.nan), reason.astype(jnp.uint8)
+
+
+def min_over_channels(fit: Any) -> np.ndarray:
+    """The lowest FIT over the last (channel) axis, ignoring undefined channels; NaN where
+    every channel is undefined. The "min" channel of every map, summary and search."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
+        return np.nanmin(np.asarray(fit, dtype=float), axis=-1)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from cylsweep.fit import min_over_channels
 from cylsweep.models import CHANNELS, MODELS
 from cylsweep.solve import Status
 from cylsweep.store import STATUS_UNSET
@@ -24,6 +24,26 @@ def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
         "A": float(f["A"][a]),
         "P": float(f["P"][p]),
     }
+
+
+#: The seed's threshold: "FIT above 90 %".
+THRESHOLD = 90.0
+
+
+def fit_statistics(values: np.ndarray) -> dict[str, Any]:
+    """How many values are defined and, over those, the share above 90 %, min, median, max."""
+    values = np.asarray(values, dtype=float)
+    defined = np.isfinite(values)
+    entry: dict[str, Any] = {"defined": int(defined.sum())}
+    if defined.any():
+        v = values[defined]
+        entry |= {
+            "fraction_above_90": float(np.mean(v > THRESHOLD)),
+            "min": float(v.min()),
+            "median": float(np.median(v)),
+            "max": float(v.max()),
+        }
+    return entry
 
 
 def summarize(path: str | Path) -> dict[str, Any]:
@@ -45,24 +65,14 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 counts[label] = int(np.sum(status[m][done] == code))
             out["status"][model] = counts
         channels = [*CHANNELS, "min"]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # points with no defined FIT
-            fit_min = np.nanmin(fit, axis=-1)
+        fit_min = min_over_channels(fit)
         for name in channels:
             values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
             values = np.where(done, values, np.nan)
-            defined = np.isfinite(values)
-            entry: dict[str, Any] = {"defined": int(defined.sum())}
-            if defined.any():
-                flat = int(np.nanargmin(values))
-                index = np.unravel_index(flat, values.shape)
-                entry |= {
-                    "min": float(values[index]),
-                    "where": _location(f, index),
-                    "median": float(np.nanmedian(values)),
-                    "max": float(np.nanmax(values)),
-                    "fraction_above_90": float(np.mean(values[defined] > 90.0)),
-                }
+            entry = fit_statistics(values)
+            if entry["defined"]:
+                index = np.unravel_index(int(np.nanargmin(values)), values.shape)
+                entry["where"] = _location(f, index)
             out["fit"][name] = entry
         out["wall_time_s"] = float(f.attrs.get("wall_time_s", np.nan))
         out["trajectories_per_s"] = float(f.attrs.get("trajectories_per_s", np.nan))

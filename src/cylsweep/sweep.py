@@ -37,7 +37,7 @@ from cylsweep.pair import merge_segments, survivors
 from cylsweep.params import ThetaStar
 from cylsweep.solve import Controls, SolverSettings, Status, initial_state
 from cylsweep.store import Layout, ResultStore, StoreError, check_writable, config_hash
-from cylsweep.tile import DeviceSplit, pair_kernel, pilot_kernel
+from cylsweep.tile import DeviceSplit, lane_steps, pair_kernel, pilot_kernel
 
 FIT_METHOD = (
     "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
@@ -171,10 +171,9 @@ class _Lockstep:
         self.paid = 0.0
 
     def add(self, steps: np.ndarray, real: int) -> None:
-        for chunk_index, chunk in enumerate(np.array_split(steps, self.n_devices)):
-            start = chunk_index * len(chunk)
-            self.paid += float(chunk.max(initial=0)) * len(chunk)
-            self.useful += float(chunk[: max(0, min(len(chunk), real - start))].sum())
+        useful, paid = lane_steps(steps, self.n_devices, real)
+        self.useful += useful
+        self.paid += paid
 
     @property
     def efficiency(self) -> float:

@@ -87,6 +87,22 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
     return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, None, None)))
 
 
+def lane_steps(steps: np.ndarray, slices: int, real: int | None = None) -> tuple[float, float]:
+    """(useful, paid) lane-steps of one `DeviceSplit` call of a batch cut into `slices` slices.
+
+    Each slice steps until its slowest lane is done, so it pays max × lanes; lanes from index
+    `real` on are padding and do no useful work. Lockstep efficiency is useful / paid.
+    """
+    steps = np.asarray(steps, dtype=float)
+    real = len(steps) if real is None else real
+    useful = paid = 0.0
+    for k, chunk in enumerate(np.split(steps, slices)):
+        start = k * len(chunk)
+        paid += float(chunk.max(initial=0.0)) * len(chunk)
+        useful += float(chunk[: max(0, min(len(chunk), real - start))].sum())
+    return useful, paid
+
+
 class DeviceSplit:
     """Runs a kernel on equal slices of a batch, one slice per device, one thread per slice."""
 

@@ -22,6 +22,7 @@ import numpy as np
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, Tolerances, tighter
 from cylsweep.analysis.results import ResultFile
 from cylsweep.analysis.worst import grid_worst
+from cylsweep.fit import min_over_channels
 from cylsweep.models import CHANNELS
 from cylsweep.solve import Status
 
@@ -62,8 +63,7 @@ def _fits_at(
 
 
 def _with_min(fit: np.ndarray) -> np.ndarray:
-    finite = np.where(np.isfinite(fit), fit, np.inf).min(axis=-1, keepdims=True)
-    return np.concatenate([fit, np.where(np.isfinite(finite), finite, np.nan)], axis=-1)
+    return np.concatenate([fit, min_over_channels(fit)[..., None]], axis=-1)
 
 
 def change_statistics(base: np.ndarray, other: np.ndarray) -> dict[str, Any]:
@@ -99,7 +99,8 @@ def certify(
     """The certificate of a result file (see the module docstring)."""
     points = sample_points(rf, size, seed)
     stored = _with_min(np.array([rf.fit[p] for p in points]))
-    stored_completed = np.array([bool(rf.exists_whole_period()[p]) for p in points])
+    exists = rf.exists_whole_period()
+    stored_completed = np.array([bool(exists[p]) for p in points])
     out: dict[str, Any] = {
         "sample": {
             "size": size,

@@ -15,6 +15,7 @@ import numpy as np
 
 from cylsweep.config import JobConfig
 from cylsweep.devices import sweep_devices
+from cylsweep.fit import min_over_channels
 from cylsweep.sweep import Engine, plan
 
 
@@ -26,11 +27,6 @@ class Tolerances:
     method: str
     rtol: float
     atol: float
-
-
-def job_tolerances(job: JobConfig) -> Tolerances:
-    s = job.solver
-    return Tolerances("sweep", s.method, s.rtol, s.atol)
 
 
 def tighter(job: JobConfig, factor: float = 100.0) -> Tolerances:
@@ -60,9 +56,7 @@ class Evaluation:
     solver_pass: np.ndarray  # (n,)
 
     def fit_min(self) -> np.ndarray:
-        finite = np.where(np.isfinite(self.fit), self.fit, np.inf)
-        low = finite.min(axis=-1)
-        return np.where(np.isfinite(low), low, np.nan)
+        return min_over_channels(self.fit)
 
 
 class PointEvaluator:

@@ -18,9 +18,9 @@ from matplotlib.colors import TwoSlopeNorm
 
 from cylsweep.analysis.figures import new_figure, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
+from cylsweep.summary import THRESHOLD, fit_statistics
 
 MAX_PANELS = 8
-THRESHOLD = 90.0
 CHANNEL_TITLES = {
     "s": "displacement s",
     "v": "velocity v",
@@ -32,17 +32,7 @@ CHANNEL_TITLES = {
 
 
 def _stats(values: np.ndarray) -> dict[str, Any]:
-    defined = np.isfinite(values)
-    entry: dict[str, Any] = {"points": int(values.size), "defined": int(defined.sum())}
-    if defined.any():
-        v = values[defined]
-        entry |= {
-            "fraction_above_90": float(np.mean(v > THRESHOLD)),
-            "min": float(v.min()),
-            "median": float(np.median(v)),
-            "max": float(v.max()),
-        }
-    return entry
+    return {"points": int(values.size), **fit_statistics(values)}
 
 
 def summary(rf: ResultFile) -> dict[str, Any]:

@@ -9,8 +9,7 @@ analysis re-solves the few points it draws.
 from __future__ import annotations
 
 import json
-import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,8 @@ import numpy as np
 import yaml
 
 from cylsweep.config import ConfigError, JobConfig, parse
-from cylsweep.models import CHANNELS, MODELS
+from cylsweep.fit import min_over_channels
+from cylsweep.models import CHANNELS
 from cylsweep.solve import Status
 
 #: The channel names an analysis accepts: the five outputs, and their minimum.
@@ -68,8 +68,6 @@ class ResultFile:
     t_fit: np.ndarray  # (input, D, A, P)
     done: np.ndarray  # (input, D, A, P) bool
     solver_pass: np.ndarray
-    has_trajectories: bool
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_inputs(self) -> int:
@@ -86,9 +84,7 @@ class ResultFile:
                 f"unknown channel {channel!r}; choose one of {', '.join(CHANNEL_CHOICES)}"
             )
         if channel == "min":
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
-                v = np.nanmin(self.fit, axis=-1)
+            v = min_over_channels(self.fit)
         else:
             v = self.fit[..., CHANNELS.index(channel)]
         return np.where(self.done, v, np.nan)
@@ -117,10 +113,6 @@ class ResultFile:
         if "f_start" in spec:
             return f"{kind} f* = {spec['f_start']:g} to {spec['f_end']:g}"
         return f"{kind} #{i}"
-
-    def status_label(self, model: str, index: tuple[int, ...]) -> str:
-        code = int(self.status[(MODELS.index(model), *index)])
-        return Status(code).label if code in {int(s) for s in Status} else "unset"
 
 
 def _require(f: h5py.File, path: Path, names: tuple[str, ...]) -> None:
@@ -182,5 +174,4 @@ def load(path: str | Path) -> ResultFile:
             t_fit=f["t_fit"][...],
             done=done,
             solver_pass=f["solver_pass"][...],
-            has_trajectories="trajectories" in f,
         )

@@ -29,7 +29,7 @@ import numpy as np
 
 from cylsweep.bench.workloads import STEADY, KernelOutput, Steady, steady_kernel, steady_tail
 from cylsweep.solve import Status
-from cylsweep.tile import DeviceSplit
+from cylsweep.tile import DeviceSplit, lane_steps
 
 
 def peak_rss_mb() -> float:
@@ -40,15 +40,6 @@ def peak_rss_mb() -> float:
     """
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 2**20 if sys.platform == "darwin" else peak / 2**10  # bytes / kB
-
-
-def lockstep(steps: np.ndarray, slices: int) -> tuple[float, float]:
-    """(useful, paid) lane-steps of one call whose lanes are cut into `slices` equal slices."""
-    useful = paid = 0.0
-    for chunk in np.split(np.asarray(steps, dtype=float), slices):
-        useful += float(chunk.sum())
-        paid += float(chunk.max(initial=0.0)) * len(chunk)
-    return useful, paid
 
 
 def status_counts(status: np.ndarray) -> dict[str, int]:
@@ -111,7 +102,7 @@ def measure_steady(
     status = np.concatenate([np.asarray(o.status) for o in parts])
     useful = paid = 0.0
     for chunk in per_call:
-        u, p = lockstep(chunk, devices)
+        u, p = lane_steps(chunk, devices)
         useful += u
         paid += p
     wall = statistics.median(pass_s)
