@@ -47,6 +47,9 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
         },
         "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
         "tile_size": 1,
+        # Three windows of six one-point tiles: a kill can fall inside a window, whose resume
+        # must re-solve the window whole to give the same batches and the same bits.
+        "window_size": 6,
     }
     whole = write_job(tmp_path, "whole", **changes)
     assert cylsweep("run", whole, "-q").returncode == 0

@@ -338,6 +338,7 @@ class JobConfig(_Block):
     store: StoreSpec = StoreSpec()
     tile_size: int = Field(default=256, ge=1)
     batch_size: int = Field(default=32, ge=1)
+    window_size: int = Field(default=2048, ge=1)
     output: str = "results/sweep.h5"
 
     def cross_checks(self) -> None:

@@ -2,14 +2,16 @@
 
 A tile is a block of the grid for one input: `bD x bA x bP` consecutive points, filled from the
 last axis (P*) first, so that with the default size a tile is a few whole P* rows. Tiles are the
-unit of work, of storage chunks and of crash safety: a tile's data is written and flushed before
-the tile is marked done. Edge tiles are smaller and are padded to the full batch size for the
-solver, so that every tile of a job runs on one compiled kernel.
+unit of storage chunks and of crash safety: a tile's data is written and flushed before the
+tile is marked done. The unit of work is a *window*, consecutive tiles of one input solved as
+one pool of points, so that the ranking by cost, the batches and the stiff fallback span
+several tiles. Batches are padded to the full batch size, so that every batch of a job runs on
+one compiled kernel.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,3 +106,28 @@ def batches(indices: np.ndarray, size: int) -> Iterator[np.ndarray]:
     """Consecutive groups of at most `size` indices."""
     for start in range(0, len(indices), size):
         yield indices[start : start + size]
+
+
+def cost_batches(order: np.ndarray, size: int) -> list[np.ndarray]:
+    """Consecutive groups of `size` of indices sorted by rising cost, the partial group first.
+
+    A batch costs what its slowest lane costs, padding included, so the one group that must
+    be padded is the one of the cheapest points.
+    """
+    first = len(order) % size
+    groups = [order[:first]] if first else []
+    return groups + [order[start : start + size] for start in range(first, len(order), size)]
+
+
+def windows(tiles: Sequence[Tile], max_points: int) -> Iterator[list[Tile]]:
+    """Consecutive tiles of one input, grouped up to `max_points` points (at least one tile)."""
+    window: list[Tile] = []
+    points = 0
+    for tile in tiles:
+        if window and (tile.input != window[0].input or points + tile.size > max_points):
+            yield window
+            window, points = [], 0
+        window.append(tile)
+        points += tile.size
+    if window:
+        yield window

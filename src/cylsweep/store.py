@@ -51,9 +51,18 @@ class StoreError(ValueError):
     """A result file that cannot be used as asked; the message is one line."""
 
 
+#: Job keys that say where and how a sweep runs, not what it computes.
+SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
+
+
 def config_hash(resolved: dict[str, Any]) -> str:
-    """SHA-256 of the resolved job, without `output` (where a result lives is not what it is)."""
-    identity = {k: v for k, v in resolved.items() if k != "output"}
+    """SHA-256 of the resolved job, without the keys of `SCHEDULING_KEYS`.
+
+    Where a result lives, and how the work is cut into batches, windows or tasks, is not what
+    is computed (they change the rounding at marginal points, not the computation), so a file
+    resumes under other such settings.
+    """
+    identity = {k: v for k, v in resolved.items() if k not in SCHEDULING_KEYS}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
@@ -252,11 +261,16 @@ class ResultStore:
         for name, long_name, dtype, fill in [
             (
                 "tile_lockstep_efficiency",
-                "mean steps / max steps of the tile's batches",
+                "useful / paid lane-steps of the primary batches of the tile's window",
                 np.float64,
                 np.nan,
             ),
-            ("tile_wall_s", "wall time of the tile (solve and write)", np.float64, np.nan),
+            (
+                "tile_wall_s",
+                "solve time of the tile's window, shared out by point count",
+                np.float64,
+                np.nan,
+            ),
             ("tile_max_steps", "largest step count in the tile", np.int64, -1),
             ("tile_fallback_points", "points re-solved by the stiff fallback", np.int64, -1),
         ]:

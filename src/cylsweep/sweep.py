@@ -1,6 +1,7 @@
 """Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
 
-One pass per tile:
+One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
+pool of points):
 
 1. a pilot (a capped, loose-tolerance solve of the reference model) ranks the tile's points by
    cost, and flags as stiff those that run out of its cap;
@@ -9,7 +10,7 @@ One pass per tile:
 3. stiff points, and points that ran out of that budget, are solved from the start by the
    fallback solver (an implicit one: pressures near zero make the valve's square root stiff,
    physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
-4. the tile is written and flushed, then marked done.
+4. each tile of the window is written and flushed, then marked done.
 
 Each batch is split across the local devices (one host device per core on a CPU, see
 `devices.py`) by the kernels of `tile.py`; the driver is the only writer.
@@ -18,7 +19,7 @@ Each batch is split across the local devices (one host device per core on a CPU,
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ import yaml
 
 from cylsweep.config import JobConfig
 from cylsweep.fit import fit_from_integrals
-from cylsweep.grid import Grid, Tile, batches, block_shape, padded, tiles
+from cylsweep.grid import Grid, Tile, batches, block_shape, cost_batches, padded, tiles, windows
 from cylsweep.inputs import Signal, as_arrays
 from cylsweep.models import MODELS, Formulation, State, formulation, outputs
 from cylsweep.pair import merge_segments, survivors
@@ -64,6 +65,11 @@ class Plan:
     settings: SolverSettings
     fallback: SolverSettings | None
     fallback_after: int | None
+
+    @property
+    def windows(self) -> list[list[Tile]]:
+        """The units of work: consecutive tiles of one input, up to `window_size` points."""
+        return list(windows(self.tiles, self.job.window_size))
 
     @property
     def model_order(self) -> list[int]:
@@ -308,7 +314,7 @@ class Engine:
             stiff = pilot_status == int(Status.MAX_STEPS)
         order = np.flatnonzero(~stiff)[np.argsort(cost[~stiff], kind="stable")]
         lockstep = _Lockstep(len(self.devices))
-        for group in batches(order, self.call_size):
+        for group in cost_batches(order, self.call_size):
             self._solve_group(
                 input_index, group, p.settings, self.call_size, points, x0, out, lockstep
             )
@@ -326,15 +332,34 @@ class Engine:
         )
 
     def solve(self, tile: Tile) -> TileResult:
+        """Solve one tile on its own (a window of one)."""
+        return self.solve_window([tile])[0]
+
+    def solve_window(self, window: Sequence[Tile]) -> list[TileResult]:
+        """Solve tiles of one input as one pool of points; one result per tile, in order."""
+        if len({t.input for t in window}) != 1:
+            raise ValueError("a window holds tiles of one input")
         started = time.perf_counter()
-        res = self.solve_points(tile.input, *tile.points(self.plan.grid))
-        stats = {
-            "lockstep_efficiency": res.lockstep_efficiency,
-            "wall_s": time.perf_counter() - started,
-            "max_steps": int(res.data["num_steps"].max()),
-            "fallback_points": int(res.solver_pass.sum()),
-        }
-        return TileResult(tile=tile, data=self._shape(tile, res.data, res.solver_pass), stats=stats)
+        grid = self.plan.grid
+        D, A, P = (
+            np.concatenate(axis) for axis in zip(*(t.points(grid) for t in window), strict=True)
+        )
+        res = self.solve_points(window[0].input, D, A, P)
+        wall = time.perf_counter() - started
+        total = sum(t.size for t in window)
+        out, start = [], 0
+        for tile in window:
+            rows = slice(start, start + tile.size)
+            start += tile.size
+            data = {k: v[rows] for k, v in res.data.items()}
+            stats = {
+                "lockstep_efficiency": res.lockstep_efficiency,
+                "wall_s": wall * tile.size / total,
+                "max_steps": int(data["num_steps"].max()),
+                "fallback_points": int(res.solver_pass[rows].sum()),
+            }
+            out.append(TileResult(tile, self._shape(tile, data, res.solver_pass[rows]), stats))
+        return out
 
     def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
         """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
@@ -359,9 +384,19 @@ class Engine:
         }
 
     def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
-        """Solve `todo` in order, calling `write` as each tile finishes."""
-        for tile in todo:
-            write(self.solve(tile))
+        """Solve the windows that hold a tile of `todo`, calling `write` for each such tile.
+
+        Windows are fixed by the plan, and a window is always solved whole, tiles already done
+        included: the same pool gives the same batches, so a resumed sweep writes what an
+        uninterrupted one would have, bit for bit.
+        """
+        pending = {t.index for t in todo}
+        for window in self.plan.windows:
+            if not pending.intersection(t.index for t in window):
+                continue
+            for result in self.solve_window(window):
+                if result.tile.index in pending:
+                    write(result)
 
 
 def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:

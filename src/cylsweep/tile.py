@@ -26,6 +26,7 @@ import numpy as np
 
 from cylsweep.models import Formulation, State
 from cylsweep.pair import PairSolution, pair_core
+from cylsweep.pair_newton import pair_solver
 from cylsweep.params import ThetaStar
 from cylsweep.solve import SOLVERS, solve_core
 
@@ -40,7 +41,7 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
 
     Batched arguments: D, A, P, t0 (N,), x0 (N, 2, 4), alive (N, 2).
     """
-    solver = SOLVERS[method]()
+    solver = pair_solver(method)
 
     def point(signal, fit_weight, d, a, p, x0, alive, t0, t1, ts, controls) -> PairSolution:
         return pair_core(

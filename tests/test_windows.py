@@ -1,0 +1,71 @@
+"""Windows (tiles of one input solved as one pool) and cost-ordered batches."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from cylsweep.config import load_job
+from cylsweep.grid import Grid, cost_batches, tiles, windows
+from cylsweep.solve import Status
+from cylsweep.sweep import Engine, plan
+from sweep_helpers import write_job
+
+
+@pytest.mark.parametrize(("n", "size"), [(1, 4), (4, 4), (5, 4), (11, 4), (144, 64), (0, 8)])
+def test_cost_batches_cover_the_order_with_the_partial_batch_first(n, size):
+    order = np.arange(100, 100 + n)
+    groups = cost_batches(order, size)
+    np.testing.assert_array_equal(np.concatenate(groups) if groups else [], order)
+    assert all(len(g) == size for g in groups[1:])
+    assert 0 < len(groups[0]) <= size if n else groups == []
+    assert len(groups) == -(-n // size)
+
+
+def test_windows_keep_order_and_input_and_respect_the_size():
+    grid = Grid(D=np.arange(3.0), A=np.arange(4.0), P=np.arange(5.0), n_inputs=2)
+    all_tiles = tiles(grid, 20)  # 3 tiles of 20 points per input
+    for limit in (1, 20, 39, 40, 60, 1000):
+        groups = list(windows(all_tiles, limit))
+        assert [t for w in groups for t in w] == all_tiles
+        for w in groups:
+            assert len({t.input for t in w}) == 1
+            assert len(w) == 1 or sum(t.size for t in w) <= limit
+        # greedy: a window closes only when the next tile would not fit or changes input
+        for w, nxt in itertools.pairwise(groups):
+            same = nxt[0].input == w[0].input
+            assert not same or sum(t.size for t in w) + nxt[0].size > limit
+
+
+def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
+    """Pooling tiles changes the batches, not the solutions: FIT and t_e agree to rounding,
+    and an end label may flip only between a boundary and a stall at the same t_e (the
+    rounding of the vectorised code decides which fires first there)."""
+    path = write_job(
+        tmp_path,
+        grid={
+            "D": {"logspace": [-3, 0], "num": 3},
+            "A": {"linspace": [0.1, 1.0], "num": 3},
+            "P": {"logspace": [-3, 0], "num": 3},
+        },
+        inputs=[{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
+        initial_state="paper",
+        batch_size=4,
+    )
+    job, _ = load_job(path)
+    p = plan(job)
+    engine = Engine(p)
+    alone = [engine.solve(t) for t in p.tiles]
+    pooled = engine.solve_window(p.tiles)
+    assert len(p.tiles) == 9 and [r.tile for r in pooled] == p.tiles
+    for a, b in zip(alone, pooled, strict=True):
+        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-9)
+        flipped = a.data["status"] != b.data["status"]
+        boundary_or_stall = {int(Status.STALLED), *range(1, 7)}
+        assert all(
+            int(x) in boundary_or_stall and int(y) in boundary_or_stall
+            for x, y in zip(a.data["status"][flipped], b.data["status"][flipped], strict=True)
+        )
+        assert a.stats["fallback_points"] == b.stats["fallback_points"]
+        assert a.stats["max_steps"] == b.stats["max_steps"]
