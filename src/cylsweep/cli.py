@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
+from cylsweep.experiment import ExperimentError
 from cylsweep.params import ParameterError
 from cylsweep.store import StoreError
 
@@ -249,6 +250,72 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fit_lines(fit: dict, indent: str = "  ") -> list[str]:
+    from cylsweep.models import CHANNELS
+
+    def cell(value):
+        return "     n/a" if value is None else f"{value:8.2f}"
+
+    lines = [indent + f"{'FIT [%]':14s}" + "".join(f"{c:>9s}" for c in CHANNELS)]
+    for model, table in fit.items():
+        lines.append(indent + f"{model:14s}" + "".join(f" {cell(table[c])}" for c in CHANNELS))
+    return lines
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from cylsweep.experiment.commands import run_validate
+
+    out = run_validate(args.config, args.data, args.output)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(
+        f"{out['data']}: {out['samples']} samples, T_e = {out['T_e_s']:.4g} s of "
+        f"{out['duration_s']:.4g} s ({out['samples_in_fit']} samples in the FIT)"
+    )
+    print("\n".join(_fit_lines(out["fit"])))
+    print(f"  figures: {', '.join(out['figures'])}")
+    return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from cylsweep.experiment.commands import run_identify
+
+    out = run_identify(args.config, args.data, args.free, args.validate, args.output, args.model)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    state = "converged" if out["converged"] else "did NOT converge"
+    print(
+        f"{out['data']}: {state} in {out['iterations']} iterations, {out['wall_s']:.1f} s; "
+        f"cost {out['cost_initial']:.4g} -> {out['cost_final']:.4g}"
+    )
+    for name in out["free"]:
+        est, se = out["estimate"][name], out["standard_error"][name]
+        print(f"  {name:6s} {est:.6g} ± {se:.3g}  (start {out['initial'][name]:.6g})")
+    print("  on the identification data:")
+    print("\n".join(_fit_lines(out["fit"], "    ")))
+    if "crossval_fit" in out:
+        print(f"  cross-validation on {out['crossval_data']}:")
+        print("\n".join(_fit_lines(out["crossval_fit"], "    ")))
+    print(f"  identified θ written to {out['identified_config']}")
+    return 0
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from cylsweep.experiment.commands import run_synth
+
+    out = run_synth(args.config, args.output, args.experiment)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(
+        f"{out['output']}: experiment {out['experiment']!r}, {out['samples']} samples over "
+        f"{out['duration_s']:.4g} s at {1e3 * out['sample_interval_s']:.4g} ms"
+    )
+    return 0
+
+
 def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentParser:
     cmd = sub.add_parser(name, help=help_text)
     cmd.add_argument("results", help="HDF5 result file of `cylsweep run`")
@@ -326,6 +393,44 @@ def build_parser() -> argparse.ArgumentParser:
         "-o", "--output", default="results/bench", help="output directory (default results/bench/)"
     )
     bench.set_defaults(func=_cmd_bench)
+
+    validate = sub.add_parser("validate", help="FIT of both models against measured data")
+    validate.add_argument("config", help="YAML file with a theta: block (dimensional, SI)")
+    validate.add_argument("--data", required=True, help="measured data: CSV, CSV.gz or HDF5")
+    validate.add_argument(
+        "-o", "--output", help="output directory (default results/experiment/<data name>/)"
+    )
+    validate.add_argument("--json", action="store_true", help="print one JSON object")
+    validate.set_defaults(func=_cmd_validate)
+
+    ident = sub.add_parser("identify", help="identify parameters from measured data")
+    ident.add_argument("config", help="YAML file with a theta: block: the starting point")
+    ident.add_argument("--data", required=True, help="identification data: CSV, CSV.gz or HDF5")
+    ident.add_argument(
+        "--free", default="D,b,C", help="comma-separated parameters to identify (default D,b,C)"
+    )
+    ident.add_argument("--validate", help="a second data file for cross-validation FIT")
+    ident.add_argument(
+        "--model",
+        default="proposed",
+        choices=["proposed", "conventional"],
+        help="the model whose parameters are identified (default proposed)",
+    )
+    ident.add_argument(
+        "-o",
+        "--output",
+        help="directory for identified.yaml and identify.json "
+        "(default results/experiment/<data name>/)",
+    )
+    ident.add_argument("--json", action="store_true", help="print one JSON object")
+    ident.set_defaults(func=_cmd_identify)
+
+    synth = sub.add_parser("synth", help="a realistic synthetic experiment from a richer truth")
+    synth.add_argument("config", help="YAML file with theta: and synth: blocks")
+    synth.add_argument("-o", "--output", required=True, help="data file to write (.csv[.gz]/.h5)")
+    synth.add_argument("--experiment", help="name under synth.experiments (default: the first one)")
+    synth.add_argument("--json", action="store_true", help="print one JSON object")
+    synth.set_defaults(func=_cmd_synth)
     return parser
 
 
@@ -338,7 +443,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         compilation_cache.enable()
     try:
         return args.func(args)
-    except (AnalysisError, ConfigError, ParameterError, StoreError, UsageError) as exc:
+    except (
+        AnalysisError,
+        ConfigError,
+        ExperimentError,
+        ParameterError,
+        StoreError,
+        UsageError,
+    ) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from cylsweep.inputs import Chirp, Signal, Sine, Step, Tabulated
+from cylsweep.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
 from cylsweep.params import ParameterError, Theta
 
 
@@ -134,7 +134,8 @@ def format_validation_error(error: ValidationError) -> str:
     """
     errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
     first = errors[0]
-    loc = tuple(p for p in first["loc"] if p not in ("sine", "chirp", "step", "tabulated"))
+    kinds = ("sine", "chirp", "step", "tabulated", "multisine")
+    loc = tuple(p for p in first["loc"] if p not in kinds)
     message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         message = "unknown key (check the spelling; see the README for the allowed keys)"
@@ -178,6 +179,96 @@ def parse(model: type[BaseModel], data: dict[str, Any], source: str | Path) -> A
 
 def load_info_config(path: str | Path) -> InfoConfig:
     return parse(InfoConfig, read_yaml(path), path)
+
+
+# --- synthetic experiments (`cylsweep synth`) ------------------------------------------------
+
+
+class MultiSineInput(_Block):
+    """Equal-amplitude sines with Schroeder phases, dimensional (m, Hz, s)."""
+
+    kind: Literal["multisine"]
+    amplitude: float = Field(description="amplitude of each component [m]")
+    frequencies: list[PositiveFloat] = Field(min_length=1, description="component frequencies")
+    duration: PositiveFloat
+
+    def to_signal(self) -> Signal:
+        n = len(self.frequencies)
+        return MultiSine([self.amplitude] * n, self.frequencies, schroeder_phases(n), self.duration)
+
+
+class FrictionBlock(_Block):
+    """Coulomb + Stribeck friction of the synthetic truth (`cylsweep.experiment.truth`)."""
+
+    coulomb: float = Field(ge=0, description="Coulomb force F_c [N]")
+    stribeck: float = Field(ge=0, description="static (breakaway) force F_s [N]")
+    stribeck_velocity: PositiveFloat = Field(description="Stribeck velocity v_s [m/s]")
+    smoothing_velocity: PositiveFloat = Field(description="tanh smoothing velocity v_eps [m/s]")
+
+
+class ChannelValues(_Block):
+    """One number per recorded channel."""
+
+    u: float = Field(ge=0)
+    s: float = Field(ge=0)
+    p_cap: float = Field(ge=0)
+    p_rod: float = Field(ge=0)
+    p_supply: float = Field(ge=0)
+
+
+class SensorRanges(_Block):
+    """Full-scale range [low, high] of each sensor, SI units; the converter spans it."""
+
+    u: tuple[float, float]
+    s: tuple[float, float]
+    p_cap: tuple[float, float]
+    p_rod: tuple[float, float]
+    p_supply: tuple[float, float]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SensorRanges:
+        for name in ("u", "s", "p_cap", "p_rod", "p_supply"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"{name}: a range needs finite [low, high] with low < high")
+        return self
+
+
+SynthInputBlock = Annotated[ChirpInput | MultiSineInput, Field(discriminator="kind")]
+
+
+class SynthExperiment(_Block):
+    """One synthetic experiment: its input, seed and initial state."""
+
+    input: SynthInputBlock
+    seed: int = Field(ge=0)
+    initial_state: Literal["paper", "balanced"] | tuple[float, float, float, float] = "balanced"
+
+
+class SynthBlock(_Block):
+    """The richer truth, the sensors and the experiments of `cylsweep synth`."""
+
+    sample_interval: PositiveFloat = 1e-3
+    bits: int = Field(default=16, ge=2, le=32)
+    friction: FrictionBlock
+    leakage: float = Field(ge=0, description="laminar leakage coefficient C_L [m^3/(s Pa)]")
+    noise: ChannelValues = Field(description="standard deviation of the sensor noise, SI")
+    ranges: SensorRanges
+    experiments: dict[str, SynthExperiment] = Field(min_length=1)
+
+
+class SynthConfig(_Block):
+    """A file for `cylsweep synth`: θ of the nominal part and a `synth:` block. Other top-level
+    blocks are ignored, so `info` and `validate` accept the same file."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    theta: ThetaBlock
+    synth: SynthBlock
+
+
+def load_synth_config(path: str | Path) -> SynthConfig:
+    return parse(SynthConfig, read_yaml(path), path)
 
 
 # --- sweep jobs ------------------------------------------------------------------------------

@@ -58,6 +58,7 @@ class Signal(eqx.Module):
             "input": 1 / scales.input,
             "frequency": scales.time,
             "time": 1 / scales.time,
+            "angle": 1.0,
         }
         values = []
         for name in _fields(self):
@@ -170,11 +171,52 @@ class Tabulated(Signal):
         return float(self.times[-1])
 
 
+class MultiSine(Signal):
+    """u(t) = sum_k amplitudes[k] * sin(2π frequencies[k] t + phases[k]) over `duration`."""
+
+    field_kinds: ClassVar[dict[str, str]] = {
+        "amplitudes": "input",
+        "frequencies": "frequency",
+        "phases": "angle",
+        "duration": "time",
+    }
+
+    amplitudes: Any
+    frequencies: Any
+    phases: Any
+    duration: Any
+
+    def __check_init__(self) -> None:
+        shapes = {np.shape(self.amplitudes), np.shape(self.frequencies), np.shape(self.phases)}
+        if len(shapes) != 1 or len(next(iter(shapes))) != 1:
+            raise ParameterError("multi-sine amplitudes, frequencies and phases must be 1-D alike")
+        _finite("multi-sine amplitudes", self.amplitudes)
+        _positive("multi-sine frequencies", self.frequencies)
+        _finite("multi-sine phases", self.phases)
+        _positive("multi-sine duration", self.duration)
+
+    def __call__(self, t: Any) -> Any:
+        t = jnp.asarray(t)[..., None]
+        angle = 2 * jnp.pi * jnp.asarray(self.frequencies) * t + jnp.asarray(self.phases)
+        return jnp.sum(jnp.asarray(self.amplitudes) * jnp.sin(angle), axis=-1)
+
+    def default_duration(self) -> float:
+        return float(self.duration)
+
+
+def schroeder_phases(count: int) -> np.ndarray:
+    """Schroeder's phases -π k (k - 1) / count, which keep the crest factor of a flat
+    multi-sine low."""
+    k = np.arange(1, count + 1)
+    return -np.pi * k * (k - 1) / count
+
+
 SIGNALS: dict[str, type[Signal]] = {
     "sine": Sine,
     "chirp": Chirp,
     "step": Step,
     "tabulated": Tabulated,
+    "multisine": MultiSine,
 }
 
 

@@ -1,0 +1,112 @@
+"""The three experiment commands as library calls; `cli.py` only parses and prints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cylsweep.config import load_info_config, load_synth_config
+from cylsweep.experiment import data
+from cylsweep.experiment.figures import validation_figure
+from cylsweep.experiment.identify import identify, parse_free
+from cylsweep.experiment.synth import generate
+from cylsweep.experiment.validate import validate
+from cylsweep.params import THETA_FIELDS, THETA_UNITS, Theta
+
+
+def default_output_dir(data_path: str | Path) -> Path:
+    """results/experiment/<data file name without its suffixes>/"""
+    return Path("results") / "experiment" / Path(data_path).name.split(".")[0]
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def run_validate(config: str | Path, data_path: str | Path, out_dir: str | Path | None) -> dict:
+    """Both models against the data: FIT table, figure and JSON in `out_dir`."""
+    theta = load_info_config(config).theta.to_theta()
+    measurement = data.load(data_path)
+    result = validate(theta, measurement)
+    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    summary = result.summary() | {"config": str(config), "theta": theta.as_dict()}
+    figures = validation_figure(result, out / "validation")
+    summary["figures"] = [str(p) for p in figures]
+    _write_json(out / "validation.json", summary)
+    return summary
+
+
+def theta_config_text(theta: Theta, header: str, extra: dict[str, Any]) -> str:
+    """A YAML config with a theta: block that `info` and `validate` accept."""
+    lines = [f"# {line}" for line in header.splitlines()]
+    lines.append("theta:")
+    for name in THETA_FIELDS:
+        lines.append(f"  {name}: {float(getattr(theta, name))!r}    # {THETA_UNITS[name]}")
+    body = yaml.safe_dump(extra, sort_keys=False, default_flow_style=None, width=100)
+    return "\n".join(lines) + "\n" + body
+
+
+def run_identify(
+    config: str | Path,
+    data_path: str | Path,
+    free: str,
+    crossval_path: str | Path | None,
+    out_dir: str | Path | None,
+    model: str = "proposed",
+) -> dict:
+    """Identify θ_free, write `identified.yaml` and `identify.json`, and validate the result."""
+    theta0 = load_info_config(config).theta.to_theta()
+    names = parse_free(free)
+    measurement = data.load(data_path)
+    crossval = data.load(crossval_path) if crossval_path is not None else None
+    result = identify(theta0, measurement, names, model=model)
+    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    summary = result.summary() | {"config": str(config), "data": str(data_path)}
+    summary["fit"] = validate(result.theta, measurement).fit
+    if crossval is not None:
+        summary["crossval_data"] = str(crossval_path)
+        summary["crossval_fit"] = validate(result.theta, crossval).fit
+    identified = out / "identified.yaml"
+    identified.parent.mkdir(parents=True, exist_ok=True)
+    extra = {
+        "identified": {
+            "model": model,
+            "data": str(data_path),
+            "free": list(names),
+            "standard_error": result.standard_error,
+            "converged": result.converged,
+        }
+    }
+    header = (
+        f"θ identified by `cylsweep identify {config} --data {data_path} --free {','.join(names)}`"
+        f"\n(the {model} model; the other parameters are those of {config})."
+    )
+    identified.write_text(theta_config_text(result.theta, header, extra))
+    summary["identified_config"] = str(identified)
+    _write_json(out / "identify.json", summary)
+    return summary
+
+
+def run_synth(config: str | Path, output: str | Path, experiment: str | None) -> dict:
+    """Generate one synthetic experiment of `config` and write it to `output`."""
+    cfg = load_synth_config(config)
+    name = experiment or next(iter(cfg.synth.experiments))
+    measurement = generate(cfg, name)
+    comment = (
+        f"synthetic experiment {name!r} of {Path(config).as_posix()} "
+        f"(cylsweep synth {Path(config).as_posix()} --experiment {name})"
+    )
+    path = data.write(measurement, output, comment=comment)
+    return {
+        "experiment": name,
+        "output": str(path),
+        "samples": len(measurement.time),
+        "duration_s": float(measurement.time[-1] - measurement.time[0]),
+        "sample_interval_s": measurement.dt,
+    }

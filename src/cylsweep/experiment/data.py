@@ -1,0 +1,261 @@
+"""The measured-data format: a CSV file (optionally gzipped) or an HDF5 file, loader and writer.
+
+**CSV.** Optional comment lines starting with `#`, then a header row of column names, then a
+units row, then one row per sample, comma-separated:
+
+    # any comment
+    time,u,s,p_cap,p_rod,p_supply
+    s,m,m,Pa,Pa,Pa
+    0.000,1.2e-06,0.0001,2.71e+06,3.50e+06,7.00e+06
+    ...
+
+**HDF5.** One 1-D float dataset per column at the root (`/time`, `/u`, `/s`, `/p_cap`,
+`/p_rod`, optionally `/p_supply`), each with a `units` attribute holding the unit above.
+
+Columns: `time` [s] (strictly increasing, near-uniform), `u` spool displacement [m], `s` piston
+displacement [m], `p_cap` and `p_rod` chamber pressures [Pa]; `p_supply` [Pa] is optional.
+Columns may come in any order; other columns are ignored. Units are SI and must be written
+exactly as above: the loader converts nothing, so a file in mm or bar is refused, not misread.
+Every problem is a one-line `ExperimentError` naming the file, the column and, for values, the
+line of the CSV file (or the sample index of the HDF5 file).
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cylsweep.experiment import ExperimentError
+
+REQUIRED = ("time", "u", "s", "p_cap", "p_rod")
+OPTIONAL = ("p_supply",)
+UNITS = {"time": "s", "u": "m", "s": "m", "p_cap": "Pa", "p_rod": "Pa", "p_supply": "Pa"}
+#: A time step may differ from the median step by this fraction (jitter of the sampling clock).
+UNIFORM_TOLERANCE = 0.01
+MIN_SAMPLES = 10
+HDF5_SUFFIXES = (".h5", ".hdf5")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One experiment, SI units; every array has one entry per sample."""
+
+    time: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+    p_cap: np.ndarray
+    p_rod: np.ndarray
+    p_supply: np.ndarray | None = None
+    source: str = ""
+
+    @property
+    def dt(self) -> float:
+        """The median sampling interval [s]."""
+        return float(np.median(np.diff(self.time)))
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        out = {name: getattr(self, name) for name in REQUIRED}
+        if self.p_supply is not None:
+            out["p_supply"] = self.p_supply
+        return out
+
+    def window(self, start: int, stop: int) -> Measurement:
+        """The samples start..stop-1, same columns."""
+        cut = {k: v[start:stop] for k, v in self.columns.items()}
+        return Measurement(**cut, source=self.source)
+
+
+def _open_text(path: Path):
+    if path.suffix == ".gz":
+        return io.TextIOWrapper(gzip.open(path, "rb"), newline="")
+    return open(path, newline="")
+
+
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Columns and, for error messages, the file line of the first data row."""
+    try:
+        with _open_text(path) as handle:
+            lines = list(enumerate(csv.reader(handle), start=1))
+    except (OSError, UnicodeDecodeError, EOFError, csv.Error) as exc:
+        raise ExperimentError(f"{path}: cannot read as CSV ({exc})") from None
+    rows = [(n, r) for n, r in lines if r and not r[0].lstrip().startswith("#")]
+    if len(rows) < 2:
+        raise ExperimentError(f"{path}: expected a header row and a units row")
+    (_, header), (units_line, units) = rows[0], rows[1]
+    header = [h.strip() for h in header]
+    units = [u.strip() for u in units]
+    _check_header(path, header)
+    if len(units) != len(header):
+        raise ExperimentError(
+            f"{path}: line {units_line}: the units row has {len(units)} entries for "
+            f"{len(header)} columns"
+        )
+    for name, unit in zip(header, units, strict=True):
+        _check_unit(path, name, unit, f"line {units_line}: ")
+    data_rows = rows[2:]
+    values = np.empty((len(data_rows), len(header)))
+    for k, (line, row) in enumerate(data_rows):
+        if len(row) != len(header):
+            raise ExperimentError(
+                f"{path}: line {line}: {len(row)} values for {len(header)} columns"
+            )
+        for j, text in enumerate(row):
+            try:
+                values[k, j] = float(text)
+            except ValueError:
+                raise ExperimentError(
+                    f"{path}: line {line}: column {header[j]}: {text.strip()!r} is not a number"
+                ) from None
+    lines_of = [line for line, _ in data_rows]
+    columns = {name: values[:, j] for j, name in enumerate(header) if name in UNITS}
+    return columns, {"lines": lines_of}
+
+
+def _check_header(path: Path, header: list[str]) -> None:
+    duplicates = sorted({h for h in header if header.count(h) > 1})
+    if duplicates:
+        raise ExperimentError(f"{path}: column {duplicates[0]} appears more than once")
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise ExperimentError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+            f"(required: {', '.join(REQUIRED)}; found: {', '.join(header)})"
+        )
+
+
+def _check_unit(path: Path, name: str, unit: str, where: str = "") -> None:
+    if name in UNITS and unit != UNITS[name]:
+        raise ExperimentError(
+            f"{path}: {where}column {name} has unit {unit!r}, expected {UNITS[name]!r} "
+            "(the loader converts nothing; write SI units)"
+        )
+
+
+def _read_hdf5(path: Path) -> dict[str, np.ndarray]:
+    import h5py
+
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot open as HDF5 ({exc})") from None
+    with handle:
+        names = [k for k in handle if isinstance(handle[k], h5py.Dataset)]
+        _check_header(path, names)
+        columns = {}
+        for name in names:
+            if name not in UNITS:
+                continue
+            unit = handle[name].attrs.get("units")
+            unit = unit.decode() if isinstance(unit, bytes) else unit
+            if unit is None:
+                raise ExperimentError(f"{path}: dataset {name} has no units attribute")
+            _check_unit(path, name, str(unit))
+            array = np.asarray(handle[name][()], dtype=float)
+            if array.ndim != 1:
+                raise ExperimentError(f"{path}: dataset {name} must be 1-D, has {array.shape}")
+            columns[name] = array
+    lengths = {len(v) for v in columns.values()}
+    if len(lengths) != 1:
+        raise ExperimentError(f"{path}: the datasets differ in length ({sorted(lengths)})")
+    return columns
+
+
+def _check_values(path: Path, columns: dict[str, np.ndarray], where) -> None:
+    n = len(columns["time"])
+    if n < MIN_SAMPLES:
+        raise ExperimentError(f"{path}: {n} samples; at least {MIN_SAMPLES} are needed")
+    for name, array in columns.items():
+        bad = np.flatnonzero(~np.isfinite(array))
+        if bad.size:
+            k = int(bad[0])
+            more = f" (and {bad.size - 1} more)" if bad.size > 1 else ""
+            raise ExperimentError(f"{path}: {where(k)}: column {name} is {array[k]!r}{more}")
+    step = np.diff(columns["time"])
+    back = np.flatnonzero(step <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise ExperimentError(
+            f"{path}: {where(k)}: time {columns['time'][k]!r} does not increase "
+            f"(previous {columns['time'][k - 1]!r}); time must be strictly increasing"
+        )
+    median = np.median(step)
+    deviation = np.abs(step - median) / median
+    worst = int(np.argmax(deviation))
+    if deviation[worst] > UNIFORM_TOLERANCE:
+        raise ExperimentError(
+            f"{path}: {where(worst + 1)}: time step {step[worst]:.6g} s differs from the median "
+            f"step {median:.6g} s by {100 * deviation[worst]:.3g} % (allowed "
+            f"{100 * UNIFORM_TOLERANCE:g} %); resample to a uniform time grid"
+        )
+
+
+def load(path: str | Path) -> Measurement:
+    """Read and check a measured-data file (CSV, CSV.gz or HDF5); see the module docstring."""
+    path = Path(path)
+    if not path.exists():
+        raise ExperimentError(f"{path}: no such file")
+    if path.suffix in HDF5_SUFFIXES:
+        columns = _read_hdf5(path)
+
+        def where(k: int) -> str:
+            return f"sample {k}"
+    else:
+        columns, info = _read_csv(path)
+        lines = info["lines"]
+
+        def where(k: int) -> str:
+            return f"line {lines[k]}"
+
+    _check_values(path, columns, where)
+    return Measurement(
+        **{name: columns[name] for name in REQUIRED},
+        p_supply=columns.get("p_supply"),
+        source=str(path),
+    )
+
+
+def write(measurement: Measurement, path: str | Path, comment: str = "") -> Path:
+    """Write `measurement` as CSV (gzipped, reproducibly, when the name ends in .gz) or HDF5.
+
+    Values are written with 12 significant digits. A gzipped file carries no time stamp, so
+    the same data give the same bytes.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    columns = measurement.columns
+    if path.suffix in HDF5_SUFFIXES:
+        import h5py
+
+        with h5py.File(path, "w") as handle:
+            for name, array in columns.items():
+                handle.create_dataset(name, data=np.asarray(array, dtype=float))
+                handle[name].attrs["units"] = UNITS[name]
+            if comment:
+                handle.attrs["comment"] = comment
+        return path
+    text = io.StringIO()
+    for line in comment.splitlines():
+        text.write(f"# {line}\n")
+    text.write(",".join(columns) + "\n")
+    text.write(",".join(UNITS[c] for c in columns) + "\n")
+    table = np.column_stack([np.asarray(a, dtype=float) for a in columns.values()])
+    for row in table:
+        text.write(",".join(f"{x:.12g}" for x in row) + "\n")
+    payload = text.getvalue().encode()
+    tmp = path.with_name(path.name + ".tmp")
+    if path.suffix == ".gz":
+        with (
+            open(tmp, "wb") as raw,
+            gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as gz,
+        ):
+            gz.write(payload)
+    else:
+        tmp.write_bytes(payload)
+    tmp.replace(path)
+    return path
