@@ -13,7 +13,7 @@ synth:
   sample_interval: 1.0e-3    # s, the seed's 1 ms
   bits: 16                   # converter resolution over each sensor range
   # What the nominal models leave out (cylsweep.experiment.truth).
-  friction: {coulomb: 60.0, stribeck: 100.0, stribeck_velocity: 0.005, smoothing_velocity: 5.0e-4}
+  friction: {coulomb: 100.0, stribeck: 150.0, stribeck_velocity: 0.005, smoothing_velocity: 5.0e-4}
   leakage: 2.0e-13           # C_L [m^3/(s Pa)], cap -> rod
   noise:                     # standard deviation of the sensor noise, SI units
     u: 2.0e-7                # m
@@ -29,8 +29,8 @@ synth:
     p_supply: [0.0, 1.0e7]
   experiments:
     identification:          # chirp, as in the seed's identification
-      input: {kind: chirp, amplitude: 1.0e-4, f0: 0.5, f1: 10.0, duration: 4.0}
+      input: {kind: chirp, amplitude: 1.0e-4, f0: 1.0, f1: 12.0, duration: 2.0}
       seed: 1
     crossval:                # a different input for cross-validation
-      input: {kind: multisine, amplitude: 3.0e-5, frequencies: [0.7, 1.3, 2.9, 4.1, 6.7], duration: 4.0}
+      input: {kind: multisine, amplitude: 3.0e-5, frequencies: [0.5, 1.5, 2.5, 4.5, 7.5], duration: 2.0}
       seed: 2

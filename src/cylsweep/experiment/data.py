@@ -175,14 +175,14 @@ def _check_values(path: Path, columns: dict[str, np.ndarray], where) -> None:
         if bad.size:
             k = int(bad[0])
             more = f" (and {bad.size - 1} more)" if bad.size > 1 else ""
-            raise ExperimentError(f"{path}: {where(k)}: column {name} is {array[k]!r}{more}")
+            raise ExperimentError(f"{path}: {where(k)}: column {name} is {float(array[k])!r}{more}")
     step = np.diff(columns["time"])
     back = np.flatnonzero(step <= 0)
     if back.size:
         k = int(back[0]) + 1
         raise ExperimentError(
-            f"{path}: {where(k)}: time {columns['time'][k]!r} does not increase "
-            f"(previous {columns['time'][k - 1]!r}); time must be strictly increasing"
+            f"{path}: {where(k)}: time {float(columns['time'][k])!r} does not increase "
+            f"(previous {float(columns['time'][k - 1])!r}); time must be strictly increasing"
         )
     median = np.median(step)
     deviation = np.abs(step - median) / median

@@ -21,28 +21,23 @@ LINES = {"conventional": "--", "proposed": "-"}
 
 def validation_figure(result: Validation, stem: Path) -> list[Path]:
     """Write `stem`.png and `stem`.svg: one panel per channel, time in seconds."""
-    fig = new_figure(7.0, 9.0)
+    fig = new_figure(7.5, 9.0)
     axes = fig.subplots(len(CHANNELS), 1, sharex=True)
     t = result.time - result.time[0]
     for ax, channel in zip(axes, CHANNELS, strict=True):
         label, unit, factor = DISPLAY[channel]
         j = CHANNELS.index(channel)
         ax.plot(t, result.measured[:, j] * factor, ".", color="red", ms=1.5, label="experiment")
+        fits = []
         for model, run in result.runs.items():
+            ax.plot(t, run.outputs[:, j] * factor, LINES[model], color="black", lw=0.9, label=model)
             fit = result.fit[model][channel]
-            text = "n/a" if fit is None else f"{fit:.1f} %"
-            ax.plot(
-                t,
-                run.outputs[:, j] * factor,
-                LINES[model],
-                color="black",
-                lw=0.9,
-                label=f"{model} (FIT {text})",
-            )
-        ax.set_ylabel(f"{label} [{unit}]")
-        ax.legend(loc="upper right", frameon=False, ncol=3)
+            fits.append(f"{model} {'n/a' if fit is None else f'{fit:.1f} %'}")
+        ax.set_ylabel(f"{channel} [{unit}]")
+        ax.set_title(f"{label}: FIT {', '.join(fits)}", loc="left")
         if result.t_end < result.time[-1]:
-            ax.axvline(result.t_end - result.time[0], color="gray", lw=0.6)
+            ax.axvline(result.t_end - result.time[0], color="gray", lw=0.6, label="T_e")
+    axes[0].legend(loc="lower right", frameon=True, ncol=3, markerscale=4)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(f"{Path(result.source).name}: experiment vs. model")
+    fig.suptitle(f"{Path(result.source).name}: experiment (red) vs. models (black)")
     return save(fig, stem)

@@ -2,10 +2,11 @@
 
 Each model (dimensional θ) is driven by the measured u(t) (`inputs.Tabulated`, linear
 interpolation) from the measured initial state and sampled at the measured times. The initial
-displacement and pressures are the values at the first sample of a straight line fitted to the
-first `INITIAL_WINDOW` samples (noise averaging without the lag of a plain mean); the initial
-velocity is that line's slope for s (a one-sided difference at the first sample would carry
-the displacement noise divided by 1 ms). Measured channels are s, v (`velocity`), p_cap,
+displacement and pressures are the values at the first sample of a parabola fitted to the
+first `INITIAL_WINDOW` samples (noise averaging without the lag of a plain mean, and without
+the bias of a straight line when the record starts accelerating); the initial velocity is that
+parabola's slope for s (a one-sided difference at the first sample would carry the
+displacement noise divided by 1 ms). Measured channels are s, v (`velocity`), p_cap,
 p_rod and f = A_cap p_cap - A_rod p_rod (`models.driving_force`, θ's areas).
 
 FIT is `cylsweep.fit.fit_ratio`, the function of every sampled model-to-model comparison, with
@@ -49,9 +50,9 @@ def measured_outputs(m: Measurement, theta: Theta) -> np.ndarray:
     return np.column_stack([m.s, v, m.p_cap, m.p_rod, f])
 
 
-def _line_start(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """(value, slope) at t[0] of the least-squares straight line through (t, y)."""
-    slope, intercept = np.polyfit(t - t[0], y, 1)
+def _curve_start(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(value, slope) at t[0] of the least-squares parabola through (t, y)."""
+    _, slope, intercept = np.polyfit(t - t[0], y, 2)
     return float(intercept), float(slope)
 
 
@@ -59,8 +60,8 @@ def measured_initial_state(m: Measurement, theta: Theta) -> State:
     """x(t_0) estimated from the first samples; refused when it is not inside the domain."""
     n = min(INITIAL_WINDOW, len(m.time))
     t = m.time[:n]
-    s0, v0 = _line_start(t, m.s[:n])
-    x0 = [s0, v0, _line_start(t, m.p_cap[:n])[0], _line_start(t, m.p_rod[:n])[0]]
+    s0, v0 = _curve_start(t, m.s[:n])
+    x0 = [s0, v0, _curve_start(t, m.p_cap[:n])[0], _curve_start(t, m.p_rod[:n])[0]]
     try:
         return initial_state(x0, theta)
     except ParameterError as exc:
