@@ -6,7 +6,18 @@ import pytest
 
 from cylsweep.cli import build_parser, main
 
-COMMANDS = ["info", "run", "fitmap", "worst", "certify", "report", "bench"]
+COMMANDS = [
+    "info",
+    "run",
+    "fitmap",
+    "worst",
+    "certify",
+    "report",
+    "bench",
+    "validate",
+    "identify",
+    "synth",
+]
 
 
 def test_the_parser_knows_every_command():

@@ -47,10 +47,16 @@ from cylsweep.experiment.validate import (
 )
 from cylsweep.models import CHANNELS, MODELS, State, formulation
 from cylsweep.params import THETA_FIELDS, Theta
+from cylsweep.solve import SolverSettings
 
 RESIDUAL_CHANNELS = ("s", "p_cap", "p_rod")
 OUTSIDE_RESIDUAL = 10.0
 DEFAULT_FREE = ("D", "b", "C")
+#: Tighter than `drive.EXPERIMENT_SETTINGS`: at rtol 1e-8 the adaptive solver's step pattern
+#: makes the cost jitter by about 1e-5 of itself between nearby parameters. LM converged in 6
+#: accepted steps and then spent 30 more rejecting steps on that jitter; at rtol 1e-10 (Tsit5)
+#: it stops after 10 steps with the same estimates (to 1e-6 of their values).
+IDENTIFY_SETTINGS = SolverSettings(method="tsit5", rtol=1e-10, atol=1e-12)
 
 
 def parse_free(text: str | Sequence[str]) -> tuple[str, ...]:
@@ -84,6 +90,7 @@ class Residuals(eqx.Module):
     ts: Any
     measured: Any  # (samples, channels) of RESIDUAL_CHANNELS
     scale: Any  # (channels,)
+    settings: SolverSettings = eqx.field(static=True, default=None)
 
     def __call__(self, unknowns: Any, args: Any = None) -> Any:
         k = len(self.free)
@@ -91,7 +98,8 @@ class Residuals(eqx.Module):
         shift = unknowns[k:] * self.scale  # initial s, p_cap, p_rod offsets
         s0, v0, p_cap0, p_rod0 = self.x0
         x0 = (s0 + shift[0], v0, p_cap0 + shift[1], p_rod0 + shift[2])
-        raw = solve_on_times(formulation(self.model), theta, self.signal, x0, self.ts)
+        form = formulation(self.model)
+        raw = solve_on_times(form, theta, self.signal, x0, self.ts, self.settings)
         model = jnp.stack([raw.outputs[CHANNELS.index(c)] for c in RESIDUAL_CHANNELS], axis=-1)
         r = (model - self.measured) / self.scale
         return jnp.where(jnp.isfinite(r), r, OUTSIDE_RESIDUAL)
@@ -157,6 +165,7 @@ def identify(
     max_steps: int = 50,
     rtol: float = 1e-6,
     atol: float = 1e-6,
+    settings: SolverSettings | None = None,
 ) -> Identification:
     """Least-squares estimates of θ_free from `m`, starting at `theta0`."""
     if model not in MODELS:
@@ -178,6 +187,7 @@ def identify(
         jnp.asarray(m.time),
         jnp.asarray(measured),
         jnp.asarray(scale),
+        settings or IDENTIFY_SETTINGS,
     )
     k = len(free)
     y0 = jnp.concatenate(
