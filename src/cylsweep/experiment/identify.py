@@ -8,8 +8,9 @@ measurement, by Levenberg–Marquardt (`optimistix.LevenbergMarquardt`) on the r
 (the measured channels; v and f are derived from them and would count their noise twice). The
 unknowns are log θ_i, which keeps them positive and makes the steps relative, and, as nuisance
 parameters, offsets of the initial s, p_cap and p_rod from their estimate in `validate` (in
-units of each channel's std). Without them the noise of the initial estimate stays in every
-later sample of s (an offset of s is never forgotten) and biases θ by many standard errors.
+units of each channel's std). Without them the error of the initial estimate stays in every
+later sample of s (an offset of s is never forgotten), a constant residual far above the
+noise of the mean that LM would push into θ.
 The model is driven as in `validate`; v(0) is the measured estimate. The Jacobian is forward
 mode (`jac="fwd"` in optimistix, `diffrax.ForwardMode` in the solve): a handful of tangents
 through one solve.
