@@ -19,7 +19,9 @@ def _json(capsys, argv) -> dict:
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_synth_regenerates_the_shipped_data_bit_identically(tmp_path, capsys, repo_root, name):
+def test_synth_regenerates_the_shipped_data_bit_identically(
+    tmp_path, capsys, repo_root, monkeypatch, name
+):
     out = tmp_path / f"{name}.csv.gz"
     config = "configs/synth.yaml"
     summary = _json(
@@ -30,14 +32,8 @@ def test_synth_regenerates_the_shipped_data_bit_identically(tmp_path, capsys, re
     shipped = repo_root / "results" / "experiment" / f"{name}.csv.gz"
     # The comment line names the config as given; write it as the shipped file did.
     regenerated = tmp_path / "same.csv.gz"
-    import os
-
-    cwd = os.getcwd()
-    os.chdir(repo_root)
-    try:
-        assert main(["synth", config, "-o", str(regenerated), "--experiment", name]) == 0
-    finally:
-        os.chdir(cwd)
+    monkeypatch.chdir(repo_root)
+    assert main(["synth", config, "-o", str(regenerated), "--experiment", name]) == 0
     assert regenerated.read_bytes() == shipped.read_bytes()
     assert shipped.stat().st_size < 1_000_000
 

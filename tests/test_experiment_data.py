@@ -8,7 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from cylsweep.cli import main
+from cylsweep.config import ConfigError, load_synth_config
 from cylsweep.experiment import ExperimentError
 from cylsweep.experiment.data import UNITS, Measurement, load, write
 
@@ -178,3 +180,33 @@ def test_cli_reports_bad_data_on_one_line(tmp_path, capsys, repo_root):
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "line 6: column p_cap is nan" in err
     assert not out_dir.exists()  # nothing half-written
+
+
+def _synth_yaml(tmp_path, old: str, new: str):
+    text = (ROOT / "configs" / "synth.yaml").read_text()
+    assert old in text
+    path = tmp_path / "synth.yaml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("coulomb:", "colomb:", r"synth.friction.colomb: unknown key"),
+        ("s: [-0.05, 0.05]", "s: [0.05, -0.05]", r"synth.ranges: .*s: a range needs"),
+        ("leakage: 2.0e-13", "leakage: -1.0", r"synth.leakage: .*greater than or equal to 0"),
+        ("kind: multisine", "kind: square", r"synth.experiments.crossval.input"),
+    ],
+)
+def test_synth_config_errors_name_the_key(tmp_path, old, new, message):
+    with pytest.raises(ConfigError, match=message):
+        load_synth_config(_synth_yaml(tmp_path, old, new))
+
+
+def test_synth_command_refuses_an_unknown_experiment(tmp_path, capsys):
+    config = str(ROOT / "configs" / "synth.yaml")
+    code = main(["synth", config, "-o", str(tmp_path / "x.csv"), "--experiment", "nope"])
+    err = capsys.readouterr().err
+    assert code == 2 and "no experiment 'nope'" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.csv").exists()

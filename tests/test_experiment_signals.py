@@ -62,6 +62,19 @@ def test_quantisation_step_is_range_over_65535():
     assert q.min() == -0.05 and q.max() == pytest.approx(0.05)  # both ends are codes, clipped
 
 
+def test_tabulated_input_interpolates_linearly_between_samples():
+    from cylsweep.inputs import Tabulated
+
+    t = np.arange(5) * 1e-3
+    u = np.array([0.0, 2e-5, -1e-5, 3e-5, 3e-5])
+    sig = Tabulated(t, u)
+    mid = (t[:-1] + t[1:]) / 2
+    np.testing.assert_allclose(np.asarray(sig(mid)), (u[:-1] + u[1:]) / 2, rtol=1e-14)
+    quarter = np.asarray(sig(t + 0.25e-3)[:-1])
+    np.testing.assert_allclose(quarter, 0.75 * u[:-1] + 0.25 * u[1:], rtol=0, atol=1e-18)
+    assert sig.jump_times() is None  # see cylsweep.experiment.drive for why
+
+
 # --- multi-sine -------------------------------------------------------------------------------
 
 

@@ -293,6 +293,15 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     for name in out["free"]:
         est, se = out["estimate"][name], out["standard_error"][name]
         print(f"  {name:6s} {est:.6g} ± {se:.3g}  (start {out['initial'][name]:.6g})")
+    corr = out["correlation"]
+    pairs = [
+        f"{a}-{b} {corr[i][j]:+.2f}"
+        for i, a in enumerate(out["free"])
+        for j, b in enumerate(out["free"])
+        if j > i
+    ]
+    if pairs:
+        print(f"  correlations: {', '.join(pairs)}")
     print("  on the identification data:")
     print("\n".join(_fit_lines(out["fit"], "    ")))
     if "crossval_fit" in out:

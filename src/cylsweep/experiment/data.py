@@ -65,11 +65,6 @@ class Measurement:
             out["p_supply"] = self.p_supply
         return out
 
-    def window(self, start: int, stop: int) -> Measurement:
-        """The samples start..stop-1, same columns."""
-        cut = {k: v[start:stop] for k, v in self.columns.items()}
-        return Measurement(**cut, source=self.source)
-
 
 def _open_text(path: Path):
     if path.suffix == ".gz":
