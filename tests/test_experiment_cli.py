@@ -53,6 +53,7 @@ def test_validate_on_the_shipped_data(tmp_path, capsys, repo_root):
         ],
     )
     assert out["T_e_s"] == pytest.approx(2.0) and out["samples_in_fit"] == 2001
+    assert out["p_supply_mean_Pa"] == pytest.approx(out["theta"]["P"], rel=1e-3)
     for model in ("conventional", "proposed"):
         assert out["models"][model]["status"] == "completed"
         fit = out["fit"][model]

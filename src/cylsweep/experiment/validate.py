@@ -114,9 +114,11 @@ class Validation:
     t_end: float  # T_e
     mask: np.ndarray
     fit: dict[str, dict[str, Any]]  # model -> channel -> FIT
+    supply_mean: float | None = None  # measured p_supply, if recorded [Pa]
 
     def summary(self) -> dict[str, Any]:
         return {
+            "p_supply_mean_Pa": self.supply_mean,
             "data": self.source,
             "samples": len(self.time),
             "duration_s": float(self.time[-1] - self.time[0]),
@@ -159,4 +161,5 @@ def validate(theta: Theta, m: Measurement) -> Validation:
         t_end=t_end,
         mask=mask,
         fit={name: fit_table(measured, r.outputs, mask) for name, r in runs.items()},
+        supply_mean=None if m.p_supply is None else float(np.mean(m.p_supply)),
     )
