@@ -56,7 +56,7 @@ DEFAULT_FREE = ("D", "b", "C")
 #: Tighter than `drive.EXPERIMENT_SETTINGS`: at rtol 1e-8 the adaptive solver's step pattern
 #: makes the cost jitter by about 1e-5 of itself between nearby parameters. LM converged in 6
 #: accepted steps and then spent 30 more rejecting steps on that jitter; at rtol 1e-10 (Tsit5)
-#: it stops after 10 steps with the same estimates (to 1e-6 of their values).
+#: it stops after 10 steps with the same estimates (to 2e-6 of their values).
 IDENTIFY_SETTINGS = SolverSettings(method="tsit5", rtol=1e-10, atol=1e-12)
 
 
@@ -81,7 +81,7 @@ def with_values(theta: Theta, free: Sequence[str], values: Any) -> Theta:
 
 
 class Residuals(eqx.Module):
-    """The weighted residual vector as a function of log θ_free."""
+    """The weighted residual vector as a function of (log θ_free, initial offsets)."""
 
     model: str = eqx.field(static=True)
     free: tuple[str, ...] = eqx.field(static=True)
@@ -91,7 +91,7 @@ class Residuals(eqx.Module):
     ts: Any
     measured: Any  # (samples, channels) of RESIDUAL_CHANNELS
     scale: Any  # (channels,)
-    settings: SolverSettings = eqx.field(static=True, default=None)
+    settings: SolverSettings = eqx.field(static=True, default=IDENTIFY_SETTINGS)
 
     def __call__(self, unknowns: Any, args: Any = None) -> Any:
         k = len(self.free)
