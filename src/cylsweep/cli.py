@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
+from cylsweep.executors import ExecutorError
 from cylsweep.params import ParameterError
 from cylsweep.store import StoreError
 
@@ -106,14 +107,18 @@ def _rich_progress():
 def _cmd_run(args: argparse.Namespace) -> int:
     from cylsweep.config import load_job
     from cylsweep.devices import configure_cpu_devices
+    from cylsweep.executors import with_command_line
     from cylsweep.runner import apply_overrides, dry_run, run
     from cylsweep.summary import format_summary
     from cylsweep.sweep import plan
 
     job, _ = load_job(args.config)
     job = apply_overrides(job, args.output, args.tile_size)
+    job = with_command_line(job, args.executor, args.cluster, args.scheduler)
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other; choose one")
+    if args.dry_run and job.executor.kind != "local":
+        raise UsageError("--dry-run estimates the local executor; drop the executor options")
     configure_cpu_devices()
     if args.dry_run:
         estimate = dry_run(plan(job))
@@ -126,6 +131,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else _rich_progress()
     summary = run(job, resume=args.resume, overwrite=args.overwrite, progress=progress)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    if summary["failed_tiles"]:
+        print(
+            f"cylsweep run: {len(summary['failed_tiles'])} tile(s) failed; their points are "
+            "not done and `--resume` retries them",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -286,6 +298,21 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--tile-size", type=int, help="points per tile (overrides tile_size)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--executor",
+        choices=["local", "dask"],
+        help="where tiles are solved: this process (default) or a Dask cluster",
+    )
+    run.add_argument(
+        "--cluster",
+        metavar="local:N",
+        help="a Dask LocalCluster of N worker processes on loopback (implies --executor dask)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://host:8786 (implies --executor dask)",
+    )
     run.set_defaults(func=_cmd_run)
 
     _analysis_parser(
@@ -338,7 +365,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         compilation_cache.enable()
     try:
         return args.func(args)
-    except (AnalysisError, ConfigError, ParameterError, StoreError, UsageError) as exc:
+    except (
+        AnalysisError,
+        ConfigError,
+        ExecutorError,
+        ParameterError,
+        StoreError,
+        UsageError,
+    ) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

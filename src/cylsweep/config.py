@@ -322,6 +322,72 @@ class StoreSpec(_Block):
     compression: Literal["gzip", "lzf", "none"] = "gzip"
 
 
+#: `cluster: local:N`, a LocalCluster of N worker processes on this machine.
+LOCAL_CLUSTER_PREFIX = "local:"
+
+
+def local_cluster_workers(text: str) -> int:
+    """N of `local:N`; a `ValueError` with a one-line message otherwise."""
+    count = text.removeprefix(LOCAL_CLUSTER_PREFIX)
+    if not text.startswith(LOCAL_CLUSTER_PREFIX) or not count.isdigit():
+        raise ValueError(f"expected local:N (N worker processes on this machine), got {text!r}")
+    if int(count) < 1:
+        raise ValueError(f"local:N needs N >= 1 worker processes, got {text!r}")
+    return int(count)
+
+
+class SecuritySpec(_Block):
+    """TLS files for a `tls://` scheduler, passed to `distributed.Security` (docs/cluster.md)."""
+
+    ca_file: str = Field(min_length=1)
+    cert: str = Field(min_length=1)
+    key: str | None = None
+    require_encryption: bool = True
+
+
+class ExecutorSpec(_Block):
+    """Where the tiles are solved: this process (`local`) or a Dask cluster (`dask`).
+
+    It is not part of what a result is: the config hash leaves it out, so a file started with
+    one executor resumes with another.
+    """
+
+    kind: Literal["local", "dask"] = "local"
+    cluster: str | None = None
+    scheduler: str | None = None
+    retries: int = Field(default=2, ge=0)
+    connect_timeout: PositiveFloat = 30.0
+    security: SecuritySpec | None = None
+
+    @field_validator("cluster")
+    @classmethod
+    def _cluster_form(cls, value: str | None) -> str | None:
+        if value is not None:
+            local_cluster_workers(value)
+        return value
+
+    @field_validator("scheduler")
+    @classmethod
+    def _scheduler_form(cls, value: str | None) -> str | None:
+        if value is not None and not value.strip():
+            raise ValueError("give the scheduler's address, e.g. tcp://host:8786")
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ExecutorSpec:
+        if self.cluster is not None and self.scheduler is not None:
+            raise ValueError("give either cluster or scheduler, not both")
+        if self.kind == "local":
+            for key in ("cluster", "scheduler", "security"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"{key} needs kind: dask")
+        if self.security is not None and self.scheduler is None:
+            raise ValueError("security is used with a scheduler address only")
+        if (self.scheduler or "").startswith("tls://") and self.security is None:
+            raise ValueError("a tls:// scheduler needs security: {ca_file, cert, key}")
+        return self
+
+
 class JobConfig(_Block):
     """A sweep job; see the README for every key and its default."""
 
@@ -339,6 +405,7 @@ class JobConfig(_Block):
     tile_size: int = Field(default=256, ge=1)
     batch_size: int = Field(default=32, ge=1)
     output: str = "results/sweep.h5"
+    executor: ExecutorSpec = ExecutorSpec()
 
     def cross_checks(self) -> None:
         """Checks that span several blocks; raises `_KeyedError` with the key path."""

@@ -14,6 +14,7 @@ import numpy as np
 from cylsweep import provenance
 from cylsweep.config import JobConfig
 from cylsweep.devices import describe, sweep_devices
+from cylsweep.executors import Executor, TileFailure, start
 from cylsweep.store import StoreError
 from cylsweep.summary import summarize
 from cylsweep.sweep import FIT_METHOD, Engine, Plan, TileResult, open_store, pending_tiles, plan
@@ -40,7 +41,7 @@ def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -
     return job.model_copy(update=changes) if changes else job
 
 
-def _provenance_attrs(p: Plan, devices: list[Any]) -> dict[str, Any]:
+def _provenance_attrs(p: Plan, where: dict[str, str]) -> dict[str, Any]:
     return {
         "title": f"cylsweep sweep {p.job.name}",
         "config_yaml": _resolved_yaml(p),
@@ -48,7 +49,9 @@ def _provenance_attrs(p: Plan, devices: list[Any]) -> dict[str, Any]:
         "versions": json.dumps(provenance.versions(), sort_keys=True),
         "git_commit": provenance.git_commit(),
         "cpu": provenance.cpu(),
-        "devices": describe(devices),
+        "devices": where["devices"],
+        "executor": where["executor"],
+        "cluster": where["cluster"],
         "created": provenance.now(),
         "fit_method": FIT_METHOD,
         "fit_reference": p.forms[0].model,
@@ -99,49 +102,71 @@ def run(
     resume: bool,
     overwrite: bool,
     progress: Progress | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
-    """Run or resume `job`; returns the summary of the finished file."""
+    """Run or resume `job` on `executor` (default: the one `job.executor` asks for, started
+    here and closed at the end); returns the summary of the finished file.
+
+    Tiles that fail on every attempt (Dask executor) are listed in the `failed_tiles`
+    attribute and the summary; their points stay not done, so `--resume` retries them.
+    """
     progress = progress or Progress()
     p = plan(job)
     output = Path(job.output)
-    devices = sweep_devices()
-    store = open_store(
-        p, output, resume=resume, overwrite=overwrite, attrs=_provenance_attrs(p, devices)
-    )
+    owned = executor is None
+    executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
     try:
-        todo = pending_tiles(p, store)
-        done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
-        progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
-        engine = Engine(p, devices)
-        t0 = time.perf_counter()
-
-        def write(result: TileResult) -> None:
-            store.write_tile(result.tile, result.data, result.stats)
-            progress.advance(result.tile.size)
-
-        engine.run(todo, write)
-        wall = time.perf_counter() - t0
-        progress.stop()
-        history = json.loads(store.file.attrs.get("run_history", "[]"))
-        history.append(
-            {
-                "finished": provenance.now(),
-                "tiles": len(todo),
-                "points": sum(t.size for t in todo),
-                "wall_s": wall,
-                "devices": describe(devices),
-                "resumed": bool(resume and done_points > 0),
-            }
+        where = executor.provenance()
+        store = open_store(
+            p, output, resume=resume, overwrite=overwrite, attrs=_provenance_attrs(p, where)
         )
-        total_wall = sum(h["wall_s"] for h in history)
-        store.set_attrs(
-            {
-                "run_history": json.dumps(history),
-                "wall_time_s": total_wall,
-                "trajectories_per_s": 2 * p.grid.n_points / total_wall if total_wall else 0.0,
-                "complete": int(store.done_mask().all()),
-            }
-        )
+        try:
+            _run_tiles(p, store, executor, where, resume=resume, progress=progress)
+        finally:
+            store.close()
     finally:
-        store.close()
+        if owned:
+            executor.close()
     return summarize(output)
+
+
+def _run_tiles(
+    p: Plan, store: Any, executor: Executor, where: dict[str, str], *, resume: bool, progress
+) -> list[TileFailure]:
+    todo = pending_tiles(p, store)
+    done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
+    progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
+    t0 = time.perf_counter()
+
+    def write(result: TileResult) -> None:
+        store.write_tile(result.tile, result.data, result.stats)
+        progress.advance(result.tile.size)
+
+    failures = executor.run(p, todo, write)
+    wall = time.perf_counter() - t0
+    progress.stop()
+    history = json.loads(store.file.attrs.get("run_history", "[]"))
+    history.append(
+        {
+            "finished": provenance.now(),
+            "tiles": len(todo),
+            "points": sum(t.size for t in todo),
+            "wall_s": wall,
+            "devices": where["devices"],
+            "executor": where["executor"],
+            "cluster": where["cluster"],
+            "failed_tiles": len(failures),
+            "resumed": bool(resume and done_points > 0),
+        }
+    )
+    total_wall = sum(h["wall_s"] for h in history)
+    store.set_attrs(
+        {
+            "run_history": json.dumps(history),
+            "wall_time_s": total_wall,
+            "trajectories_per_s": 2 * p.grid.n_points / total_wall if total_wall else 0.0,
+            "complete": int(store.done_mask().all()),
+            "failed_tiles": json.dumps([f.as_dict() for f in failures]),
+        }
+    )
+    return failures

@@ -51,9 +51,14 @@ class StoreError(ValueError):
     """A result file that cannot be used as asked; the message is one line."""
 
 
+#: Keys of a job that say where and how it runs, not what it computes.
+NOT_IN_HASH = ("output", "executor")
+
+
 def config_hash(resolved: dict[str, Any]) -> str:
-    """SHA-256 of the resolved job, without `output` (where a result lives is not what it is)."""
-    identity = {k: v for k, v in resolved.items() if k != "output"}
+    """SHA-256 of the resolved job, without `output` and `executor` (where a result lives and
+    which machines computed it are not what it is)."""
+    identity = {k: v for k, v in resolved.items() if k not in NOT_IN_HASH}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 

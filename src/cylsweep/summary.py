@@ -74,6 +74,7 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 index = np.unravel_index(int(np.nanargmin(values)), values.shape)
                 entry["where"] = _location(f, index)
             out["fit"][name] = entry
+        out["failed_tiles"] = json.loads(f.attrs.get("failed_tiles", "[]"))
         out["wall_time_s"] = float(f.attrs.get("wall_time_s", np.nan))
         out["trajectories_per_s"] = float(f.attrs.get("trajectories_per_s", np.nan))
     return out
@@ -97,5 +98,12 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             f"  {name:8s} {e['min']:8.3f} (in {w['input']}, {w['D']:.3g}, {w['A']:.3g}, "
             f"{w['P']:.3g})   {e['median']:8.3f}   {100 * e['fraction_above_90']:5.1f} %"
+        )
+    failed = summary.get("failed_tiles", [])
+    if failed:
+        first = failed[0]
+        lines.append(
+            f"  FAILED   {len(failed)} tile(s) after {first['attempts']} attempts each, their "
+            f"points not done (tile {first['tile']}: {first['error']}); rerun with --resume"
         )
     return "\n".join(lines)
