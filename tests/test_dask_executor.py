@@ -1,0 +1,306 @@
+"""The Dask executor on a LocalCluster: a worker killed mid-sweep, a tile that always fails, a
+killed driver resumed with and without the cluster, loopback only, and the executor options.
+
+One LocalCluster of two worker processes serves the module; its workers compile the kernels
+once. Every sweep is compared with a run of the same job by the local executor on one device,
+whose batches have the layout a worker's have, so the results must be identical.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import jax
+import numpy as np
+import psutil
+import pytest
+
+from cylsweep import cli
+from cylsweep.config import ExecutorSpec, load_job
+from cylsweep.dask_executor import DaskExecutor, start_local_cluster
+from cylsweep.executors import LocalExecutor
+from cylsweep.runner import Progress, apply_overrides, run
+from cylsweep.summary import format_summary
+from cylsweep.sweep import plan
+from sweep_helpers import write_job
+
+ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
+CYLSWEEP = [sys.executable, "-m", "cylsweep"]
+
+#: 18 one-point tiles of the kill-and-resume test of the local mode.
+JOB = {
+    "grid": {
+        "D": {"logspace": [-2, 0], "num": 3},
+        "A": {"linspace": [0.6, 1.0], "num": 3},
+        "P": {"logspace": [-2.5, -1.5], "num": 2},
+    },
+    "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
+    "tile_size": 1,
+}
+TILES = 18
+KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
+
+
+def _snapshot(path):
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in (*KEYS, "done")}
+
+
+def _done_count(path):
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["done"][...].sum())
+    except (OSError, KeyError):
+        return -1
+
+
+def _job(path, output=None):
+    job, _ = load_job(path)
+    return apply_overrides(job, None if output is None else str(output), None)
+
+
+PER_MODEL = ("status", "t_e", "num_steps")
+
+
+def _assert_equal_results(got, expected, where=None):
+    """Bitwise equality, at the points of `where` (input, D, A, P) when given."""
+    for key in KEYS:
+        a, b = got[key], expected[key]
+        if where is not None:
+            a, b = (a[:, where], b[:, where]) if key in PER_MODEL else (a[where], b[where])
+        np.testing.assert_array_equal(a, b, err_msg=key)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = start_local_cluster(2)
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def one_device():
+    return LocalExecutor(jax.local_devices()[:1])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, one_device):
+    directory = tmp_path_factory.mktemp("reference")
+    path = write_job(directory, "local", **JOB)
+    run(_job(path), resume=False, overwrite=False, executor=one_device)
+    return _snapshot(directory / "local.h5")
+
+
+def _dask(cluster, **spec):
+    return DaskExecutor(
+        ExecutorSpec(kind="dask", scheduler=cluster.scheduler_address, **spec.pop("spec", {})),
+        **spec,
+    )
+
+
+def test_a_local_cluster_listens_on_loopback_only(cluster):
+    me = psutil.Process()
+    listening = {
+        (c.laddr.ip, c.laddr.port)
+        for p in [me, *me.children(recursive=True)]
+        for c in p.net_connections(kind="inet")
+        if c.status == psutil.CONN_LISTEN
+    }
+    assert {ip for ip, _ in listening} == {"127.0.0.1"}, listening
+    addresses = [cluster.scheduler_address, *(w.worker_address for w in cluster.workers.values())]
+    for address in addresses:
+        host, port = address.removeprefix("tcp://").rsplit(":", 1)
+        assert (host, int(port)) in listening
+
+
+def test_a_failing_tile_is_retried_then_recorded_and_the_rest_completes(
+    cluster, reference, one_device, tmp_path, monkeypatch, capsys
+):
+    attempts = tmp_path / "attempts.txt"
+
+    def fail_tile_5(tile_index):  # runs in the workers: pickled by value
+        if tile_index == 5:
+            with open(attempts, "a") as log:
+                log.write("5\n")
+            raise RuntimeError("injected failure of tile 5")
+
+    monkeypatch.setattr("cylsweep.runner.start", lambda spec: DaskExecutor(spec, fault=fail_tile_5))
+    path = write_job(tmp_path, "failing", **JOB)
+    code = cli.main(["run", str(path), "-q", "--scheduler", cluster.scheduler_address])
+    out, err = capsys.readouterr()
+    assert code == 1
+    assert "1 tile(s) failed" in err and "--resume" in err
+    assert "FAILED   1 tile(s) after 3 attempts" in out and "injected failure" in out
+    assert attempts.read_text().split() == ["5"] * 3  # 1 + retries (default 2)
+
+    output = tmp_path / "failing.h5"
+    got = _snapshot(output)
+    tile = plan(_job(path)).tiles[5]
+    expected_done = np.ones_like(got["done"], dtype=bool)
+    expected_done[tile.region] = False
+    np.testing.assert_array_equal(got["done"].astype(bool), expected_done)
+    _assert_equal_results(got, reference, where=expected_done)
+    with h5py.File(output, "r") as f:
+        failed = json.loads(f.attrs["failed_tiles"])
+        assert f.attrs["complete"] == 0
+    assert [(e["tile"], e["attempts"]) for e in failed] == [(5, 3)]
+    assert "RuntimeError: injected failure of tile 5" in failed[0]["error"]
+
+    # --resume retries exactly that tile (here on the local executor) and completes the file.
+    summary = run(_job(path), resume=True, overwrite=False, executor=one_device)
+    assert summary["failed_tiles"] == [] and "FAILED" not in format_summary(summary)
+    got = _snapshot(output)
+    assert got["done"].all()
+    _assert_equal_results(got, reference)
+    with h5py.File(output, "r") as f:
+        history = json.loads(f.attrs["run_history"])
+    assert [(h["executor"], h["points"]) for h in history] == [("dask", TILES), ("local", 1)]
+
+
+def test_killed_driver_resumes_with_and_without_the_cluster(
+    cluster, reference, one_device, tmp_path
+):
+    path = write_job(tmp_path, "driver", **JOB)
+    output = tmp_path / "driver.h5"
+    address = cluster.scheduler_address
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cylsweep", "run", str(path), "-q", "--scheduler", address],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=ENV,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if 3 <= _done_count(output) < TILES:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the driver ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    at_kill = _done_count(output)
+    assert 3 <= at_kill < TILES
+    copy = tmp_path / "driver_copy.h5"
+    shutil.copyfile(output, copy)
+
+    resumed = subprocess.run(
+        [*CYLSWEEP, "run", str(path), "--resume", "-q", "--scheduler", address],
+        capture_output=True,
+        text=True,
+        env=ENV,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    run(_job(path, copy), resume=True, overwrite=False, executor=one_device)
+
+    for file, executor in ((output, "dask"), (copy, "local")):
+        got = _snapshot(file)
+        assert got["done"].all()
+        _assert_equal_results(got, reference)
+        with h5py.File(file, "r") as f:
+            history = json.loads(f.attrs["run_history"])
+        assert [(h["executor"], h["points"], h["resumed"]) for h in history] == [
+            (executor, TILES - at_kill, True)
+        ]
+
+
+# Last of the cluster's tests: the worker that replaces the killed one compiles from scratch.
+def test_worker_killed_mid_sweep_the_sweep_finishes_with_local_results(
+    cluster, reference, tmp_path
+):
+    executor = _dask(cluster)
+    client = executor.client
+    killed = {}
+
+    def kill_a_busy_worker(points):
+        if killed:
+            return
+        pids = client.run(os.getpid)
+        busy = [w for w, keys in client.processing().items() if keys]
+        killed["address"] = busy[0]
+        killed["pid"] = pids[busy[0]]
+        os.kill(killed["pid"], signal.SIGKILL)
+
+    path = write_job(tmp_path, "killed", **JOB)
+    try:
+        run(
+            _job(path),
+            resume=False,
+            overwrite=False,
+            executor=executor,
+            progress=Progress(advance=kill_a_busy_worker),
+        )
+    finally:
+        executor.close()
+    assert killed, "no tile completed"
+    assert not psutil.pid_exists(killed["pid"]) or (
+        psutil.Process(killed["pid"]).status() == psutil.STATUS_ZOMBIE
+    )
+    got = _snapshot(tmp_path / "killed.h5")
+    assert got["done"].all()
+    _assert_equal_results(got, reference)
+    with h5py.File(tmp_path / "killed.h5", "r") as f:
+        assert f.attrs["executor"] == "dask"
+        assert f.attrs["cluster"].startswith(f"scheduler {cluster.scheduler_address}")
+        assert f.attrs["devices"] == "2 workers: 1 x cpu (cpu) each"
+        history = json.loads(f.attrs["run_history"])
+        assert json.loads(f.attrs["failed_tiles"]) == []
+    assert [h["executor"] for h in history] == ["dask"] and history[0]["failed_tiles"] == 0
+
+
+BAD_OPTIONS = [
+    (["--cluster", "local:0"], "--cluster: local:N needs N >= 1"),
+    (["--cluster", "foo"], "--cluster: expected local:N"),
+    (["--executor", "local", "--cluster", "local:2"], "--cluster needs --executor dask"),
+    (["--cluster", "local:2", "--scheduler", "tcp://127.0.0.1:1"], "exclude each other"),
+]
+
+
+@pytest.mark.parametrize("options, message", BAD_OPTIONS, ids=["zero", "foo", "local", "both"])
+def test_bad_executor_options_are_one_line_exit_2_and_no_file(tmp_path, capsys, options, message):
+    path = write_job(tmp_path, "bad", **JOB)
+    assert cli.main(["run", str(path), "-q", *options]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not list(tmp_path.glob("*.h5"))
+
+
+def test_bad_executor_block_in_the_job_file_names_its_key(tmp_path, capsys):
+    path = write_job(tmp_path, "bad", **JOB, executor={"kind": "dask", "cluster": "local:x"})
+    assert cli.main(["run", str(path), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "executor.cluster: expected local:N" in err[0], err
+    tls = write_job(tmp_path, "tls", **JOB, executor={"kind": "dask", "scheduler": "tls://h:1"})
+    assert cli.main(["run", str(tls), "-q"]) == 2
+    assert "a tls:// scheduler needs security" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.h5"))
+
+
+def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path):
+    with __import__("socket").socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = write_job(tmp_path, "lost", **JOB, executor={"kind": "dask", "connect_timeout": 2})
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cylsweep",
+            "run",
+            str(path),
+            "--scheduler",
+            f"tcp://127.0.0.1:{port}",
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"cannot use the Dask scheduler at tcp://127.0.0.1:{port}" in lines[0]
+    assert not list(Path(tmp_path).glob("*.h5"))
