@@ -10,10 +10,10 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import h5py
 import jax
@@ -280,27 +280,13 @@ def test_bad_executor_block_in_the_job_file_names_its_key(tmp_path, capsys):
     assert not list(tmp_path.glob("*.h5"))
 
 
-def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path):
-    with __import__("socket").socket() as s:  # a port nothing listens on
+def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path, capsys):
+    with socket.socket() as s:  # a port nothing listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     path = write_job(tmp_path, "lost", **JOB, executor={"kind": "dask", "connect_timeout": 2})
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "cylsweep",
-            "run",
-            str(path),
-            "--scheduler",
-            f"tcp://127.0.0.1:{port}",
-        ],
-        capture_output=True,
-        text=True,
-        env=ENV,
-    )
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert f"cannot use the Dask scheduler at tcp://127.0.0.1:{port}" in lines[0]
-    assert not list(Path(tmp_path).glob("*.h5"))
+    address = f"tcp://127.0.0.1:{port}"
+    assert cli.main(["run", str(path), "-q", "--scheduler", address]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and f"cannot use the Dask scheduler at {address}" in lines[0], lines
+    assert not list(tmp_path.glob("*.h5"))

@@ -1,0 +1,83 @@
+"""Several devices in one process: a sweep split over three simulated host devices writes the
+same results as on one device, bit for bit.
+
+The devices are simulated (`jax_num_cpu_devices`), which must be set before JAX starts, so the
+sweeps run in a subprocess. Equality is exact by construction of `tile.DeviceSplit`: an
+N-device call of N x batch_size lanes is cut into N consecutive slices of batch_size lanes,
+and those are exactly the batches a one-device run makes (the last real batch padded with
+its own last point in both cases), so every compiled kernel sees the same lanes in the same
+shape. A change of `batch_size` itself changes the compiled shape; that can flip the
+end-of-existence label of a marginal point (docs/performance.md).
+"""
+
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+
+from sweep_helpers import write_job
+
+DEVICES = 3
+
+#: 54 points in tiles of 3 x 3 P* rows (9 points), two points per device per batch: each tile
+#: makes 5 one-device batches, or 2 three-device calls whose slices put real points on every
+#: device and end with a slice of padding only.
+JOB = {
+    "grid": {
+        "D": {"logspace": [-2, 0], "num": 3},
+        "A": {"linspace": [0.6, 1.0], "num": 3},
+        "P": {"logspace": [-2.5, -1.5], "num": 3},
+    },
+    "inputs": [
+        {"kind": "sine", "amplitude": 0.01, "frequency": 0.15},
+        {"kind": "sine", "amplitude": 0.01, "frequency": 0.05},
+    ],
+    "tile_size": 9,
+    "batch_size": 2,
+}
+
+# The N-device sweep first: the one-device sweep then reuses device 0's compiled kernels.
+SCRIPT = """
+import sys
+from cylsweep.devices import configure_cpu_devices
+configure_cpu_devices({devices})
+import jax
+from cylsweep.config import load_job
+from cylsweep.executors import LocalExecutor
+from cylsweep.runner import run
+assert len(jax.local_devices()) == {devices}
+for path, count in ((sys.argv[1], {devices}), (sys.argv[2], 1)):
+    job, _ = load_job(path)
+    run(job, resume=False, overwrite=False, executor=LocalExecutor(jax.local_devices()[:count]))
+"""
+
+KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass", "done")
+
+
+def _read(path):
+    with h5py.File(path, "r") as f:
+        data = {k: f[k][...] for k in (*KEYS, "trajectories")}
+        return data, f.attrs["devices"], f["tile_lockstep_efficiency"][...]
+
+
+def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path):
+    many = write_job(tmp_path, "many", **JOB)
+    one = write_job(tmp_path, "one", **JOB)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT.format(devices=DEVICES), str(many), str(one)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    (got, got_devices, got_lockstep) = _read(tmp_path / "many.h5")
+    (ref, ref_devices, ref_lockstep) = _read(tmp_path / "one.h5")
+    assert got_devices == f"{DEVICES} x cpu (cpu)" and ref_devices == "1 x cpu (cpu)"
+    assert got["done"].all()
+    for key in (*KEYS, "trajectories"):
+        np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
+    # The split is real: each tile's second three-device call ends with a slice of padding
+    # only, which the lockstep accounting counts as paid and not useful.
+    assert (got_lockstep < ref_lockstep).all()
