@@ -22,8 +22,8 @@ import psutil
 import pytest
 
 from cylsweep import cli
-from cylsweep.config import ExecutorSpec, load_job
-from cylsweep.dask_executor import DaskExecutor, start_local_cluster
+from cylsweep.config import ExecutorSpec, SecuritySpec, load_job
+from cylsweep.dask_executor import DaskExecutor, start_local_cluster, tls
 from cylsweep.executors import LocalExecutor
 from cylsweep.runner import Progress, apply_overrides, run
 from cylsweep.summary import format_summary
@@ -290,3 +290,15 @@ def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and f"cannot use the Dask scheduler at {address}" in lines[0], lines
     assert not list(tmp_path.glob("*.h5"))
+
+
+def test_the_security_block_reaches_dask_as_tls_settings():
+    spec = SecuritySpec(ca_file="ca.pem", cert="client.pem", key="client-key.pem")
+    security = tls(spec)
+    assert (security.tls_ca_file, security.tls_client_cert, security.tls_client_key) == (
+        "ca.pem",
+        "client.pem",
+        "client-key.pem",
+    )
+    assert security.require_encryption
+    assert tls(None) is None

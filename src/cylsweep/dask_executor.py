@@ -134,7 +134,8 @@ def start_local_cluster(workers: int) -> LocalCluster:
     )
 
 
-def security(spec: SecuritySpec | None) -> Security | None:
+def tls(spec: SecuritySpec | None) -> Security | None:
+    """`distributed.Security` from the job's `executor.security` block."""
     if spec is None:
         return None
     return Security(
@@ -151,11 +152,18 @@ def _one_line(exc: BaseException) -> str:
 
 
 class DaskExecutor:
-    """Tiles as Dask tasks; `fault` is a test hook (see `solve_tile`)."""
+    """Tiles as Dask tasks. `security` overrides `spec.security` (e.g. a dask-jobqueue
+    cluster's own); `fault` is a test hook (see `solve_tile`)."""
 
     kind = "dask"
 
-    def __init__(self, spec: ExecutorSpec, *, fault: Fault | None = None):
+    def __init__(
+        self,
+        spec: ExecutorSpec,
+        *,
+        security: Security | None = None,
+        fault: Fault | None = None,
+    ):
         self.spec = spec
         self.fault = fault
         self.cluster: LocalCluster | None = None
@@ -171,7 +179,7 @@ class DaskExecutor:
             self.client = Client(
                 address,
                 timeout=spec.connect_timeout,
-                security=security(spec.security),
+                security=security or tls(spec.security),
                 set_as_default=False,
             )
             self.client.register_plugin(WorkerSetup())
