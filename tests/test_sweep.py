@@ -62,12 +62,16 @@ def test_file_opens_in_xarray_with_named_dimensions(small_sweep):
             "git_commit",
             "cpu",
             "devices",
+            "executor",
+            "cluster",
+            "failed_tiles",
             "wall_time_s",
             "trajectories_per_s",
             "fit_method",
         ):
             assert key in ds.attrs
         assert "continuous" in ds.attrs["fit_method"]
+        assert ds.attrs["executor"] == "local" and ds.attrs["failed_tiles"] == "[]"
         assert np.all(np.isfinite(ds["tile_lockstep_efficiency"].values))
         assert np.all(
             (ds["tile_lockstep_efficiency"].values > 0)

@@ -117,8 +117,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     job = with_command_line(job, args.executor, args.cluster, args.scheduler)
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other; choose one")
-    if args.dry_run and job.executor.kind != "local":
-        raise UsageError("--dry-run estimates the local executor; drop the executor options")
+    if job.executor.kind == "dask" and not args.dry_run:
+        from cylsweep.dask_executor import prepare_driver
+
+        prepare_driver()  # before JAX starts here
     configure_cpu_devices()
     if args.dry_run:
         estimate = dry_run(plan(job))

@@ -74,6 +74,13 @@ def prepare_worker() -> None:
         compilation_cache.enable()  # off unless CYLSWEEP_COMPILATION_CACHE asks, as in the CLI
 
 
+def prepare_driver() -> None:
+    """The driver solves nothing: keep its JAX off the GPU memory that workers on the same
+    node need (no effect once JAX's backend has started)."""
+    if not _backend_started():
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+
 class WorkerSetup(WorkerPlugin):
     """Runs `prepare_worker` in every worker as it joins, before any task."""
 
