@@ -24,7 +24,7 @@ import pytest
 from cylsweep import cli
 from cylsweep.config import ExecutorSpec, SecuritySpec, load_job
 from cylsweep.dask_executor import DaskExecutor, start_local_cluster, tls
-from cylsweep.executors import LocalExecutor
+from cylsweep.executors import LocalExecutor, with_command_line
 from cylsweep.runner import Progress, apply_overrides, run
 from cylsweep.summary import format_summary
 from cylsweep.sweep import plan
@@ -302,3 +302,17 @@ def test_the_security_block_reaches_dask_as_tls_settings():
     )
     assert security.require_encryption
     assert tls(None) is None
+
+
+def test_command_line_executor_flags_override_the_job_file(tmp_path):
+    path = write_job(tmp_path, "on_cluster", **JOB, executor={"kind": "dask", "scheduler": "h:1"})
+    job = _job(path)
+    local = with_command_line(job, "local", None, None).executor
+    assert (local.kind, local.scheduler, local.cluster) == ("local", None, None)
+    mine = with_command_line(job, None, "local:3", None).executor
+    assert (mine.kind, mine.scheduler, mine.cluster) == ("dask", None, "local:3")
+    other = with_command_line(_job(write_job(tmp_path, "plain", **JOB)), None, None, "h:2").executor
+    assert (other.kind, other.scheduler) == ("dask", "h:2")
+    assert with_command_line(job, None, None, None) is job
+    # Where tiles are solved is not what the result is: same hash, so files resume across.
+    assert plan(job).hash == plan(with_command_line(job, "local", None, None)).hash

@@ -113,7 +113,8 @@ def with_command_line(
     """`job` with the executor flags of `cylsweep run` applied.
 
     `--cluster` or `--scheduler` alone imply `--executor dask`, and either replaces the other
-    one given in the job file. Problems are one-line `ConfigError`s naming the flag.
+    one given in the job file; `--executor local` ignores the job file's cluster settings.
+    Problems are one-line `ConfigError`s naming the flag.
     """
     changes: dict[str, Any] = {}
     if cluster is not None:
@@ -128,9 +129,11 @@ def with_command_line(
         return job
     if cluster is not None and scheduler is not None:
         raise ConfigError("--cluster and --scheduler exclude each other; choose one")
-    if executor == "local" and changes.keys() & {"cluster", "scheduler"}:
-        flag = "--cluster" if cluster is not None else "--scheduler"
-        raise ConfigError(f"{flag} needs --executor dask")
+    if executor == "local":
+        if cluster is not None or scheduler is not None:
+            flag = "--cluster" if cluster is not None else "--scheduler"
+            raise ConfigError(f"{flag} needs --executor dask")
+        changes |= {"cluster": None, "scheduler": None, "security": None}
     try:
         spec = ExecutorSpec.model_validate(job.executor.model_dump() | changes)
     except ValidationError as exc:

@@ -167,14 +167,26 @@ def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Pag
             ("git commit", rf.attrs.get("git_commit", "")),
             ("cpu", rf.attrs.get("cpu", "")),
             ("devices", rf.attrs.get("devices", "")),
+            ("executor", f"{rf.attrs.get('executor', 'local')} {rf.attrs.get('cluster', '')}"),
             ("FIT method", rf.attrs.get("fit_method", "")),
             ("config hash", rf.config_hash),
         ]
     )
     if history:
         page.table(
-            ["finished", "tiles", "points", "wall [s]", "resumed"],
-            [[h["finished"], h["tiles"], h["points"], h["wall_s"], h["resumed"]] for h in history],
+            ["finished", "tiles", "points", "wall [s]", "resumed", "executor", "failed tiles"],
+            [
+                [
+                    h["finished"],
+                    h["tiles"],
+                    h["points"],
+                    h["wall_s"],
+                    h["resumed"],
+                    h.get("executor", "local"),
+                    h.get("failed_tiles", 0),
+                ]
+                for h in history
+            ],
             caption="runs that wrote this file",
         )
     versions = json.loads(rf.attrs.get("versions", "{}"))
