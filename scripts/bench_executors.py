@@ -5,8 +5,10 @@
 Runs the job with the local executor (this process, one host device per core) and with
 `--executor dask --cluster local:N` (N worker processes, one thread and one host device
 each), first cold (compilation included), then `--reps` more times each, alternating, with
-the kernels compiled. Then measures the Dask round trip of a tile without work: a task that
-returns as many bytes as one tile's result, one at a time. Writes `executors.json` to DIR
+the kernels compiled. Wall and CPU seconds (this process and its children: a shared,
+loaded machine changes the first much more than the second). Then measures the Dask round
+trip of a tile without work: a task that returns as many bytes as one tile's result, one at
+a time. Writes `executors.json` to DIR
 (default results/bench_executors/) and prints medians and ratios.
 """
 
@@ -59,12 +61,15 @@ def main(argv: list[str] | None = None) -> int:
     dask = DaskExecutor(ExecutorSpec(kind="dask", cluster=f"local:{args.workers}"))
     cluster_start = time.perf_counter() - t0
 
+    cpu_s: dict[str, list[float]] = {"local": [], "dask": []}
+
     def timed(executor, label: str) -> float:
         target = apply_overrides(job, str(scratch / f"{label}.h5"), None)
-        t = time.perf_counter()
+        c, t = _cpu_seconds(), time.perf_counter()
         run(target, resume=False, overwrite=True, executor=executor)
-        wall = time.perf_counter() - t
-        print(f"{label:14s} {wall:8.1f} s", file=sys.stderr, flush=True)
+        wall, cpu = time.perf_counter() - t, _cpu_seconds() - c
+        cpu_s[executor.kind].append(cpu)
+        print(f"{label:14s} {wall:8.1f} s wall {cpu:8.1f} s cpu", file=sys.stderr, flush=True)
         return wall
 
     walls: dict[str, list[float]] = {"local": [], "dask": []}
@@ -72,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     for rep in range(args.reps):
         for name, executor in (("local", local), ("dask", dask)):
             walls[name].append(timed(executor, f"{name}_{rep}"))
+    cpu_cold = {k: v[0] for k, v in cpu_s.items()}
+    cpu_warm = {k: statistics.median(v[1:]) for k, v in cpu_s.items()}
     handoff = list(dask.handoff_s[-len(p.tiles) :])
 
     block = p.block
@@ -101,6 +108,10 @@ def main(argv: list[str] | None = None) -> int:
             "warm_s": walls["dask"],
         },
         "warm_median_s": warm,
+        "cpu_s_cold": cpu_cold,
+        "cpu_s_warm_median": cpu_warm,
+        "cpu_s_note": "user + system seconds of this process and all its descendants (the "
+        "cluster's worker processes exist, idle, during local runs too)",
         "dask_over_local_warm": warm["dask"] / warm["local"],
         "dask_over_local_cold": cold["dask"] / cold["local"],
         "tile_result_bytes": traj_bytes,
@@ -114,6 +125,20 @@ def main(argv: list[str] | None = None) -> int:
     (out_dir / "executors.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
     return 0
+
+
+def _cpu_seconds() -> float:
+    import psutil
+
+    me = psutil.Process()
+    total = 0.0
+    for proc in [me, *me.children(recursive=True)]:
+        try:
+            times = proc.cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        total += times.user + times.system
+    return total
 
 
 def _cpu() -> str:
