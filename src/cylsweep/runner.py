@@ -15,7 +15,7 @@ from cylsweep import provenance
 from cylsweep.config import JobConfig
 from cylsweep.devices import describe, sweep_devices
 from cylsweep.executors import Executor, TileFailure, start
-from cylsweep.store import StoreError
+from cylsweep.store import ResultStore, StoreError
 from cylsweep.summary import summarize
 from cylsweep.sweep import FIT_METHOD, Engine, Plan, TileResult, open_store, pending_tiles, plan
 from cylsweep.sweep import resolved_yaml as _resolved_yaml
@@ -131,7 +131,13 @@ def run(
 
 
 def _run_tiles(
-    p: Plan, store: Any, executor: Executor, where: dict[str, str], *, resume: bool, progress
+    p: Plan,
+    store: ResultStore,
+    executor: Executor,
+    where: dict[str, str],
+    *,
+    resume: bool,
+    progress: Progress,
 ) -> list[TileFailure]:
     todo = pending_tiles(p, store)
     done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
