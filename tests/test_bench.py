@@ -118,6 +118,8 @@ def test_lockstep_counts_each_device_slice():
     assert (useful, paid) == (8.0, 3 * 2 + 2 * 2)
     # The sweep's padding lanes (from `real` on) are paid for but do no useful work.
     assert lane_steps(np.array([1, 3, 2, 2]), slices=2, real=3) == (6.0, 3 * 2 + 2 * 2)
+    mask = np.array([False, True, True, True])  # padding in front
+    assert lane_steps(np.array([1, 3, 2, 2]), slices=2, real=mask) == (7.0, 3 * 2 + 2 * 2)
 
 
 def test_measure_steady_fills_batches_cyclically(points):

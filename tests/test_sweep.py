@@ -13,6 +13,7 @@ from cylsweep.config import load_job
 from cylsweep.fit import fit_ratio
 from cylsweep.runner import run
 from cylsweep.solve import TRACE_COUNTS
+from cylsweep.tile import pair_kernel
 from sweep_helpers import write_job
 
 
@@ -32,6 +33,7 @@ def small_sweep(tmp_path_factory):
         ],
         initial_state="paper",
     )
+    pair_kernel.cache_clear()  # other tests of this process may have built the same kernel
     pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair")
     job, summary = _run(path)
     pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair") - pair_traces
@@ -62,12 +64,16 @@ def test_file_opens_in_xarray_with_named_dimensions(small_sweep):
             "git_commit",
             "cpu",
             "devices",
+            "executor",
+            "cluster",
+            "failed_tiles",
             "wall_time_s",
             "trajectories_per_s",
             "fit_method",
         ):
             assert key in ds.attrs
         assert "continuous" in ds.attrs["fit_method"]
+        assert ds.attrs["executor"] == "local" and ds.attrs["failed_tiles"] == "[]"
         assert np.all(np.isfinite(ds["tile_lockstep_efficiency"].values))
         assert np.all(
             (ds["tile_lockstep_efficiency"].values > 0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cylsweep.config import load_job
-from cylsweep.grid import Grid, cost_batches, tiles, windows
+from cylsweep.grid import Grid, cost_batches, padded, tiles, windows
 from cylsweep.solve import Status
 from cylsweep.sweep import Engine, plan
 from sweep_helpers import write_job
@@ -20,6 +20,23 @@ def test_cost_batches_cover_the_order_with_the_partial_batch_first(n, size):
     assert all(len(g) == size for g in groups[1:])
     assert 0 < len(groups[0]) <= size if n else groups == []
     assert len(groups) == -(-n // size)
+
+
+@pytest.mark.parametrize(
+    ("n", "per_device", "devices"), [(27, 2, 3), (9, 4, 2), (64, 4, 2), (5, 8, 2)]
+)
+def test_front_padded_calls_cut_into_the_one_device_batches(n, per_device, devices):
+    """Why several devices give the bits of one: each device slice of an N-device call is a
+    batch of the one-device run (same lanes, same padding), or padding only."""
+    order = np.arange(n)
+
+    def lanes(size):
+        return [padded(g, size, front=True) for g in cost_batches(order, size)]
+
+    one = [tuple(b) for b in lanes(per_device)]
+    slices = [tuple(s) for call in lanes(per_device * devices) for s in np.split(call, devices)]
+    assert slices[len(slices) - len(one) :] == one
+    assert all(s == (0,) * per_device for s in slices[: len(slices) - len(one)])
 
 
 def test_windows_keep_order_and_input_and_respect_the_size():

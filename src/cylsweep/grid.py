@@ -95,10 +95,15 @@ def tiles(grid: Grid, tile_size: int) -> list[Tile]:
     return out
 
 
-def padded(values: np.ndarray, size: int) -> np.ndarray:
-    """`values` extended to `size` entries by repeating the last one (results are discarded)."""
+def padded(values: np.ndarray, size: int, *, front: bool = False) -> np.ndarray:
+    """`values` extended to `size` entries (results of the extra ones are discarded).
+
+    By repeating the last value after them, or with `front`, the first value before them.
+    """
     if len(values) > size:
         raise ValueError(f"{len(values)} values do not fit a batch of {size}")
+    if front:
+        return np.concatenate([np.repeat(values[:1], size - len(values)), values])
     return np.concatenate([values, np.repeat(values[-1:], size - len(values))])
 
 
@@ -112,7 +117,10 @@ def cost_batches(order: np.ndarray, size: int) -> list[np.ndarray]:
     """Consecutive groups of `size` of indices sorted by rising cost, the partial group first.
 
     A batch costs what its slowest lane costs, padding included, so the one group that must
-    be padded is the one of the cheapest points.
+    be padded is the one of the cheapest points. Padded at its front (`padded(front=True)`),
+    the lanes of a call of N x B lanes cut into N device slices of B are then exactly the
+    batches of a one-device run with batch size B, plus slices of padding only, so a sweep
+    gives the same bits on one device and on several.
     """
     first = len(order) % size
     groups = [order[:first]] if first else []

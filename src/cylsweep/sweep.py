@@ -176,7 +176,7 @@ class _Lockstep:
         self.useful = 0.0
         self.paid = 0.0
 
-    def add(self, steps: np.ndarray, real: int) -> None:
+    def add(self, steps: np.ndarray, real: np.ndarray) -> None:
         useful, paid = lane_steps(steps, self.n_devices, real)
         self.useful += useful
         self.paid += paid
@@ -236,7 +236,9 @@ class Engine:
         x0: np.ndarray,
         out: dict,
         lockstep: _Lockstep | None,
+        front: bool = False,
     ) -> None:
+        """Solve `group` in one call of `size` lanes, padded after it (or before, `front`)."""
         p = self.plan
         D, A, P = points
         t_u = p.durations[input_index]
@@ -244,7 +246,8 @@ class Engine:
         budget = self._primary_budget() if settings is p.settings else settings.max_steps
         kernel = pair_kernel(p.forms, settings.method, budget)
         controls = Controls.from_settings(settings, t_u)
-        idx = padded(group, size)
+        idx = padded(group, size, front=front)
+        real = np.arange(size) >= size - len(group) if front else np.arange(size) < len(group)
         tail = (jnp.asarray(t_u), jnp.asarray(ts), controls)
 
         def segment(x_start, alive, fit_weight, t0):
@@ -267,16 +270,15 @@ class Engine:
         fit, reason = fit_from_integrals(
             first["s1"], first["s2"], first["err"], offset, first["t_end"]
         )
-        n = len(group)
-        out["fit"][group] = np.asarray(fit)[:n]
-        out["fit_reason"][group] = np.asarray(reason)[:n]
-        out["t_fit"][group] = merged["t_fit"][:n]
+        out["fit"][group] = np.asarray(fit)[real]
+        out["fit_reason"][group] = np.asarray(reason)[real]
+        out["t_fit"][group] = merged["t_fit"][real]
         for key in ("status", "t_e", "num_steps", "samples"):
-            out[key][group] = merged[key][:n]
+            out[key][group] = merged[key][real]
         if lockstep is not None:
-            lockstep.add(first["num_steps"], n)
+            lockstep.add(first["num_steps"], real)
             if second is not None:
-                lockstep.add(np.where(go_on.any(axis=1), second["num_steps"], 0), n)
+                lockstep.add(np.where(go_on.any(axis=1), second["num_steps"], 0), real)
 
     def solve_points(
         self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
@@ -316,7 +318,15 @@ class Engine:
         lockstep = _Lockstep(len(self.devices))
         for group in cost_batches(order, self.call_size):
             self._solve_group(
-                input_index, group, p.settings, self.call_size, points, x0, out, lockstep
+                input_index,
+                group,
+                p.settings,
+                self.call_size,
+                points,
+                x0,
+                out,
+                lockstep,
+                front=True,
             )
         solver_pass = np.zeros(n, dtype=np.uint8)
         if p.fallback is not None:
