@@ -1,7 +1,13 @@
 """Small jobs for the sweep tests, written to a temporary directory."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import h5py
 import yaml
 
 BASE = {
@@ -26,3 +32,34 @@ def write_job(directory: Path, name: str = "job", **changes) -> Path:
     path = directory / f"{name}.yaml"
     path.write_text(yaml.safe_dump(job, sort_keys=False))
     return path
+
+
+def done_count(path: Path) -> int:
+    """Points marked done in a result file that another process may be writing (-1: none)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["done"][...].sum())
+    except (OSError, KeyError):
+        return -1
+
+
+def kill_when_partly_done(args: list[str], output: Path, low: int, total: int) -> int:
+    """Run `cylsweep *args`, SIGKILL it once `low` <= done < `total`; the done count then."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cylsweep", *map(str, args)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if low <= done_count(output) < total:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    at_kill = done_count(output)
+    assert low <= at_kill < total
+    return at_kill

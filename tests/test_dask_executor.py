@@ -13,7 +13,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 
 import h5py
 import jax
@@ -28,7 +27,7 @@ from cylsweep.executors import LocalExecutor, with_command_line
 from cylsweep.runner import Progress, apply_overrides, run
 from cylsweep.summary import format_summary
 from cylsweep.sweep import plan
-from sweep_helpers import write_job
+from sweep_helpers import kill_when_partly_done, write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 CYLSWEEP = [sys.executable, "-m", "cylsweep"]
@@ -51,14 +50,6 @@ KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass
 def _snapshot(path):
     with h5py.File(path, "r") as f:
         return {k: f[k][...] for k in (*KEYS, "done")}
-
-
-def _done_count(path):
-    try:
-        with h5py.File(path, "r", locking=False) as f:
-            return int(f["done"][...].sum())
-    except (OSError, KeyError):
-        return -1
 
 
 def _job(path, output=None):
@@ -173,22 +164,9 @@ def test_killed_driver_resumes_with_and_without_the_cluster(
     path = write_job(tmp_path, "driver", **JOB)
     output = tmp_path / "driver.h5"
     address = cluster.scheduler_address
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cylsweep", "run", str(path), "-q", "--scheduler", address],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=ENV,
+    at_kill = kill_when_partly_done(
+        ["run", path, "-q", "--scheduler", address], output, low=3, total=TILES
     )
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if 3 <= _done_count(output) < TILES:
-            break
-        time.sleep(0.01)
-    assert proc.poll() is None, "the driver ended before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    at_kill = _done_count(output)
-    assert 3 <= at_kill < TILES
     copy = tmp_path / "driver_copy.h5"
     shutil.copyfile(output, copy)
 

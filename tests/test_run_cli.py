@@ -1,16 +1,14 @@
 """`cylsweep run` as a user runs it: crash and resume, refusals, bad input, dry run."""
 
 import os
-import signal
 import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
 import pytest
 
-from sweep_helpers import write_job
+from sweep_helpers import kill_when_partly_done, write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
@@ -28,14 +26,6 @@ def cylsweep(*args, **kw):
 def _snapshot(path):
     with h5py.File(path, "r") as f:
         return {k: f[k][...] for k in ("fit", "fit_reason", "status", "t_e", "done", "num_steps")}
-
-
-def _done_count(path):
-    try:
-        with h5py.File(path, "r", locking=False) as f:
-            return int(f["done"][...].sum())
-    except (OSError, KeyError):
-        return -1
 
 
 def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
@@ -57,23 +47,8 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
 
     job = write_job(tmp_path, "killed", **changes)
     out = tmp_path / "killed.h5"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cylsweep", "run", str(job), "-q"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=ENV,
-    )
     total = 18
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if 3 <= _done_count(out) < total:
-            break
-        time.sleep(0.02)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    at_kill = _done_count(out)
-    assert 3 <= at_kill < total
+    at_kill = kill_when_partly_done(["run", job, "-q"], out, low=3, total=total)
 
     refused = cylsweep("run", job, "-q")
     assert refused.returncode == 2 and "--resume" in refused.stderr
