@@ -118,10 +118,11 @@ def solve_window(
     if fault is not None:
         for tile in window:
             fault(tile.index)
+    results = engine.solve_window(window)
     finished = time.time()
     return [
         {"tile": r.tile.index, "data": r.data, "stats": r.stats, "finished": finished}
-        for r in engine.solve_window(window)
+        for r in results
     ]
 
 
