@@ -26,6 +26,17 @@ BASE = {
     "tile_size": 3,
 }
 
+#: 18 one-point tiles of one input: the kill-and-resume tests (local and Dask) kill a run of it.
+KILL_JOB = {
+    "grid": {
+        "D": {"logspace": [-2, 0], "num": 3},
+        "A": {"linspace": [0.6, 1.0], "num": 3},
+        "P": {"logspace": [-2.5, -1.5], "num": 2},
+    },
+    "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
+    "tile_size": 1,
+}
+
 
 def write_job(directory: Path, name: str = "job", **changes) -> Path:
     job = {**BASE, **changes, "output": str(directory / f"{name}.h5")}

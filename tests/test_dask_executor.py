@@ -27,22 +27,13 @@ from cylsweep.executors import LocalExecutor, with_command_line
 from cylsweep.runner import Progress, apply_overrides, run
 from cylsweep.summary import format_summary
 from cylsweep.sweep import plan
-from sweep_helpers import kill_when_partly_done, write_job
+from sweep_helpers import KILL_JOB, kill_when_partly_done, write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 CYLSWEEP = [sys.executable, "-m", "cylsweep"]
 
-#: 18 one-point tiles of the kill-and-resume test of the local mode, in 6 windows of 3.
-JOB = {
-    "grid": {
-        "D": {"logspace": [-2, 0], "num": 3},
-        "A": {"linspace": [0.6, 1.0], "num": 3},
-        "P": {"logspace": [-2.5, -1.5], "num": 2},
-    },
-    "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
-    "tile_size": 1,
-    "window_size": 3,
-}
+#: The kill-and-resume job of the local mode (18 one-point tiles), in 6 windows of 3.
+JOB = {**KILL_JOB, "window_size": 3}
 TILES = 18
 KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
 

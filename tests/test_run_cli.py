@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sweep_helpers import kill_when_partly_done, write_job
+from sweep_helpers import KILL_JOB, kill_when_partly_done, write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
@@ -30,13 +30,7 @@ def _snapshot(path):
 
 def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
     changes = {
-        "grid": {
-            "D": {"logspace": [-2, 0], "num": 3},
-            "A": {"linspace": [0.6, 1.0], "num": 3},
-            "P": {"logspace": [-2.5, -1.5], "num": 2},
-        },
-        "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
-        "tile_size": 1,
+        **KILL_JOB,
         # Three windows of six one-point tiles: a kill can fall inside a window, whose resume
         # must re-solve the window whole to give the same batches and the same bits.
         "window_size": 6,

@@ -219,7 +219,6 @@ class DaskExecutor:
         assert self.client is not None
         text = resolved_yaml(p)
         run_id = uuid.uuid4().hex[:8]
-        pending = {t.index for t in todo}
         futures = {
             self.client.submit(
                 solve_window,
@@ -229,9 +228,8 @@ class DaskExecutor:
                 key=f"cylsweep-window-{w}-{run_id}",
                 retries=self.spec.retries,
                 pure=False,
-            ): [t for t in window if t.index in pending]
-            for w, window in enumerate(p.windows)
-            if pending.intersection(t.index for t in window)
+            ): pending
+            for w, _, pending in p.pending_windows(todo)
         }
         failures: list[TileFailure] = []
         for future in as_completed(futures, loop=self.client.loop):

@@ -71,6 +71,21 @@ class Plan:
         """The units of work: consecutive tiles of one input, up to `window_size` points."""
         return list(windows(self.tiles, self.job.window_size))
 
+    def pending_windows(self, todo: Sequence[Tile]) -> list[tuple[int, list[Tile], list[Tile]]]:
+        """(index, window, its tiles in `todo`) for each window that holds a tile of `todo`.
+
+        A window is always solved whole, tiles already done included: the same pool gives the
+        same batches, so a resumed sweep writes what an uninterrupted one would have, bit for
+        bit, whichever executor solves it.
+        """
+        pending = {t.index for t in todo}
+        out = []
+        for index, window in enumerate(self.windows):
+            mine = [t for t in window if t.index in pending]
+            if mine:
+                out.append((index, window, mine))
+        return out
+
     @property
     def model_order(self) -> list[int]:
         """Index into (reference, candidate) for each model of `MODELS`."""
@@ -394,18 +409,12 @@ class Engine:
         }
 
     def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
-        """Solve the windows that hold a tile of `todo`, calling `write` for each such tile.
-
-        Windows are fixed by the plan, and a window is always solved whole, tiles already done
-        included: the same pool gives the same batches, so a resumed sweep writes what an
-        uninterrupted one would have, bit for bit.
-        """
-        pending = {t.index for t in todo}
-        for window in self.plan.windows:
-            if not pending.intersection(t.index for t in window):
-                continue
+        """Solve the windows that hold a tile of `todo` (`Plan.pending_windows`), calling
+        `write` for each such tile."""
+        for _, window, pending in self.plan.pending_windows(todo):
+            wanted = {t.index for t in pending}
             for result in self.solve_window(window):
-                if result.tile.index in pending:
+                if result.tile.index in wanted:
                     write(result)
 
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from cylsweep.analysis.cache import write_json
 from cylsweep.config import load_info_config, load_synth_config
 from cylsweep.experiment import data
 from cylsweep.experiment.figures import validation_figure
@@ -22,13 +22,6 @@ def default_output_dir(data_path: str | Path) -> Path:
     return Path("results") / "experiment" / Path(data_path).name.split(".")[0]
 
 
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    tmp.replace(path)
-
-
 def run_validate(config: str | Path, data_path: str | Path, out_dir: str | Path | None) -> dict:
     """Both models against the data: FIT table, figure and JSON in `out_dir`."""
     theta = load_info_config(config).theta.to_theta()
@@ -38,7 +31,7 @@ def run_validate(config: str | Path, data_path: str | Path, out_dir: str | Path 
     summary = result.summary() | {"config": str(config), "theta": theta.as_dict()}
     figures = validation_figure(result, out / "validation")
     summary["figures"] = [str(p) for p in figures]
-    _write_json(out / "validation.json", summary)
+    write_json(out / "validation.json", summary)
     return summary
 
 
@@ -89,7 +82,7 @@ def run_identify(
     )
     identified.write_text(theta_config_text(result.theta, header, extra))
     summary["identified_config"] = str(identified)
-    _write_json(out / "identify.json", summary)
+    write_json(out / "identify.json", summary)
     return summary
 
 
