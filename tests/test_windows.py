@@ -55,9 +55,14 @@ def test_windows_keep_order_and_input_and_respect_the_size():
 
 
 def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
-    """Pooling tiles changes the batches, not the solutions: FIT and t_e agree to rounding,
-    and an end label may flip only between a boundary and a stall at the same t_e (the
-    rounding of the vectorised code decides which fires first there)."""
+    """Pooling tiles changes the batches, not the solutions.
+
+    A solve longer than a chunk restarts its step-size control at each chunk boundary, so the
+    rounding of the vectorised code, which differs between batch layouts, can change a step
+    decision after a restart: the two results are then two solves of the same problem at the
+    same tolerance, and agree to its accuracy (FIT to 1e-4 points, t_e to 1e-7), not to
+    rounding. An end label may flip only between a boundary and a stall at the same t_e.
+    """
     path = write_job(
         tmp_path,
         grid={
@@ -76,8 +81,8 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
     pooled = engine.solve_window(p.tiles)
     assert len(p.tiles) == 9 and [r.tile for r in pooled] == p.tiles
     for a, b in zip(alone, pooled, strict=True):
-        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-6)
-        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-9)
+        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-4)
+        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-7)
         flipped = a.data["status"] != b.data["status"]
         boundary_or_stall = {int(Status.STALLED), *range(1, 7)}
         assert all(
@@ -85,4 +90,4 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
             for x, y in zip(a.data["status"][flipped], b.data["status"][flipped], strict=True)
         )
         assert a.stats["fallback_points"] == b.stats["fallback_points"]
-        assert a.stats["max_steps"] == b.stats["max_steps"]
+        assert abs(a.stats["max_steps"] - b.stats["max_steps"]) <= 0.01 * a.stats["max_steps"]

@@ -404,6 +404,9 @@ class SolverSpec(_Block):
     atol: PositiveFloat = 1e-10
     max_steps: int = Field(default=1_000_000, ge=1)
     stall_step: PositiveFloat = 1e-12
+    # Steps per lockstep chunk: a longer solve continues from where its chunk stopped, in a
+    # batch of lanes with similar remaining cost (cylsweep.pools).
+    chunk_steps: int = Field(default=500, ge=1)
     fallback: FallbackSpec | None = FallbackSpec()
 
 

@@ -107,12 +107,6 @@ def padded(values: np.ndarray, size: int, *, front: bool = False) -> np.ndarray:
     return np.concatenate([values, np.repeat(values[-1:], size - len(values))])
 
 
-def batches(indices: np.ndarray, size: int) -> Iterator[np.ndarray]:
-    """Consecutive groups of at most `size` indices."""
-    for start in range(0, len(indices), size):
-        yield indices[start : start + size]
-
-
 def cost_batches(order: np.ndarray, size: int) -> list[np.ndarray]:
     """Consecutive groups of `size` of indices sorted by rising cost, the partial group first.
 

@@ -14,7 +14,8 @@ A solve of the pair is a *segment*. The first segment starts both models at t = 
 T_e, where the first of them leaves its domain or stalls. A second segment, with the same
 compiled kernel, continues the other model alone (`alive` masks the one that ended: its rates
 are zero and its boundary is ignored) to its own t_e, so that each model gets its own status,
-t_e and trajectory. `merge_segments` assembles the per-model results on the host.
+t_e and trajectory. A segment may itself run in chunks of a bounded number of steps; the host
+side, which strings chunks and segments together, is `cylsweep.pools`.
 """
 
 from __future__ import annotations
@@ -24,13 +25,12 @@ from typing import Any
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 import optimistix as optx
 
 from cylsweep.inputs import Signal
 from cylsweep.models import CHANNELS, Formulation, State, outputs
 from cylsweep.params import Theta
-from cylsweep.solve import TRACE_COUNTS, Controls, Status, domain_margins, integrate
+from cylsweep.solve import TRACE_COUNTS, Controls, domain_margins, integrate
 
 N_CHANNELS = len(CHANNELS)
 
@@ -70,6 +70,7 @@ def pair_core(
     x0: Any,
     alive: Any,
     fit_weight: Any,
+    shift: Any,
     t0: Any,
     t1: Any,
     ts: Any,
@@ -78,13 +79,15 @@ def pair_core(
     """One segment of the pair (reference, candidate) from pressure states x0 (2, 4) at t0.
 
     `alive` (2,) is 1 for a model that moves and 0 for one that is frozen; `fit_weight` is 1
-    to accumulate the FIT integrals and 0 not to. The error control covers the two model
-    states only: the integrals are quadratures of their outputs and inherit their accuracy.
+    to accumulate the FIT integrals and 0 not to; `shift` (5,) is the c of the integrals, the
+    reference's outputs at t = 0 (a continued segment keeps its first chunk's). The error
+    control covers the two model states only: the integrals are quadratures of their outputs
+    and inherit their accuracy.
     """
     TRACE_COUNTS[("pair", forms[0].model, forms[1].model, type(solver).__name__)] += 1
     ref, cand = forms
     x_ref, x_cand = State(*x0[0]), State(*x0[1])
-    c = jnp.stack(outputs(x_ref, theta))
+    c = shift
 
     def rhs(t, z):
         y_ref, y_cand, _ = z
@@ -159,74 +162,3 @@ def pair_core(
         err=err,
         num_steps=run.stats["num_steps"],
     )
-
-
-# --- host side ---------------------------------------------------------------------------
-
-
-def _status(ending: np.ndarray, boundary: np.ndarray) -> np.ndarray:
-    table = {
-        ENDED_COMPLETED: int(Status.COMPLETED),
-        ENDED_STALLED: int(Status.STALLED),
-        ENDED_MAX_STEPS: int(Status.MAX_STEPS),
-        ENDED_FAILURE: int(Status.SOLVER_FAILURE),
-    }
-    out = np.full(ending.shape, int(Status.SOLVER_FAILURE), dtype=np.uint8)
-    for code, status in table.items():
-        out[ending == code] = status
-    event = ending == ENDED_EVENT
-    out[event] = 1 + boundary[event]
-    return out
-
-
-def first_to_end(seg: dict[str, np.ndarray]) -> np.ndarray:
-    """(B,) index of the model that ended the first segment (after an event or a stall).
-
-    After an event it is the model that crossed its boundary; after a stall, the one nearer to
-    its boundary, which is where the step size collapses (physics.md §7).
-    """
-    return np.argmin(seg["margin"], axis=1)
-
-
-def survivors(seg: dict[str, np.ndarray]) -> np.ndarray:
-    """(B, 2) bool: models to continue alone after the first segment."""
-    ends_one = np.isin(seg["ending"], (ENDED_EVENT, ENDED_STALLED))
-    out = np.zeros(seg["margin"].shape, dtype=bool)
-    rows = np.flatnonzero(ends_one)
-    out[rows, 1 - first_to_end(seg)[rows]] = True
-    return out
-
-
-def merge_segments(
-    first: dict[str, np.ndarray], second: dict[str, np.ndarray] | None, ts: np.ndarray
-) -> dict[str, np.ndarray]:
-    """Per-model status, t_e, steps and trajectories, models in (reference, candidate) order."""
-    go_on = survivors(first)
-    ending = np.repeat(first["ending"][:, None], 2, axis=1)
-    boundary = first["boundary"].copy()
-    t_e = np.repeat(first["t_end"][:, None], 2, axis=1)
-    steps = np.repeat(first["num_steps"][:, None], 2, axis=1).astype(np.int64)
-    samples = first["samples"].copy()
-    # The model that ended the first segment keeps that ending; a survivor takes the second's.
-    if second is not None:
-        for m in range(2):
-            rows = go_on[:, m]
-            ending[rows, m] = second["ending"][rows]
-            boundary[rows, m] = second["boundary"][rows, m]
-            t_e[rows, m] = second["t_end"][rows]
-            steps[rows, m] += second["num_steps"][rows]
-            later = ts[None, :] > first["t_end"][:, None]
-            take = rows[:, None] & later
-            samples[:, m][take] = second["samples"][:, m][take]
-    elif go_on.any():
-        raise ValueError("a second segment is needed for the surviving models")
-    status = _status(ending, boundary)
-    past = ts[None, None, :] > t_e[:, :, None]
-    samples[past] = np.nan
-    return {
-        "status": status,
-        "t_e": t_e,
-        "num_steps": steps,
-        "samples": samples,
-        "t_fit": first["t_end"],
-    }

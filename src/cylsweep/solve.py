@@ -177,6 +177,21 @@ class Integration(eqx.Module):
     stats: Any
 
 
+def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> Any:
+    """`ts` as diffrax may see them: inside [t0, t1], with the times before t0 parked at
+    t0 + 2 dtmin (or the first later sample time, if that comes sooner).
+
+    Their values are discarded (`Integration.saved`); parking them at t0 itself would make a
+    solve that stalls before accepting a step expensive for its whole batch: under `vmap` a
+    finished lane keeps running diffrax's save loop over every sample it finds due, on every
+    step of the other lanes, without ever recording one. A stall leaves the lane's next step
+    time within dtmin of t0, short of the parked times.
+    """
+    first_later = jnp.min(jnp.where(ts >= t0, ts, t1))
+    parked = jnp.minimum(jnp.minimum(t0 + 2 * controls.dtmin, first_later), t1)
+    return jnp.where(ts < t0, parked, jnp.minimum(ts, t1))
+
+
 def integrate(
     rhs: Any,
     y0: Any,
@@ -214,7 +229,9 @@ def integrate(
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
     saveat = diffrax.SaveAt(
         subs=[
-            diffrax.SubSaveAt(ts=jnp.clip(ts, t0, t1), fn=lambda t, y, args: sample(y)),
+            diffrax.SubSaveAt(
+                ts=_sample_times(ts, t0, t1, controls), fn=lambda t, y, args: sample(y)
+            ),
             diffrax.SubSaveAt(t1=True, fn=lambda t, y, args: final(y)),
         ]
     )

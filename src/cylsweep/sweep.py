@@ -31,11 +31,11 @@ import yaml
 
 from cylsweep.config import JobConfig
 from cylsweep.fit import fit_from_integrals
-from cylsweep.grid import Grid, Tile, batches, block_shape, cost_batches, padded, tiles, windows
+from cylsweep.grid import Grid, Tile, block_shape, padded, tiles, windows
 from cylsweep.inputs import Signal, as_arrays
 from cylsweep.models import MODELS, Formulation, State, formulation, outputs
-from cylsweep.pair import merge_segments, survivors
 from cylsweep.params import ThetaStar
+from cylsweep.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.solve import Controls, SolverSettings, Status, initial_state
 from cylsweep.store import Layout, ResultStore, StoreError, check_writable, config_hash
 from cylsweep.tile import DeviceSplit, lane_steps, pair_kernel, pilot_kernel
@@ -65,6 +65,7 @@ class Plan:
     settings: SolverSettings
     fallback: SolverSettings | None
     fallback_after: int | None
+    chunk_steps: int
 
     @property
     def windows(self) -> list[list[Tile]]:
@@ -152,6 +153,7 @@ def plan(job: JobConfig) -> Plan:
         settings=settings,
         fallback=fallback,
         fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
+        chunk_steps=s.chunk_steps,
     )
 
 
@@ -224,76 +226,70 @@ class Engine:
         return p.fallback_after if p.fallback_after is not None else p.settings.max_steps
 
     def pilot(self, input_index: int, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, status) of the pilot at each point: a loose-tolerance solve of the reference
+        model, in chunks (`pools.PilotPool`), capped at `PILOT.max_steps` steps in all."""
         p = self.plan
-        kernel = pilot_kernel(p.forms[0], PILOT.max_steps)
+        kernel = pilot_kernel(p.forms[0], min(p.chunk_steps, PILOT.max_steps))
         t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
-        steps, status = np.zeros(len(D), dtype=np.int64), np.zeros(len(D), dtype=np.uint8)
-        for group in batches(np.arange(len(D)), self.call_size):
-            idx = padded(group, self.call_size)
-            s, st = self.split(
-                kernel,
-                (p.signals[input_index],),
-                (D[idx], A[idx], P[idx], x0[idx, 0]),
-                (jnp.asarray(t_u), controls),
-            )
-            steps[group] = s[: len(group)]
-            status[group] = st[: len(group)]
-        return steps, status
+        pool = PilotPool(x0[:, 0], PILOT.max_steps)
+        shared = (p.signals[input_index],)
+        tail = (jnp.asarray(t_u), controls)
 
-    def _solve_group(
+        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
+            idx = padded(group, self.call_size, front=True)
+            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
+            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
+            return {k: v[len(idx) - len(group) :] for k, v in chunk.items()}
+
+        run_rounds(pool, advance, self.call_size, t_u, np.zeros(len(D)))
+        return pool.steps, pool.status
+
+    def _solve_pool(
         self,
         input_index: int,
-        group: np.ndarray,
+        rows: np.ndarray,
         settings: SolverSettings,
         size: int,
         points: tuple,
         x0: np.ndarray,
+        guess: np.ndarray,
         out: dict,
         lockstep: _Lockstep | None,
-        front: bool = False,
-    ) -> None:
-        """Solve `group` in one call of `size` lanes, padded after it (or before, `front`)."""
+    ) -> int:
+        """Solve the points `rows` with `settings` in rounds of chunks (`cylsweep.pools`),
+        in calls of `size` lanes padded in front; returns the number of rounds."""
         p = self.plan
-        D, A, P = points
+        if not len(rows):
+            return 0
+        D, A, P = (axis[rows] for axis in points)
         t_u = p.durations[input_index]
         ts = p.times[input_index]
         budget = self._primary_budget() if settings is p.settings else settings.max_steps
-        kernel = pair_kernel(p.forms, settings.method, budget)
-        controls = Controls.from_settings(settings, t_u)
-        idx = padded(group, size, front=front)
-        real = np.arange(size) >= size - len(group) if front else np.arange(size) < len(group)
-        tail = (jnp.asarray(t_u), jnp.asarray(ts), controls)
+        kernel = pair_kernel(p.forms, settings.method, min(p.chunk_steps, budget))
+        theta = _theta_of(D, A, P)
+        shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
+        pool = PairPool(x0[rows], shift, ts, budget)
+        shared = (p.signals[input_index],)
+        tail = (jnp.asarray(t_u), jnp.asarray(ts), Controls.from_settings(settings, t_u))
 
-        def segment(x_start, alive, fit_weight, t0):
-            shared = (p.signals[input_index], jnp.asarray(fit_weight))
-            batched = (D[idx], A[idx], P[idx], x_start, alive.astype(float), t0)
-            return to_host_dict(self.split(kernel, shared, batched, tail))
+        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
+            idx = padded(group, size, front=True)
+            real = np.arange(size) >= size - len(group)
+            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
+            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
+            if lockstep is not None:
+                lockstep.add(chunk["num_steps"], real)
+            return {k: v[real] for k, v in chunk.items()}
 
-        first = segment(x0[idx], np.ones((size, 2)), 1.0, np.zeros(size))
-        go_on = survivors(first)
-        second = None
-        if go_on.any():
-            # Lanes with nothing to continue run a frozen (all-zero) solve over the whole
-            # period, which ends in a few steps. A zero-length solve (t0 = t1) would leave the
-            # lane's save loop spinning over its unsaved times on every step of the others.
-            t0 = np.where(go_on.any(axis=1), first["t_end"], 0.0)
-            second = segment(first["final"], go_on, 0.0, t0)
-        merged = merge_segments(first, second, ts)
-        theta = _theta_of(D[idx], A[idx], P[idx])
-        offset = np.stack([np.asarray(c) for c in outputs(State(*x0[idx, 0].T), theta)], -1)
-        fit, reason = fit_from_integrals(
-            first["s1"], first["s2"], first["err"], offset, first["t_end"]
-        )
-        out["fit"][group] = np.asarray(fit)[real]
-        out["fit_reason"][group] = np.asarray(reason)[real]
-        out["t_fit"][group] = merged["t_fit"][real]
-        for key in ("status", "t_e", "num_steps", "samples"):
-            out[key][group] = merged[key][real]
-        if lockstep is not None:
-            lockstep.add(first["num_steps"], real)
-            if second is not None:
-                lockstep.add(np.where(go_on.any(axis=1), second["num_steps"], 0), real)
+        rounds = run_rounds(pool, advance, size, t_u, guess[rows])
+        res = pool.result()
+        fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
+        out["fit"][rows] = np.asarray(fit)
+        out["fit_reason"][rows] = np.asarray(reason)
+        for key in ("t_fit", "status", "t_e", "num_steps", "samples"):
+            out[key][rows] = res[key]
+        return rounds
 
     def solve_points(
         self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
@@ -329,28 +325,18 @@ class Engine:
         stiff = np.zeros(n, dtype=bool)
         if p.fallback is not None:
             stiff = pilot_status == int(Status.MAX_STEPS)
-        order = np.flatnonzero(~stiff)[np.argsort(cost[~stiff], kind="stable")]
         lockstep = _Lockstep(len(self.devices))
-        for group in cost_batches(order, self.call_size):
-            self._solve_group(
-                input_index,
-                group,
-                p.settings,
-                self.call_size,
-                points,
-                x0,
-                out,
-                lockstep,
-                front=True,
-            )
+        primary = np.flatnonzero(~stiff)
+        self._solve_pool(
+            input_index, primary, p.settings, self.call_size, points, x0, cost, out, lockstep
+        )
         solver_pass = np.zeros(n, dtype=np.uint8)
         if p.fallback is not None:
             exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
-            for group in batches(redo, self.fallback_size):
-                self._solve_group(
-                    input_index, group, p.fallback, self.fallback_size, points, x0, out, None
-                )
+            self._solve_pool(
+                input_index, redo, p.fallback, self.fallback_size, points, x0, cost, out, None
+            )
             solver_pass[redo] = 1
         return PointResults(
             data=out, solver_pass=solver_pass, lockstep_efficiency=lockstep.efficiency
@@ -443,7 +429,3 @@ def open_store(p: Plan, output: Path, *, resume: bool, overwrite: bool, attrs: d
 def pending_tiles(p: Plan, store: ResultStore) -> list[Tile]:
     done = store.done_mask()
     return [t for t in p.tiles if not done[t.region].all()]
-
-
-def to_host_dict(seg: Any) -> dict[str, np.ndarray]:
-    return {k: np.asarray(v) for k, v in vars(seg).items()}

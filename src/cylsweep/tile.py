@@ -10,8 +10,9 @@ overlap.
 the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
 (diffrax issue 765, equinox pull request 1261, open as of this writing).
 
-- `pair_kernel`: one segment of the pair solve (see `cylsweep.pair`).
-- `pilot_kernel`: a cheap, capped solve of the reference model that predicts each point's cost.
+- `pair_kernel`: one chunk of a segment of the pair solve (see `cylsweep.pair`).
+- `pilot_kernel`: a chunk of the pilot, a cheap, capped solve of the reference model that
+  predicts each point's cost.
 """
 
 from __future__ import annotations
@@ -20,12 +21,13 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.models import Formulation, State
-from cylsweep.pair import PairSolution, pair_core
+from cylsweep.pair import pair_core
 from cylsweep.pair_newton import pair_solver
 from cylsweep.params import ThetaStar
 from cylsweep.solve import SOLVERS, solve_core
@@ -37,13 +39,14 @@ def _theta(D: Any, A: Any, P: Any) -> Any:
 
 @lru_cache(maxsize=32)
 def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: int) -> Any:
-    """`kernel(signal, fit_weight, D, A, P, x0, alive, t0, t1, ts, controls) -> PairSolution`.
+    """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, t1, ts, controls)`, a
+    `PairSolution` of one chunk of at most `max_steps` steps per lane.
 
-    Batched arguments: D, A, P, t0 (N,), x0 (N, 2, 4), alive (N, 2).
+    Batched arguments: D, A, P, fit_weight, t0 (N,), x0 (N, 2, 4), alive (N, 2), shift (N, 5).
     """
     solver = pair_solver(method)
 
-    def point(signal, fit_weight, d, a, p, x0, alive, t0, t1, ts, controls) -> PairSolution:
+    def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, t1, ts, controls):
         return pair_core(
             forms,
             solver,
@@ -53,23 +56,34 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
             x0,
             alive,
             fit_weight,
+            shift,
             t0,
             t1,
             ts,
             controls,
         )
 
-    return jax.jit(jax.vmap(point, in_axes=(None, None, 0, 0, 0, 0, 0, 0, None, None, None)))
+    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, None, None, None)
+    return jax.jit(jax.vmap(point, in_axes=batched))
+
+
+class PilotChunk(eqx.Module):
+    """One chunk of a pilot solve, per lane."""
+
+    num_steps: Any
+    status: Any
+    t_end: Any
+    final: Any  # (4,) pressure state at t_end
 
 
 @lru_cache(maxsize=32)
 def pilot_kernel(form: Formulation, max_steps: int) -> Any:
-    """`kernel(signal, D, A, P, x0, t1, controls) -> (num_steps, status)` of one model."""
+    """`kernel(signal, D, A, P, x0, t0, t1, controls) -> PilotChunk`: a chunk of at most
+    `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,)."""
     solver = SOLVERS["tsit5"]()
     unit = (1.0, 1.0, 1.0, 1.0)
 
-    def point(signal, d, a, p, x0, t1, controls):
-        zero = jnp.zeros_like(t1)
+    def point(signal, d, a, p, x0, t0, t1, controls):
         out = solve_core(
             form,
             solver,
@@ -77,15 +91,15 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
             signal,
             _theta(d, a, p),
             State(*x0),
-            zero,
+            t0,
             t1,
-            jnp.stack([zero, t1]),
+            jnp.stack([t0, t1]),
             controls,
             unit,
         )
-        return out.num_steps, out.status
+        return PilotChunk(out.num_steps, out.status, out.t_e, jnp.stack(tuple(out.final)))
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, None, None)))
+    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, None, None)))
 
 
 def lane_steps(

@@ -1,0 +1,200 @@
+"""Lane refill (cylsweep.pools): chunked solves equal uninterrupted ones to the tolerance, the
+host bookkeeping of chunks and segments, and the sample times diffrax sees."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cylsweep.config import load_job
+from cylsweep.pair import ENDED_COMPLETED, ENDED_EVENT, ENDED_MAX_STEPS, N_CHANNELS
+from cylsweep.pools import PairPool, PilotPool, run_rounds
+from cylsweep.solve import Controls, SolverSettings, Status, _sample_times
+from cylsweep.sweep import Engine, plan
+from sweep_helpers import BASE, write_job
+
+S = 6  # samples of the fabricated chunks
+
+
+def _chunk(n, *, t_end, ending, steps, samples=None, margin=None):
+    """A fabricated chunk of n lanes, as `Engine` hands it to `PairPool.absorb`."""
+    return {
+        "t_end": np.asarray(t_end, dtype=float),
+        "ending": np.asarray(ending),
+        "margin": np.ones((n, 2)) if margin is None else np.asarray(margin, dtype=float),
+        "boundary": np.zeros((n, 2), dtype=int),
+        "final": np.full((n, 2, 4), 0.5),
+        "num_steps": np.asarray(steps),
+        "s1": np.ones((n, N_CHANNELS)),
+        "s2": np.ones((n, N_CHANNELS)),
+        "err": np.ones((n, N_CHANNELS)),
+        "samples": np.full((n, 2, S, N_CHANNELS), np.nan) if samples is None else samples,
+    }
+
+
+def _pool(n, budget=100):
+    ts = np.linspace(0.0, 5.0, S)
+    return PairPool(np.zeros((n, 2, 4)), np.zeros((n, N_CHANNELS)), ts, budget)
+
+
+def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
+    pool = _pool(1)
+    first = np.full((1, 2, S, N_CHANNELS), np.nan)
+    first[:, :, :3] = 1.0  # samples at t = 0, 1, 2
+    pool.absorb(
+        np.array([0]), _chunk(1, t_end=[2.5], ending=[ENDED_MAX_STEPS], steps=[40], samples=first)
+    )
+    assert list(pool.pending()) == [0] and pool.t0[0] == 2.5
+    x0, alive, fit_weight, _, t0 = pool.lanes(np.array([0]))
+    assert fit_weight[0] == 1.0 and t0[0] == 2.5 and np.all(x0 == 0.5) and np.all(alive == 1)
+    rest = np.full((1, 2, S, N_CHANNELS), np.nan)
+    rest[:, :, 3:] = 2.0  # samples at t = 3, 4, 5
+    pool.absorb(
+        np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[30], samples=rest)
+    )
+    assert len(pool.pending()) == 0
+    res = pool.result()
+    assert res["status"].tolist() == [[int(Status.COMPLETED)] * 2]
+    assert res["num_steps"].tolist() == [[70, 70]]
+    np.testing.assert_array_equal(res["s2"], 2.0)  # integrals add over chunks
+    np.testing.assert_array_equal(res["samples"][0, :, :, 0], [[1, 1, 1, 2, 2, 2]] * 2)
+
+
+def test_the_step_budget_counts_the_steps_of_all_chunks():
+    pool = _pool(1, budget=100)
+    for _ in range(2):
+        pool.absorb(np.array([0]), _chunk(1, t_end=[1.0], ending=[ENDED_MAX_STEPS], steps=[50]))
+    assert len(pool.pending()) == 0
+    assert pool.result()["status"].tolist() == [[int(Status.MAX_STEPS)] * 2]
+
+
+def test_the_survivor_of_an_event_continues_alone_without_the_integrals():
+    pool = _pool(1)
+    margin = [[-1e-9, 0.3]]  # the reference crossed its boundary
+    pool.absorb(
+        np.array([0]), _chunk(1, t_end=[2.0], ending=[ENDED_EVENT], steps=[10], margin=margin)
+    )
+    _, alive, fit_weight, _, t0 = pool.lanes(pool.pending())
+    assert alive.tolist() == [[0.0, 1.0]] and fit_weight[0] == 0.0 and t0[0] == 2.0
+    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[7]))
+    res = pool.result()
+    assert res["status"][0, 0] == 1 and res["status"][0, 1] == int(Status.COMPLETED)
+    assert res["t_e"].tolist() == [[2.0, 5.0]] and res["t_fit"][0] == 2.0
+    assert res["num_steps"].tolist() == [[10, 17]]
+    np.testing.assert_array_equal(res["s1"], 1.0)  # the second segment adds nothing
+
+
+def test_a_chunk_without_a_finite_end_is_a_failure_and_is_not_continued():
+    pool = _pool(2)
+    chunk = _chunk(2, t_end=[np.nan, 1.0], ending=[ENDED_EVENT, ENDED_MAX_STEPS], steps=[5, 5])
+    pool.absorb(np.array([0, 1]), chunk)
+    assert pool.pending().tolist() == [1]
+    assert pool.result()["status"][0].tolist() == [int(Status.SOLVER_FAILURE)] * 2
+
+
+def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
+    pool = PilotPool(np.zeros((5, 4)), cap=1000)
+    need = np.array([30, 250, 90, 400, 10])  # steps each point needs in all
+    seen = []
+
+    def advance(group):
+        seen.append(group.tolist())
+        steps = np.minimum(need[group] - pool.steps[group], 100)
+        done = pool.steps[group] + steps >= need[group]
+        status = np.where(done, int(Status.COMPLETED), int(Status.MAX_STEPS))
+        t_end = (pool.steps[group] + steps) / need[group]  # progress, t1 = 1
+        return {
+            "num_steps": steps,
+            "status": status,
+            "t_end": t_end,
+            "final": np.zeros((len(group), 4)),
+        }
+
+    rounds = run_rounds(pool, advance, 2, 1.0, guess=need.astype(float))
+    assert rounds == 4 and len(pool.pending()) == 0
+    assert pool.steps.tolist() == need.tolist()
+    assert seen[:3] == [[4], [0, 2], [1, 3]]  # the partial batch holds the cheapest point
+
+
+def test_parked_sample_times_stay_out_of_reach_of_a_stall_at_the_start():
+    controls = Controls.from_settings(SolverSettings(stall_step=1e-6), 10.0)  # dtmin 1e-5
+    ts = jnp.linspace(0.0, 10.0, 11)
+    out = np.asarray(_sample_times(ts, jnp.asarray(4.5), jnp.asarray(10.0), controls))
+    assert np.all(np.diff(out) >= 0) and out.min() >= 4.5 and out.max() <= 10.0
+    np.testing.assert_array_equal(out[5:], np.asarray(ts)[5:])  # the wanted times are unchanged
+    assert np.all(out[:5] > 4.5 + float(controls.dtmin))
+    # A sample just after t0 comes first: the parked ones wait for it, not past it.
+    close = np.asarray(_sample_times(ts, jnp.asarray(5.0 - 1e-7), jnp.asarray(10.0), controls))
+    assert np.all(close[:5] == 5.0) and np.all(np.diff(close) >= 0)
+
+
+@pytest.fixture(scope="module")
+def chunked_and_whole(tmp_path_factory):
+    """One job solved with short chunks (many restarts), with chunks longer than any solve,
+    and, as the reference for both, uninterrupted at 1000 times tighter tolerances."""
+    directory = tmp_path_factory.mktemp("pools")
+    grid = {
+        "D": {"logspace": [-3, 0], "num": 3},
+        "A": {"linspace": [0.1, 1.0], "num": 3},
+        "P": {"logspace": [-3, 0], "num": 2},
+    }
+    runs = {
+        "short": {"chunk_steps": 60},
+        "whole": {"chunk_steps": 1_000_000},
+        "tight": {"chunk_steps": 1_000_000, "rtol": 1e-11, "atol": 1e-13},
+    }
+    out = {}
+    for name, solver in runs.items():
+        path = write_job(
+            directory,
+            name,
+            grid=grid,
+            inputs=[{"kind": "sine", "amplitude": 0.01, "frequency": 0.05}],
+            initial_state="paper",
+            solver={**BASE["solver"], **solver},
+            store={"dtype": "float64"},
+            batch_size=4,
+        )
+        job, _ = load_job(path)
+        p = plan(job)
+        out[name] = Engine(p).solve_window(p.tiles)
+    return out
+
+
+def _error_per_channel(results, reference):
+    """Max over points and samples of |x - x_ref| / (peak of |x_ref| over the samples)."""
+    worst = np.zeros(N_CHANNELS)
+    for r, ref in zip(results, reference, strict=True):
+        x, x_ref = r.data["trajectories"], ref.data["trajectories"]
+        peak = np.nanmax(np.abs(x_ref), axis=-2, keepdims=True)
+        worst = np.fmax(worst, np.nanmax(np.abs(x - x_ref) / peak, axis=(0, 1, 2, 3, 4)))
+    return worst
+
+
+def test_chunked_solves_agree_with_uninterrupted_ones_to_the_tolerance(chunked_and_whole):
+    """A restart of the step-size control at each chunk changes the step sequence, so the two
+    are different solves of one problem at rtol 1e-8: they agree to its accuracy, and the
+    restarts do not make the solve less accurate than the uninterrupted one."""
+    short, whole = chunked_and_whole["short"], chunked_and_whole["whole"]
+    tight = chunked_and_whole["tight"]
+    assert max(int(r.data["num_steps"].max()) for r in short) > 10 * 60  # many restarts
+    boundary_or_stall = {int(Status.STALLED), *range(1, 7)}
+    for a, b in zip(whole, short, strict=True):
+        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-6)
+        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-3)
+        flipped = a.data["status"] != b.data["status"]
+        assert all(
+            int(x) in boundary_or_stall and int(y) in boundary_or_stall
+            for x, y in zip(a.data["status"][flipped], b.data["status"][flipped], strict=True)
+        )
+    error_whole = _error_per_channel(whole, tight)
+    error_short = _error_per_channel(short, tight)
+    assert np.all(error_whole < 1e-3)  # the reference is meaningful: both are that close to it
+    assert np.all(error_short <= 2 * error_whole + 1e-7)
+
+
+def test_chunks_cost_a_few_steps_per_restart(chunked_and_whole):
+    short, whole = chunked_and_whole["short"], chunked_and_whole["whole"]
+    steps_short = sum(int(r.data["num_steps"].sum()) for r in short)
+    steps_whole = sum(int(r.data["num_steps"].sum()) for r in whole)
+    restarts = steps_whole / 60
+    assert steps_whole <= steps_short <= steps_whole + 20 * restarts
