@@ -24,6 +24,7 @@ def _chunk(n, *, t_end, ending, steps, samples=None, margin=None):
         "boundary": np.zeros((n, 2), dtype=int),
         "final": np.full((n, 2, 4), 0.5),
         "num_steps": np.asarray(steps),
+        "last_dt": np.full(n, 0.01),
         "s1": np.ones((n, N_CHANNELS)),
         "s2": np.ones((n, N_CHANNELS)),
         "err": np.ones((n, N_CHANNELS)),
@@ -33,7 +34,7 @@ def _chunk(n, *, t_end, ending, steps, samples=None, margin=None):
 
 def _pool(n, budget=100):
     ts = np.linspace(0.0, 5.0, S)
-    return PairPool(np.zeros((n, 2, 4)), np.zeros((n, N_CHANNELS)), ts, budget)
+    return PairPool(np.zeros((n, 2, 4)), np.zeros((n, N_CHANNELS)), ts, budget, dt0=1e-6)
 
 
 def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
@@ -44,8 +45,9 @@ def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
         np.array([0]), _chunk(1, t_end=[2.5], ending=[ENDED_MAX_STEPS], steps=[40], samples=first)
     )
     assert list(pool.pending()) == [0] and pool.t0[0] == 2.5
-    x0, alive, fit_weight, _, t0 = pool.lanes(np.array([0]))
+    x0, alive, fit_weight, _, t0, dt0 = pool.lanes(np.array([0]))
     assert fit_weight[0] == 1.0 and t0[0] == 2.5 and np.all(x0 == 0.5) and np.all(alive == 1)
+    assert dt0[0] == 0.01  # the last accepted step of the chunk before
     rest = np.full((1, 2, S, N_CHANNELS), np.nan)
     rest[:, :, 3:] = 2.0  # samples at t = 3, 4, 5
     pool.absorb(
@@ -73,7 +75,7 @@ def test_the_survivor_of_an_event_continues_alone_without_the_integrals():
     pool.absorb(
         np.array([0]), _chunk(1, t_end=[2.0], ending=[ENDED_EVENT], steps=[10], margin=margin)
     )
-    _, alive, fit_weight, _, t0 = pool.lanes(pool.pending())
+    _, alive, fit_weight, _, t0, _ = pool.lanes(pool.pending())
     assert alive.tolist() == [[0.0, 1.0]] and fit_weight[0] == 0.0 and t0[0] == 2.0
     pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[7]))
     res = pool.result()
@@ -92,7 +94,7 @@ def test_a_chunk_without_a_finite_end_is_a_failure_and_is_not_continued():
 
 
 def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
-    pool = PilotPool(np.zeros((5, 4)), cap=1000)
+    pool = PilotPool(np.zeros((5, 4)), cap=1000, dt0=1e-6)
     need = np.array([30, 250, 90, 400, 10])  # steps each point needs in all
     seen = []
 
@@ -107,6 +109,7 @@ def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
             "status": status,
             "t_end": t_end,
             "final": np.zeros((len(group), 4)),
+            "last_dt": np.full(len(group), 0.01),
         }
 
     rounds = run_rounds(pool, advance, 2, 1.0, guess=need.astype(float))
@@ -193,8 +196,9 @@ def test_chunked_solves_agree_with_uninterrupted_ones_to_the_tolerance(chunked_a
 
 
 def test_chunks_cost_a_few_steps_per_restart(chunked_and_whole):
+    """A restart begins with the last accepted step, so it costs (or saves) a few steps."""
     short, whole = chunked_and_whole["short"], chunked_and_whole["whole"]
     steps_short = sum(int(r.data["num_steps"].sum()) for r in short)
     steps_whole = sum(int(r.data["num_steps"].sum()) for r in whole)
     restarts = steps_whole / 60
-    assert steps_whole <= steps_short <= steps_whole + 20 * restarts
+    assert abs(steps_short - steps_whole) <= 2 * restarts

@@ -51,6 +51,7 @@ class PairSolution(eqx.Module):
     s2: Any  # (5,)
     err: Any  # (5,)
     num_steps: Any
+    last_dt: Any  # size of the last accepted step: the first step of a continuation
 
 
 def _ending(result: Any) -> Any:
@@ -72,6 +73,7 @@ def pair_core(
     fit_weight: Any,
     shift: Any,
     t0: Any,
+    dt0: Any,
     t1: Any,
     ts: Any,
     controls: Controls,
@@ -82,7 +84,10 @@ def pair_core(
     to accumulate the FIT integrals and 0 not to; `shift` (5,) is the c of the integrals, the
     reference's outputs at t = 0 (a continued segment keeps its first chunk's). The error
     control covers the two model states only: the integrals are quadratures of their outputs
-    and inherit their accuracy.
+    and inherit their accuracy. `dt0` is the first step: a continued chunk starts with the
+    last accepted step of the chunk before (diffrax's own first-step heuristic evaluates the
+    vector field at an Euler step ahead, which can leave the domain near a boundary and make
+    the whole chunk NaN).
     """
     TRACE_COUNTS[("pair", forms[0].model, forms[1].model, type(solver).__name__)] += 1
     ref, cand = forms
@@ -147,6 +152,8 @@ def pair_core(
         t1=t1,
         ts=ts,
         norm=lambda e: optx.rms_norm((e[0], e[1])),
+        dt0=dt0,
+        track_last_step=True,
     )
     states, margins, (s1, s2, err) = run.end
     samples = jnp.where(run.saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
@@ -161,4 +168,5 @@ def pair_core(
         s2=s2,
         err=err,
         num_steps=run.stats["num_steps"],
+        last_dt=run.last_dt,
     )

@@ -9,9 +9,10 @@ The two models do not interact and the FIT integrals feed nothing back, so the o
      [C_ref, C_cand, c I]]
 
 with A the 4 x 4 blocks of the models and c = −1. `PairBlockSolver` builds the two blocks and
-the coupling from 8 + 1 Jacobian-vector products instead of materialising the 23 x 23 matrix
-(23 products) and factorising it with a per-lane LAPACK call: the blocks are factorised and
-solved with unrolled scalar arithmetic, which vectorises across the batch.
+the coupling from 8 + 1 Jacobian-vector products (one product batched over 9 directions)
+instead of materialising the 23 x 23 matrix (23 products) and factorising it with a per-lane
+LAPACK call: the blocks are factorised and solved with unrolled scalar arithmetic, which
+vectorises across the batch.
 
 The blocks are factorised without pivoting. Their diagonal is −1 minus non-negative terms
 (damping, the valve's ∂Q/∂p ≤ 0), and eliminating the kinematic row s' = v keeps it so;
@@ -57,10 +58,21 @@ def _lu_solve(a: list[list[Any]], b: list[Any]) -> list[Any]:
     return x
 
 
-def _unit(zero_state: Any, model: int, index: int) -> Any:
-    models = [list(zero_state[0]), list(zero_state[1])]
-    models[model][index] = jnp.ones_like(models[model][index])
-    return (tuple(models[0]), tuple(models[1]), zero_state[2])
+def _tangents(zero_state: Any) -> Any:
+    """The 9 directions the blocks are built from, stacked along a leading axis of each leaf:
+    the 8 unit vectors of the models' states, then all integrals at 1 and the models at 0."""
+    count = 9
+
+    def model_leaf(m: int, i: int, leaf: Any) -> Any:
+        return jnp.zeros((count, *jnp.shape(leaf))).at[4 * m + i].set(1.0)
+
+    models = tuple(
+        tuple(model_leaf(m, i, leaf) for i, leaf in enumerate(zero_state[m])) for m in range(2)
+    )
+    integrals = tuple(
+        jnp.zeros((count, *jnp.shape(leaf))).at[count - 1].set(1.0) for leaf in zero_state[2]
+    )
+    return (*models, integrals)
 
 
 class PairBlockSolver(lx.AbstractLinearSolver):
@@ -69,14 +81,15 @@ class PairBlockSolver(lx.AbstractLinearSolver):
     def init(self, operator: lx.AbstractLinearOperator, options: dict[str, Any]) -> Any:
         del options
         zero = jax.tree.map(jnp.zeros_like, operator.in_structure())
-        columns = [operator.mv(_unit(zero, m, j)) for m in range(2) for j in range(4)]
-        integrals = jax.tree.map(jnp.ones_like, zero[2])
-        diagonal = operator.mv((zero[0], zero[1], integrals))[2][0][0]
+        # One batched product over the 9 directions, not 9 products: the same arithmetic, but
+        # the vector field is traced (and compiled) once.
+        out = jax.vmap(operator.mv)(_tangents(zero))
         blocks = tuple(
-            _lu_in_place([[columns[4 * m + j][m][i] for j in range(4)] for i in range(4)])
+            _lu_in_place([[out[m][i][4 * m + j] for j in range(4)] for i in range(4)])
             for m in range(2)
         )
-        coupling = tuple(c[2] for c in columns)
+        coupling = tuple(tuple(leaf[c] for leaf in out[2]) for c in range(8))
+        diagonal = out[2][0][8][0]
         return blocks, coupling, diagonal
 
     def compute(

@@ -8,11 +8,11 @@ expected remaining cost and batched anew (`run_rounds`). A batch then holds lane
 remaining cost, and after its first rounds a long solve shares its batches with other long
 solves only.
 
-A chunk that stops at its step limit is continued from its time and state with a fresh choice
-of the first step (diffrax's heuristic; the controller keeps no other history), so the results
-depend on `chunk_steps` at the level of the tolerances, which is why it is part of the job's
-hash. The FIT integrals of a segment are sums over its chunks, each chunk's samples are those
-of its time interval, and the step budget of a segment counts the steps of all its chunks.
+A chunk that stops at its step limit is continued from its time and state, with its last
+accepted step as the first (the controller keeps no other history), so the results depend on
+`chunk_steps` at the level of the tolerances, which is why it is part of the job's hash. The
+FIT integrals of a segment are sums over its chunks, each chunk's samples are those of its
+time interval, and the step budget of a segment counts the steps of all its chunks.
 
 `PairPool` holds the pair solves of a sweep. When the first segment ends by an event or a
 stall, the model that did not end continues alone as a second segment, in the same pool and
@@ -90,10 +90,18 @@ def _record(n: int) -> dict[str, np.ndarray]:
 
 
 class _Pool:
-    """What every pool has: where each point's task continues from (`t0`), and its steps."""
+    """What every pool has: where each point's task continues from (`t0`), with which first
+    step (`dt0`), and its steps so far."""
 
     t0: np.ndarray
+    dt0: np.ndarray
     steps: np.ndarray  # all chunks of the point, for its step rate
+
+    def _next_step(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
+        """The last accepted step of a chunk is the next chunk's first (kept if it has none)."""
+        dt = chunk["last_dt"]
+        ok = np.isfinite(dt) & (dt > 0)
+        self.dt0[rows] = np.where(ok, dt, self.dt0[rows])
 
     def remaining(self, rows: np.ndarray, t1: float, guess: np.ndarray) -> np.ndarray:
         """Expected steps left for `rows`: `guess` before a point's first chunk, then its step
@@ -112,10 +120,11 @@ class PilotPool(_Pool):
     (`Status.MAX_STEPS` where it reached the cap).
     """
 
-    def __init__(self, x0: np.ndarray, cap: int):
+    def __init__(self, x0: np.ndarray, cap: int, dt0: float):
         m = len(x0)
         self.cap = int(cap)
         self.t0 = np.zeros(m)
+        self.dt0 = np.full(m, float(dt0))
         self.x = np.array(x0, dtype=float)
         self.steps = np.zeros(m, dtype=np.int64)
         self.status = np.zeros(m, dtype=np.uint8)
@@ -125,10 +134,11 @@ class PilotPool(_Pool):
         return np.flatnonzero(self.running)
 
     def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, t0) of the chunks that continue `rows`."""
-        return self.x[rows], self.t0[rows]
+        """(x0, t0, dt0) of the chunks that continue `rows`."""
+        return self.x[rows], self.t0[rows], self.dt0[rows]
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
+        self._next_step(rows, chunk)
         self.steps[rows] += chunk["num_steps"]
         self.status[rows] = chunk["status"]
         self.t0[rows] = chunk["t_end"]
@@ -147,15 +157,17 @@ class PairPool(_Pool):
     results once `pending` is empty.
     """
 
-    def __init__(self, x0: np.ndarray, shift: np.ndarray, ts: np.ndarray, budget: int):
+    def __init__(self, x0: np.ndarray, shift: np.ndarray, ts: np.ndarray, budget: int, dt0: float):
         """`x0` (m, 2, 4) pressure states at t = 0, `shift` (m, 5) the reference's outputs
-        there, `ts` the sample times, `budget` the most steps of one segment."""
+        there, `ts` the sample times, `budget` the most steps of one segment, `dt0` the first
+        step of every solve."""
         m = len(x0)
         self.ts = np.asarray(ts)
         self.budget = int(budget)
         self.shift = np.asarray(shift, dtype=float)
         self.segment = np.ones(m, dtype=np.int8)
         self.t0 = np.zeros(m)
+        self.dt0 = np.full(m, float(dt0))
         self.x = np.array(x0, dtype=float)
         self.alive = np.ones((m, 2))
         self.segment_steps = np.zeros(m, dtype=np.int64)
@@ -169,9 +181,10 @@ class PairPool(_Pool):
         return np.flatnonzero(self.segment > 0)
 
     def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, alive, fit_weight, shift, t0) of the chunks that continue `rows`."""
+        """(x0, alive, fit_weight, shift, t0, dt0) of the chunks that continue `rows`."""
         fit_weight = (self.segment[rows] == 1).astype(float)
-        return self.x[rows], self.alive[rows], fit_weight, self.shift[rows], self.t0[rows]
+        x, alive, shift = self.x[rows], self.alive[rows], self.shift[rows]
+        return x, alive, fit_weight, shift, self.t0[rows], self.dt0[rows]
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         """Take the chunk (per-lane arrays, aligned with `rows`) and set up each row's next task."""
@@ -180,6 +193,7 @@ class PairPool(_Pool):
         broken = ~(np.isfinite(chunk["t_end"]) & np.isfinite(chunk["final"]).all(axis=(1, 2)))
         if broken.any():
             chunk = {**chunk, "ending": np.where(broken, ENDED_FAILURE, chunk["ending"])}
+        self._next_step(rows, chunk)
         segment = self.segment[rows]
         for number, record in ((1, self.first), (2, self.second)):
             mine = segment == number
@@ -211,7 +225,8 @@ class PairPool(_Pool):
 
     def result(self) -> dict[str, np.ndarray]:
         """Per-model status, t_e, steps and samples (models in (reference, candidate) order),
-        T_e of the FIT, and the first segment's integrals."""
+        T_e of the FIT, and the first segment's integrals. Call it once, when no task is
+        pending: the samples are blanked past t_e in place, not copied."""
         first, second, go_on = self.first, self.second, self.go_on
         ending = np.repeat(first["ending"][:, None], 2, axis=1)
         boundary = first["boundary"].copy()
@@ -224,7 +239,7 @@ class PairPool(_Pool):
             boundary[rows, m] = second["boundary"][rows, m]
             t_e[rows, m] = second["t_end"][rows]
             steps[rows, m] += second["num_steps"][rows]
-        samples = self.samples.copy()
+        samples = self.samples
         samples[self.ts[None, None, :] > t_e[:, :, None]] = np.nan
         return {
             "status": _status(ending, boundary),

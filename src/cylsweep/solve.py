@@ -133,6 +133,7 @@ class RawSolution(eqx.Module):
     num_accepted: Any
     num_rejected: Any
     final: Any  # pressure state at t_e
+    last_dt: Any = None  # size of the last accepted step, with `track_last_step`
 
 
 #: How often the core was traced, per (model, coordinates, solver). Each trace is a compile.
@@ -175,6 +176,7 @@ class Integration(eqx.Module):
     end: Any
     result: Any
     stats: Any
+    last_dt: Any = None  # the last accepted step's size (`track_last_step`)
 
 
 def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> Any:
@@ -192,6 +194,26 @@ def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> Any:
     return jnp.where(ts < t0, parked, jnp.minimum(ts, t1))
 
 
+def _end_of_stopped_solve(sol: Any, t0: Any, t_end: Any, end: Any) -> tuple[Any, Any, Any]:
+    """(t_end, end, last_dt) from the record of every accepted step (`sol.ys[2]`).
+
+    A solve stopped by its step limit ends at its last accepted step. diffrax's own end value
+    is not that when another lane of the batch had an event: the event's root find then runs
+    for every lane, and a lane without an event gets its last step's end, interpolated, even
+    if that step was rejected, which can put it past the domain's boundary where no event
+    will ever fire again. `last_dt` is the size of the last accepted step.
+    """
+    step_ts, step_end = sol.ts[2], sol.ys[2]
+    accepted = sol.stats["num_accepted_steps"]
+    last = jnp.maximum(accepted - 1, 0)
+    before = jnp.where(accepted >= 2, step_ts[jnp.maximum(accepted - 2, 0)], t0)
+    last_dt = jnp.where(accepted >= 1, step_ts[last] - before, jnp.nan)
+    stopped = (sol.result == diffrax.RESULTS.max_steps_reached) & (accepted >= 1)
+    t_end = jnp.where(stopped, step_ts[last], t_end)
+    end = jax.tree.map(lambda steps, e: jnp.where(stopped, steps[last], e), step_end, end)
+    return t_end, end, last_dt
+
+
 def integrate(
     rhs: Any,
     y0: Any,
@@ -207,14 +229,19 @@ def integrate(
     t1: Any,
     ts: Any,
     norm: Any = None,
+    dt0: Any = None,
+    track_last_step: bool = False,
 ) -> Integration:
     """The one diffrax call behind every solve in cylsweep.
 
     `rhs(t, y)` is the vector field, `margin(y)` the smallest distance to the domain boundary
     (the solve ends where it crosses zero), `sample(y)` what is saved at `ts`, `final(y)` what
     is saved at the end time. `norm` restricts the error control to part of the state.
-    Sample times before t0 are allowed: diffrax sees them clipped to t0, and `saved` is False
-    there.
+    Sample times before t0 are allowed: diffrax sees them parked after t0, and `saved` is
+    False there. `dt0` is the first step (None: diffrax's heuristic). `track_last_step`
+    records every accepted step (`final` of its state, so use it only with a small
+    `max_steps`): a solve stopped by its step limit then ends exactly at its last accepted
+    step, and `last_dt`, that step's size, can start its continuation.
     """
     controller_kwargs = {} if norm is None else {"norm": norm}
     controller = diffrax.PIDController(
@@ -233,6 +260,11 @@ def integrate(
                 ts=_sample_times(ts, t0, t1, controls), fn=lambda t, y, args: sample(y)
             ),
             diffrax.SubSaveAt(t1=True, fn=lambda t, y, args: final(y)),
+            *(
+                [diffrax.SubSaveAt(steps=True, fn=lambda t, y, args: final(y))]
+                if track_last_step
+                else []
+            ),
         ]
     )
     event = diffrax.Event(
@@ -248,7 +280,7 @@ def integrate(
         solver,
         t0=t0,
         t1=t1,
-        dt0=None,
+        dt0=dt0,
         y0=y0,
         saveat=saveat,
         stepsize_controller=controller,
@@ -257,15 +289,20 @@ def integrate(
         throw=False,
         adjoint=diffrax.ForwardMode(),
     )
-    (sample_ts, end_ts), (samples, end) = sol.ts, sol.ys
+    (sample_ts, end_ts), (samples, end) = sol.ts[:2], sol.ys[:2]
+    t_end, end = end_ts[0], jax.tree.map(lambda e: e[0], end)
+    last_dt = None
+    if track_last_step:
+        t_end, end, last_dt = _end_of_stopped_solve(sol, t0, t_end, end)
     return Integration(
         sample_ts=sample_ts,
         saved=jnp.isfinite(sample_ts) & (ts >= t0),
         samples=samples,
-        t_end=end_ts[0],
-        end=jax.tree.map(lambda e: e[0], end),
+        t_end=t_end,
+        end=end,
         result=sol.result,
         stats=sol.stats,
+        last_dt=last_dt,
     )
 
 
@@ -281,12 +318,15 @@ def solve_core(
     ts: Any,
     controls: Controls,
     coordinate_scales: tuple,
+    dt0: Any = None,
+    track_last_step: bool = False,
 ) -> RawSolution:
     """Solve one model from the pressure state x0 at t0 to t1, sampling outputs at ts.
 
     Unjitted and unbatched: `solve_point` jits it, and the sweep vmaps it. The solver works in
     the formulation's coordinates divided by `coordinate_scales`. Samples outside [t0, t_e]
-    are NaN (ts may start before t0: those are clipped for diffrax and blanked here).
+    are NaN (ts may start before t0: those are parked for diffrax and blanked here). `dt0` and
+    `track_last_step` are those of `integrate`.
     """
     TRACE_COUNTS[(form.model, type(form).__name__, type(solver).__name__)] += 1
 
@@ -313,6 +353,8 @@ def solve_core(
         t1=t1,
         ts=ts,
         norm=None,
+        dt0=dt0,
+        track_last_step=track_last_step,
     )
     final = State(*run.end)
     return RawSolution(
@@ -323,6 +365,7 @@ def solve_core(
         num_accepted=run.stats["num_accepted_steps"],
         num_rejected=run.stats["num_rejected_steps"],
         final=final,
+        last_dt=run.last_dt,
     )
 
 

@@ -161,6 +161,11 @@ def _initial(job: JobConfig) -> str | tuple[float, ...]:
     return job.initial_state if isinstance(job.initial_state, str) else tuple(job.initial_state)
 
 
+#: The first step of every sweep solve, as a fraction of the test period. The controller grows
+#: it tenfold per step at most, so it costs a few steps; later chunks start with the last
+#: accepted step of the chunk before.
+FIRST_STEP = 1e-6
+
 #: The pilot: a loose-tolerance, capped solve of the reference model that ranks points by cost.
 PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=8000)
 
@@ -232,7 +237,7 @@ class Engine:
         kernel = pilot_kernel(p.forms[0], min(p.chunk_steps, PILOT.max_steps))
         t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
-        pool = PilotPool(x0[:, 0], PILOT.max_steps)
+        pool = PilotPool(x0[:, 0], PILOT.max_steps, FIRST_STEP * t_u)
         shared = (p.signals[input_index],)
         tail = (jnp.asarray(t_u), controls)
 
@@ -269,7 +274,7 @@ class Engine:
         kernel = pair_kernel(p.forms, settings.method, min(p.chunk_steps, budget))
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
-        pool = PairPool(x0[rows], shift, ts, budget)
+        pool = PairPool(x0[rows], shift, ts, budget, FIRST_STEP * t_u)
         shared = (p.signals[input_index],)
         tail = (jnp.asarray(t_u), jnp.asarray(ts), Controls.from_settings(settings, t_u))
 

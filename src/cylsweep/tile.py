@@ -39,14 +39,15 @@ def _theta(D: Any, A: Any, P: Any) -> Any:
 
 @lru_cache(maxsize=32)
 def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: int) -> Any:
-    """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, t1, ts, controls)`, a
+    """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls)`, a
     `PairSolution` of one chunk of at most `max_steps` steps per lane.
 
-    Batched arguments: D, A, P, fit_weight, t0 (N,), x0 (N, 2, 4), alive (N, 2), shift (N, 5).
+    Batched arguments: D, A, P, fit_weight, t0, dt0 (N,), x0 (N, 2, 4), alive (N, 2), shift
+    (N, 5).
     """
     solver = pair_solver(method)
 
-    def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, t1, ts, controls):
+    def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls):
         return pair_core(
             forms,
             solver,
@@ -58,12 +59,13 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
             fit_weight,
             shift,
             t0,
+            dt0,
             t1,
             ts,
             controls,
         )
 
-    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, None, None, None)
+    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None, None)
     return jax.jit(jax.vmap(point, in_axes=batched))
 
 
@@ -74,16 +76,18 @@ class PilotChunk(eqx.Module):
     status: Any
     t_end: Any
     final: Any  # (4,) pressure state at t_end
+    last_dt: Any  # the last accepted step, the next chunk's first
 
 
 @lru_cache(maxsize=32)
 def pilot_kernel(form: Formulation, max_steps: int) -> Any:
-    """`kernel(signal, D, A, P, x0, t0, t1, controls) -> PilotChunk`: a chunk of at most
-    `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,)."""
+    """`kernel(signal, D, A, P, x0, t0, dt0, t1, controls) -> PilotChunk`: a chunk of at most
+    `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,),
+    first step dt0 (N,)."""
     solver = SOLVERS["tsit5"]()
     unit = (1.0, 1.0, 1.0, 1.0)
 
-    def point(signal, d, a, p, x0, t0, t1, controls):
+    def point(signal, d, a, p, x0, t0, dt0, t1, controls):
         out = solve_core(
             form,
             solver,
@@ -96,10 +100,13 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
             jnp.stack([t0, t1]),
             controls,
             unit,
+            dt0=dt0,
+            track_last_step=True,
         )
-        return PilotChunk(out.num_steps, out.status, out.t_e, jnp.stack(tuple(out.final)))
+        final = jnp.stack(tuple(out.final))
+        return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, None, None)))
+    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, 0, None, None)))
 
 
 def lane_steps(
