@@ -1,6 +1,9 @@
 """Lane refill (cylsweep.pools): chunked solves equal uninterrupted ones to the tolerance, the
 host bookkeeping of chunks and segments, and the sample times diffrax sees."""
 
+from types import SimpleNamespace
+
+import diffrax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -8,7 +11,13 @@ import pytest
 from cylsweep.config import load_job
 from cylsweep.pair import ENDED_COMPLETED, ENDED_EVENT, ENDED_MAX_STEPS, N_CHANNELS
 from cylsweep.pools import PairPool, PilotPool, run_rounds
-from cylsweep.solve import Controls, SolverSettings, Status, _sample_times
+from cylsweep.solve import (
+    Controls,
+    SolverSettings,
+    Status,
+    _end_of_stopped_solve,
+    _sample_times,
+)
 from cylsweep.sweep import Engine, plan
 from sweep_helpers import BASE, write_job
 
@@ -202,3 +211,30 @@ def test_chunks_cost_a_few_steps_per_restart(chunked_and_whole):
     steps_whole = sum(int(r.data["num_steps"].sum()) for r in whole)
     restarts = steps_whole / 60
     assert abs(steps_short - steps_whole) <= 2 * restarts
+
+
+def _solution(result, accepted, t1_value):
+    """What `diffeqsolve` returns to `integrate`, reduced to what `_end_of_stopped_solve` reads:
+    4 step records (the last of them the end value diffrax appends), and the t1 value."""
+    step_ts = jnp.array([1.0, 2.0, 3.0, t1_value])
+    step_end = (jnp.array([10.0, 20.0, 30.0, 99.0]),)
+    return SimpleNamespace(
+        ts=(None, None, step_ts),
+        ys=(None, None, step_end),
+        stats={"num_accepted_steps": jnp.asarray(accepted)},
+        result=result,
+    )
+
+
+def test_a_solve_stopped_by_its_step_limit_ends_at_its_last_accepted_step():
+    """diffrax's end value of such a lane can be its last (rejected) step interpolated to its
+    end, past a boundary (when another lane of the batch had an event)."""
+    sol = _solution(diffrax.RESULTS.max_steps_reached, 3, 3.4)
+    t_end, end, last_dt = _end_of_stopped_solve(sol, 0.0, jnp.asarray(3.4), (jnp.asarray(99.0),))
+    assert float(t_end) == 3.0 and float(end[0]) == 30.0 and float(last_dt) == 1.0
+
+
+def test_an_event_keeps_the_end_diffrax_located():
+    sol = _solution(diffrax.RESULTS.event_occurred, 3, 2.5)
+    t_end, end, _ = _end_of_stopped_solve(sol, 0.0, jnp.asarray(2.5), (jnp.asarray(25.0),))
+    assert float(t_end) == 2.5 and float(end[0]) == 25.0
