@@ -238,17 +238,38 @@ class Engine:
         t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
         pool = PilotPool(x0[:, 0], PILOT.max_steps, FIRST_STEP * t_u)
-        shared = (p.signals[input_index],)
         tail = (jnp.asarray(t_u), controls)
-
-        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
-            idx = padded(group, self.call_size, front=True)
-            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
-            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
-            return {k: v[len(idx) - len(group) :] for k, v in chunk.items()}
-
+        advance = self._chunk_calls(
+            kernel, input_index, tail, self.call_size, (D, A, P), pool, lockstep=None
+        )
         run_rounds(pool, advance, self.call_size, t_u, np.zeros(len(D)))
         return pool.steps, pool.status
+
+    def _chunk_calls(
+        self,
+        kernel: Any,
+        input_index: int,
+        tail: tuple,
+        size: int,
+        points: tuple,
+        pool: PilotPool | PairPool,
+        lockstep: _Lockstep | None,
+    ) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
+        """`advance(group)` for `run_rounds`: one chunk of `kernel` for the pool's points
+        `group`, in a call of `size` lanes padded in front; the real lanes' outputs."""
+        D, A, P = points
+        shared = (self.plan.signals[input_index],)
+
+        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
+            idx = padded(group, size, front=True)
+            real = np.arange(size) >= size - len(group)
+            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
+            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
+            if lockstep is not None:
+                lockstep.add(chunk["num_steps"], real)
+            return {k: v[real] for k, v in chunk.items()}
+
+        return advance
 
     def _solve_pool(
         self,
@@ -275,18 +296,8 @@ class Engine:
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
         pool = PairPool(x0[rows], shift, ts, budget, FIRST_STEP * t_u)
-        shared = (p.signals[input_index],)
         tail = (jnp.asarray(t_u), jnp.asarray(ts), Controls.from_settings(settings, t_u))
-
-        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
-            idx = padded(group, size, front=True)
-            real = np.arange(size) >= size - len(group)
-            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
-            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
-            if lockstep is not None:
-                lockstep.add(chunk["num_steps"], real)
-            return {k: v[real] for k, v in chunk.items()}
-
+        advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
         rounds = run_rounds(pool, advance, size, t_u, guess[rows])
         res = pool.result()
         fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
