@@ -2,12 +2,11 @@
 same results as on one device, bit for bit.
 
 The devices are simulated (`jax_num_cpu_devices`), which must be set before JAX starts, so the
-sweeps run in a subprocess. Equality is exact by construction of `tile.DeviceSplit`: an
-N-device call of N x batch_size lanes is cut into N consecutive slices of batch_size lanes,
-and those are exactly the batches a one-device run makes (the last real batch padded with
-its own last point in both cases), so every compiled kernel sees the same lanes in the same
-shape. A change of `batch_size` itself changes the compiled shape; that can flip the
-end-of-existence label of a marginal point (docs/performance.md).
+sweeps run in a subprocess. Equality is exact by construction of `tile.DeviceQueue`: the calls
+of a round, each of batch_size lanes, are the same whatever the number of devices; the devices
+only share them out, so every compiled kernel sees the same lanes in the same shape. A change
+of `batch_size` itself changes the compiled shape; that can flip the end-of-existence label of
+a marginal point (docs/performance.md).
 """
 
 import os
@@ -21,9 +20,8 @@ from sweep_helpers import write_job
 
 DEVICES = 3
 
-#: 54 points in tiles of 3 x 3 P* rows (9 points), two points per device per batch: each tile
-#: makes 5 one-device batches, or 2 three-device calls whose slices put real points on every
-#: device and end with a slice of padding only.
+#: 54 points in tiles of 3 x 3 P* rows (9 points), two points per call, so that each round
+#: has more calls than devices and the devices take them in varying order.
 JOB = {
     "grid": {
         "D": {"logspace": [-2, 0], "num": 3},
@@ -78,6 +76,4 @@ def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path):
     assert got["done"].all()
     for key in (*KEYS, "trajectories"):
         np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
-    # The split is real: each tile's second three-device call ends with a slice of padding
-    # only, which the lockstep accounting counts as paid and not useful.
-    assert (got_lockstep < ref_lockstep).all()
+    np.testing.assert_array_equal(got_lockstep, ref_lockstep)  # the same calls, shared out

@@ -1,9 +1,11 @@
 """Lane refill (cylsweep.pools): chunked solves equal uninterrupted ones to the tolerance, the
-host bookkeeping of chunks and segments, and the sample times diffrax sees."""
+host bookkeeping of chunks and segments, the sample times diffrax sees, and the device queue
+that runs the calls."""
 
 from types import SimpleNamespace
 
 import diffrax
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from cylsweep.solve import (
     _sample_times,
 )
 from cylsweep.sweep import Engine, plan
+from cylsweep.tile import DeviceQueue
 from sweep_helpers import BASE, write_job
 
 S = 6  # samples of the fabricated chunks
@@ -43,7 +46,8 @@ def _chunk(n, *, t_end, ending, steps, samples=None, margin=None):
 
 def _pool(n, budget=100):
     ts = np.linspace(0.0, 5.0, S)
-    return PairPool(np.zeros((n, 2, 4)), np.zeros((n, N_CHANNELS)), ts, budget, dt0=1e-6)
+    zeros = np.zeros((n, N_CHANNELS))
+    return PairPool(np.zeros((n, 2, 4)), zeros, ts, t1=5.0, budget=budget, dt0=1e-6)
 
 
 def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
@@ -54,9 +58,9 @@ def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
         np.array([0]), _chunk(1, t_end=[2.5], ending=[ENDED_MAX_STEPS], steps=[40], samples=first)
     )
     assert list(pool.pending()) == [0] and pool.t0[0] == 2.5
-    x0, alive, fit_weight, _, t0, dt0 = pool.lanes(np.array([0]))
+    x0, alive, fit_weight, _, t0, dt0, t1 = pool.lanes(np.array([0]))
     assert fit_weight[0] == 1.0 and t0[0] == 2.5 and np.all(x0 == 0.5) and np.all(alive == 1)
-    assert dt0[0] == 0.01  # the last accepted step of the chunk before
+    assert dt0[0] == 0.01 and t1[0] == 5.0  # the last accepted step; no probe by default
     rest = np.full((1, 2, S, N_CHANNELS), np.nan)
     rest[:, :, 3:] = 2.0  # samples at t = 3, 4, 5
     pool.absorb(
@@ -84,7 +88,7 @@ def test_the_survivor_of_an_event_continues_alone_without_the_integrals():
     pool.absorb(
         np.array([0]), _chunk(1, t_end=[2.0], ending=[ENDED_EVENT], steps=[10], margin=margin)
     )
-    _, alive, fit_weight, _, t0, _ = pool.lanes(pool.pending())
+    _, alive, fit_weight, _, t0, _, _ = pool.lanes(pool.pending())
     assert alive.tolist() == [[0.0, 1.0]] and fit_weight[0] == 0.0 and t0[0] == 2.0
     pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[7]))
     res = pool.result()
@@ -103,11 +107,11 @@ def test_a_chunk_without_a_finite_end_is_a_failure_and_is_not_continued():
 
 
 def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
-    pool = PilotPool(np.zeros((5, 4)), cap=1000, dt0=1e-6)
+    pool = PilotPool(np.zeros((5, 4)), t1=1.0, cap=1000, dt0=1e-6)
     need = np.array([30, 250, 90, 400, 10])  # steps each point needs in all
     seen = []
 
-    def advance(group):
+    def one(group):
         seen.append(group.tolist())
         steps = np.minimum(need[group] - pool.steps[group], 100)
         done = pool.steps[group] + steps >= need[group]
@@ -121,22 +125,65 @@ def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
             "last_dt": np.full(len(group), 0.01),
         }
 
+    def advance(groups):
+        return [one(group) for group in groups]
+
     rounds = run_rounds(pool, advance, 2, 1.0, guess=need.astype(float))
     assert rounds == 4 and len(pool.pending()) == 0
     assert pool.steps.tolist() == need.tolist()
     assert seen[:3] == [[4], [0, 2], [1, 3]]  # the partial batch holds the cheapest point
 
 
+def test_a_survivors_first_chunk_is_a_short_probe_ranked_with_the_cheapest():
+    pool = _pool(2)
+    pool.survivor_probe = 8
+    margin = [[-1e-9, 0.3], [0.2, 0.3]]  # point 0's reference crossed its boundary at t = 2
+    chunk = _chunk(
+        2, t_end=[2.0, 2.0], ending=[ENDED_EVENT, ENDED_MAX_STEPS], steps=[40, 40], margin=margin
+    )
+    pool.absorb(np.array([0, 1]), chunk)
+    # 8 of the last step (0.01, `_chunk`); the continued first segment runs on to t1.
+    np.testing.assert_allclose(pool.lanes(np.array([0, 1]))[-1], [2.08, 5.0])
+    # Point 1 goes on at 20 steps per unit time: 60 to go. The survivor costs its probe.
+    np.testing.assert_allclose(pool.remaining(np.array([0, 1]), 5.0, np.zeros(2)), [8.0, 60.0])
+    # A probe that reaches its end without an event completes short of t1: it continues.
+    pool.absorb(np.array([0]), _chunk(1, t_end=[2.08], ending=[ENDED_COMPLETED], steps=[8]))
+    assert pool.pending().tolist() == [0, 1] and pool.t0[0] == 2.08
+    assert pool.lanes(np.array([0]))[-1].tolist() == [5.0]  # the probe was the first chunk only
+    # Ranked now by its own segment's rate (8 steps over 0.08), not by the first segment's.
+    np.testing.assert_allclose(pool.remaining(np.array([0]), 5.0, np.zeros(1)), [292.0])
+    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[30]))
+    res = pool.result()
+    assert res["status"][0].tolist() == [1, int(Status.COMPLETED)]
+    assert res["t_e"][0].tolist() == [2.0, 5.0] and res["num_steps"][0].tolist() == [40, 78]
+
+
 def test_parked_sample_times_stay_out_of_reach_of_a_stall_at_the_start():
     controls = Controls.from_settings(SolverSettings(stall_step=1e-6), 10.0)  # dtmin 1e-5
     ts = jnp.linspace(0.0, 10.0, 11)
-    out = np.asarray(_sample_times(ts, jnp.asarray(4.5), jnp.asarray(10.0), controls))
+    out, order = _sample_times(ts, jnp.asarray(4.5), jnp.asarray(10.0), controls)
+    out = np.asarray(out)
+    np.testing.assert_array_equal(np.asarray(order), np.arange(11))
     assert np.all(np.diff(out) >= 0) and out.min() >= 4.5 and out.max() <= 10.0
     np.testing.assert_array_equal(out[5:], np.asarray(ts)[5:])  # the wanted times are unchanged
     assert np.all(out[:5] > 4.5 + float(controls.dtmin))
     # A sample just after t0 comes first: the parked ones wait for it, not past it.
-    close = np.asarray(_sample_times(ts, jnp.asarray(5.0 - 1e-7), jnp.asarray(10.0), controls))
+    close, _ = _sample_times(ts, jnp.asarray(5.0 - 1e-7), jnp.asarray(10.0), controls)
+    close = np.asarray(close)
     assert np.all(close[:5] == 5.0) and np.all(np.diff(close) >= 0)
+
+
+def test_sample_times_after_an_early_end_are_parked_with_those_before_the_start():
+    controls = Controls.from_settings(SolverSettings(stall_step=1e-6), 10.0)
+    ts = jnp.linspace(0.0, 10.0, 11)
+    seen, order = _sample_times(ts, jnp.asarray(2.5), jnp.asarray(6.0), controls)
+    seen, order = np.asarray(seen), np.asarray(order)
+    assert np.all(np.diff(seen) >= 0) and seen.min() >= 2.5 and seen.max() <= 6.0
+    assert sorted(order.tolist()) == list(range(11))
+    inside = [3, 4, 5, 6]  # 3.0 ... 6.0
+    np.testing.assert_array_equal(order[-4:], inside)
+    np.testing.assert_array_equal(seen[-4:], np.asarray(ts)[inside])
+    assert np.all(seen[:-4] < 3.0)  # the rest is due at the first step, not the last
 
 
 @pytest.fixture(scope="module")
@@ -238,3 +285,16 @@ def test_an_event_keeps_the_end_diffrax_located():
     sol = _solution(diffrax.RESULTS.event_occurred, 3, 2.5)
     t_end, end, _ = _end_of_stopped_solve(sol, 0.0, jnp.asarray(2.5), (jnp.asarray(25.0),))
     assert float(t_end) == 2.5 and float(end[0]) == 25.0
+
+
+def test_the_device_queue_runs_every_call_once_in_order_on_any_free_device():
+    devices = jax.local_devices()
+    queue = DeviceQueue((devices[0], devices[0]))  # two threads sharing one device
+
+    def kernel(scale, x, offset):
+        return x * scale + offset
+
+    calls = [(np.full(3, float(k)),) for k in range(7)]
+    out = queue.map(kernel, (2.0,), calls, (1.0,))
+    assert [o.tolist() for o in out] == [[2.0 * k + 1.0] * 3 for k in range(7)]
+    assert all(isinstance(o, np.ndarray) for o in out)

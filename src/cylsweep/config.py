@@ -407,6 +407,9 @@ class SolverSpec(_Block):
     # Steps per lockstep chunk: a longer solve continues from where its chunk stopped, in a
     # batch of lanes with similar remaining cost (cylsweep.pools).
     chunk_steps: int = Field(default=500, ge=1)
+    # The first chunk of a survivor's second segment spans this many of the first segment's
+    # last step, so that the many survivors that end at once share short calls (cylsweep.pools).
+    survivor_probe: int = Field(default=16, ge=0)
     fallback: FallbackSpec | None = FallbackSpec()
 
 

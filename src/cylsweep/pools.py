@@ -8,15 +8,24 @@ expected remaining cost and batched anew (`run_rounds`). A batch then holds lane
 remaining cost, and after its first rounds a long solve shares its batches with other long
 solves only.
 
-A chunk that stops at its step limit is continued from its time and state, with its last
-accepted step as the first (the controller keeps no other history), so the results depend on
-`chunk_steps` at the level of the tolerances, which is why it is part of the job's hash. The
-FIT integrals of a segment are sums over its chunks, each chunk's samples are those of its
-time interval, and the step budget of a segment counts the steps of all its chunks.
+A chunk that stops at its step limit, or at the end of a survivor's probe (below), is continued
+from its time and state, with its last accepted step as the first (the controller keeps no
+other history), so the results depend on `chunk_steps` and `survivor_probe` at the level of
+the tolerances, which is why they are part of the job's hash. The FIT integrals of a segment
+are sums over its chunks, each chunk's samples are those of its time interval, and the step
+budget of a segment counts the steps of all its chunks.
+
+Each round's calls go whole to whichever device is free (`tile.DeviceQueue`), so a call is
+padded only to its own size, and the results do not depend on the number of devices.
 
 `PairPool` holds the pair solves of a sweep. When the first segment ends by an event or a
 stall, the model that did not end continues alone as a second segment, in the same pool and
-the same rounds. `PilotPool` holds the pilot's single-model solves, to a total step cap.
+the same rounds. Most such survivors end within a few steps (the other model crossed its
+boundary just before), but some run for the rest of the duration, and nothing known before
+tells which; so a survivor's first chunk is a short *probe* whose lanes share their calls, and
+what is left after it is ranked by the step rate the probe measured.
+
+`PilotPool` holds the pilot's single-model solves, to a total step cap.
 """
 
 from __future__ import annotations
@@ -120,8 +129,9 @@ class PilotPool(_Pool):
     (`Status.MAX_STEPS` where it reached the cap).
     """
 
-    def __init__(self, x0: np.ndarray, cap: int, dt0: float):
+    def __init__(self, x0: np.ndarray, t1: float, cap: int, dt0: float):
         m = len(x0)
+        self.t1 = float(t1)
         self.cap = int(cap)
         self.t0 = np.zeros(m)
         self.dt0 = np.full(m, float(dt0))
@@ -134,8 +144,8 @@ class PilotPool(_Pool):
         return np.flatnonzero(self.running)
 
     def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, t0, dt0) of the chunks that continue `rows`."""
-        return self.x[rows], self.t0[rows], self.dt0[rows]
+        """(x0, t0, dt0, t1) of the chunks that continue `rows`."""
+        return self.x[rows], self.t0[rows], self.dt0[rows], np.full(len(rows), self.t1)
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         self._next_step(rows, chunk)
@@ -157,12 +167,24 @@ class PairPool(_Pool):
     results once `pending` is empty.
     """
 
-    def __init__(self, x0: np.ndarray, shift: np.ndarray, ts: np.ndarray, budget: int, dt0: float):
+    def __init__(
+        self,
+        x0: np.ndarray,
+        shift: np.ndarray,
+        ts: np.ndarray,
+        t1: float,
+        budget: int,
+        dt0: float,
+        survivor_probe: int = 0,
+    ):
         """`x0` (m, 2, 4) pressure states at t = 0, `shift` (m, 5) the reference's outputs
-        there, `ts` the sample times, `budget` the most steps of one segment, `dt0` the first
-        step of every solve."""
+        there, `ts` the sample times, `t1` the end of every solve, `budget` the most steps of
+        one segment, `dt0` the first step of every solve, `survivor_probe` the span of a
+        survivor's first chunk in steps (`stops`; 0: none)."""
         m = len(x0)
+        self.survivor_probe = int(survivor_probe)
         self.ts = np.asarray(ts)
+        self.t1 = float(t1)
         self.budget = int(budget)
         self.shift = np.asarray(shift, dtype=float)
         self.segment = np.ones(m, dtype=np.int8)
@@ -171,6 +193,7 @@ class PairPool(_Pool):
         self.x = np.array(x0, dtype=float)
         self.alive = np.ones((m, 2))
         self.segment_steps = np.zeros(m, dtype=np.int64)
+        self.segment_t0 = np.zeros(m)  # where the current segment started
         self.steps = np.zeros(m, dtype=np.int64)  # all chunks of the point, for its step rate
         self.first = _record(m)
         self.second = _record(m)
@@ -180,11 +203,39 @@ class PairPool(_Pool):
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.segment > 0)
 
+    def remaining(self, rows: np.ndarray, t1: float, guess: np.ndarray) -> np.ndarray:
+        """As `_Pool.remaining`, with a survivor's step rate that of its own segment, and a
+        survivor about to start expected to cost what its probe allows (`stops`), so that
+        such lanes share their batches."""
+        out = super().remaining(rows, t1, guess)
+        second = self.segment[rows] == 2
+        steps, t = self.segment_steps[rows], self.t0[rows]
+        span = t - self.segment_t0[rows]
+        going = second & (steps > 0) & (span > 0)
+        rate = np.divide(steps, span, out=np.zeros(len(rows)), where=going)
+        out = np.where(going, rate * np.maximum(t1 - t, 0.0), out)
+        if self.survivor_probe > 0:
+            fresh = second & (steps == 0)
+            out = np.where(fresh, float(self.survivor_probe), out)
+        return out
+
+    def stops(self, rows: np.ndarray) -> np.ndarray:
+        """Where the next chunks of `rows` end at the latest: t1, except for a survivor's first,
+        which spans `survivor_probe` times the last accepted step of the segment before. The
+        last step, not the point's mean step rate, sets its scale: many first segments end
+        within the initial transient, where the steps are short."""
+        out = np.full(len(rows), self.t1)
+        if self.survivor_probe > 0:
+            fresh = (self.segment[rows] == 2) & (self.segment_steps[rows] == 0)
+            ahead = self.t0[rows] + self.survivor_probe * self.dt0[rows]
+            out[fresh] = np.minimum(ahead, self.t1)[fresh]
+        return out
+
     def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, alive, fit_weight, shift, t0, dt0) of the chunks that continue `rows`."""
+        """(x0, alive, fit_weight, shift, t0, dt0, t1) of the chunks that continue `rows`."""
         fit_weight = (self.segment[rows] == 1).astype(float)
         x, alive, shift = self.x[rows], self.alive[rows], self.shift[rows]
-        return x, alive, fit_weight, shift, self.t0[rows], self.dt0[rows]
+        return x, alive, fit_weight, shift, self.t0[rows], self.dt0[rows], self.stops(rows)
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         """Take the chunk (per-lane arrays, aligned with `rows`) and set up each row's next task."""
@@ -210,7 +261,9 @@ class PairPool(_Pool):
         self.segment_steps[rows] += chunk["num_steps"]
         self.steps[rows] += chunk["num_steps"]
 
-        stopped = (chunk["ending"] == ENDED_MAX_STEPS) & (self.segment_steps[rows] < self.budget)
+        ending = chunk["ending"]
+        stopped = (ending == ENDED_MAX_STEPS) & (self.segment_steps[rows] < self.budget)
+        stopped |= (ending == ENDED_COMPLETED) & (chunk["t_end"] < self.t1)  # the probe's end
         self.t0[rows] = chunk["t_end"]
         self.x[rows] = chunk["final"]
         ended = rows[~stopped]
@@ -222,6 +275,7 @@ class PairPool(_Pool):
         self.segment[again] = 2
         self.alive[again] = self.go_on[again]
         self.segment_steps[again] = 0
+        self.segment_t0[again] = self.t0[again]
 
     def result(self) -> dict[str, np.ndarray]:
         """Per-model status, t_e, steps and samples (models in (reference, candidate) order),
@@ -255,7 +309,7 @@ class PairPool(_Pool):
 
 def run_rounds(
     pool: PilotPool | PairPool,
-    advance: Callable[[np.ndarray], dict[str, np.ndarray]],
+    advance: Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]],
     size: int,
     t1: float,
     guess: np.ndarray,
@@ -263,14 +317,16 @@ def run_rounds(
     """Advance every task of `pool` to its end; returns the number of rounds.
 
     Each round ranks the pending points by their `remaining` cost and cuts them with
-    `grid.cost_batches` into calls of `size` lanes; `advance(group)` runs one chunk for the
-    points of `group` (it pads the call) and returns per-lane arrays for them.
+    `grid.cost_batches` into groups of `size` lanes; `advance(groups)` runs one chunk for the
+    points of each group (one call per group, padded to `size`; the pool's `lanes` say where
+    each chunk may stop at the latest) and returns per-lane arrays for each, in order.
     """
     rounds = 0
     while len(pending := pool.pending()):
         order = pending[np.argsort(pool.remaining(pending, t1, guess), kind="stable")]
-        for group in cost_batches(order, size):
-            pool.absorb(group, advance(group))
+        groups = list(cost_batches(order, size))
+        for group, chunk in zip(groups, advance(groups), strict=True):
+            pool.absorb(group, chunk)
         rounds += 1
     return rounds
 

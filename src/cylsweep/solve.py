@@ -179,19 +179,26 @@ class Integration(eqx.Module):
     last_dt: Any = None  # the last accepted step's size (`track_last_step`)
 
 
-def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> Any:
-    """`ts` as diffrax may see them: inside [t0, t1], with the times before t0 parked at
-    t0 + 2 dtmin (or the first later sample time, if that comes sooner).
+def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> tuple[Any, Any]:
+    """(seen, order): `ts` as diffrax may see them, increasing and inside [t0, t1]; `seen[i]`
+    stands for `ts[order[i]]`.
 
-    Their values are discarded (`Integration.saved`); parking them at t0 itself would make a
-    solve that stalls before accepting a step expensive for its whole batch: under `vmap` a
-    finished lane keeps running diffrax's save loop over every sample it finds due, on every
-    step of the other lanes, without ever recording one. A stall leaves the lane's next step
-    time within dtmin of t0, short of the parked times.
+    The times outside [t0, t1] are parked at t0 + 2 dtmin (or the first sample time inside,
+    if that comes sooner) and sorted to the front; their values are discarded
+    (`Integration.saved`). Parking them at t0 itself would make a solve that stalls before
+    accepting a step expensive for its whole batch: under `vmap` a finished lane keeps running
+    diffrax's save loop over every sample it finds due, on every step of the other lanes,
+    without ever recording one. A stall leaves the lane's next step time within dtmin of t0,
+    short of the parked times. Times after t1 (a chunk that ends early, `pools`) clipped to
+    t1 would spin that loop too, at the last step of each lane; parked, they are saved with
+    the others at the first step, which the lanes of a batch mostly take together.
     """
-    first_later = jnp.min(jnp.where(ts >= t0, ts, t1))
-    parked = jnp.minimum(jnp.minimum(t0 + 2 * controls.dtmin, first_later), t1)
-    return jnp.where(ts < t0, parked, jnp.minimum(ts, t1))
+    inside = (ts >= t0) & (ts <= t1)
+    first_inside = jnp.min(jnp.where(inside, ts, t1))
+    parked = jnp.minimum(jnp.minimum(t0 + 2 * controls.dtmin, first_inside), t1)
+    key = jnp.where(inside, ts, parked)
+    order = jnp.argsort(key, stable=True)  # the identity unless some times lie after t1
+    return key[order], order
 
 
 def _end_of_stopped_solve(sol: Any, t0: Any, t_end: Any, end: Any) -> tuple[Any, Any, Any]:
@@ -254,11 +261,10 @@ def integrate(
     jumps = signal.jump_times()
     if jumps is not None:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
+    seen_ts, order = _sample_times(ts, t0, t1, controls)
     saveat = diffrax.SaveAt(
         subs=[
-            diffrax.SubSaveAt(
-                ts=_sample_times(ts, t0, t1, controls), fn=lambda t, y, args: sample(y)
-            ),
+            diffrax.SubSaveAt(ts=seen_ts, fn=lambda t, y, args: sample(y)),
             diffrax.SubSaveAt(t1=True, fn=lambda t, y, args: final(y)),
             *(
                 [diffrax.SubSaveAt(steps=True, fn=lambda t, y, args: final(y))]
@@ -290,13 +296,15 @@ def integrate(
         adjoint=diffrax.ForwardMode(),
     )
     (sample_ts, end_ts), (samples, end) = sol.ts[:2], sol.ys[:2]
+    back = jnp.argsort(order)  # to the order of `ts`
+    sample_ts, samples = sample_ts[back], jax.tree.map(lambda s: s[back], samples)
     t_end, end = end_ts[0], jax.tree.map(lambda e: e[0], end)
     last_dt = None
     if track_last_step:
         t_end, end, last_dt = _end_of_stopped_solve(sol, t0, t_end, end)
     return Integration(
         sample_ts=sample_ts,
-        saved=jnp.isfinite(sample_ts) & (ts >= t0),
+        saved=jnp.isfinite(sample_ts) & (ts >= t0) & (ts <= t1),
         samples=samples,
         t_end=t_end,
         end=end,

@@ -38,7 +38,7 @@ from cylsweep.params import ThetaStar
 from cylsweep.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.solve import Controls, SolverSettings, Status, initial_state
 from cylsweep.store import Layout, ResultStore, StoreError, check_writable, config_hash
-from cylsweep.tile import DeviceSplit, lane_steps, pair_kernel, pilot_kernel
+from cylsweep.tile import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
 
 FIT_METHOD = (
     "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
@@ -66,6 +66,7 @@ class Plan:
     fallback: SolverSettings | None
     fallback_after: int | None
     chunk_steps: int
+    survivor_probe: int
 
     @property
     def windows(self) -> list[list[Tile]]:
@@ -154,6 +155,7 @@ def plan(job: JobConfig) -> Plan:
         fallback=fallback,
         fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
         chunk_steps=s.chunk_steps,
+        survivor_probe=s.survivor_probe,
     )
 
 
@@ -191,15 +193,14 @@ class TileResult:
 
 
 class _Lockstep:
-    """Useful vs paid point-steps of the batches of a tile (efficiency = useful / paid)."""
+    """Useful vs paid point-steps of the calls of a window (efficiency = useful / paid)."""
 
-    def __init__(self, n_devices: int):
-        self.n_devices = n_devices
+    def __init__(self) -> None:
         self.useful = 0.0
         self.paid = 0.0
 
     def add(self, steps: np.ndarray, real: np.ndarray) -> None:
-        useful, paid = lane_steps(steps, self.n_devices, real)
+        useful, paid = lane_steps(steps, 1, real)
         self.useful += useful
         self.paid += paid
 
@@ -221,10 +222,9 @@ class Engine:
     def __init__(self, p: Plan, devices: list[Any] | None = None):
         self.plan = p
         self.devices = tuple(devices or jax.local_devices())
-        self.split = DeviceSplit(self.devices)
-        n = len(self.devices)
-        self.call_size = p.job.batch_size * n
-        self.fallback_size = self.FALLBACK_PER_DEVICE * n
+        self.queue = DeviceQueue(self.devices)
+        self.call_size = p.job.batch_size
+        self.fallback_size = self.FALLBACK_PER_DEVICE
 
     def _primary_budget(self) -> int:
         p = self.plan
@@ -237,10 +237,9 @@ class Engine:
         kernel = pilot_kernel(p.forms[0], min(p.chunk_steps, PILOT.max_steps))
         t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
-        pool = PilotPool(x0[:, 0], PILOT.max_steps, FIRST_STEP * t_u)
-        tail = (jnp.asarray(t_u), controls)
+        pool = PilotPool(x0[:, 0], t_u, PILOT.max_steps, FIRST_STEP * t_u)
         advance = self._chunk_calls(
-            kernel, input_index, tail, self.call_size, (D, A, P), pool, lockstep=None
+            kernel, input_index, (controls,), self.call_size, (D, A, P), pool, lockstep=None
         )
         run_rounds(pool, advance, self.call_size, t_u, np.zeros(len(D)))
         return pool.steps, pool.status
@@ -254,20 +253,26 @@ class Engine:
         points: tuple,
         pool: PilotPool | PairPool,
         lockstep: _Lockstep | None,
-    ) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
-        """`advance(group)` for `run_rounds`: one chunk of `kernel` for the pool's points
-        `group`, in a call of `size` lanes padded in front; the real lanes' outputs."""
+    ) -> Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]]:
+        """`advance(groups)` for `run_rounds`: one chunk of `kernel` for the pool's points in
+        each group, in calls of `size` lanes padded in front, run on the free devices; the
+        real lanes' outputs of each call."""
         D, A, P = points
         shared = (self.plan.signals[input_index],)
 
-        def advance(group: np.ndarray) -> dict[str, np.ndarray]:
-            idx = padded(group, size, front=True)
-            real = np.arange(size) >= size - len(group)
-            batched = (D[idx], A[idx], P[idx], *pool.lanes(idx))
-            chunk = lane_arrays(self.split(kernel, shared, batched, tail))
-            if lockstep is not None:
-                lockstep.add(chunk["num_steps"], real)
-            return {k: v[real] for k, v in chunk.items()}
+        def advance(groups: list[np.ndarray]) -> list[dict[str, np.ndarray]]:
+            calls, masks = [], []
+            for group in groups:
+                idx = padded(group, size, front=True)
+                masks.append(np.arange(size) >= size - len(group))
+                calls.append((D[idx], A[idx], P[idx], *pool.lanes(idx)))
+            out = []
+            for raw, real in zip(self.queue.map(kernel, shared, calls, tail), masks, strict=True):
+                chunk = lane_arrays(raw)
+                if lockstep is not None:
+                    lockstep.add(chunk["num_steps"], real)
+                out.append({k: v[real] for k, v in chunk.items()})
+            return out
 
         return advance
 
@@ -284,7 +289,8 @@ class Engine:
         lockstep: _Lockstep | None,
     ) -> int:
         """Solve the points `rows` with `settings` in rounds of chunks (`cylsweep.pools`),
-        in calls of `size` lanes padded in front; returns the number of rounds."""
+        in calls of `size` lanes padded in front, ranked first by the pilot's step counts
+        `guess`; returns the number of rounds."""
         p = self.plan
         if not len(rows):
             return 0
@@ -295,8 +301,16 @@ class Engine:
         kernel = pair_kernel(p.forms, settings.method, min(p.chunk_steps, budget))
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
-        pool = PairPool(x0[rows], shift, ts, budget, FIRST_STEP * t_u)
-        tail = (jnp.asarray(t_u), jnp.asarray(ts), Controls.from_settings(settings, t_u))
+        pool = PairPool(
+            x0[rows],
+            shift,
+            ts,
+            t_u,
+            budget,
+            FIRST_STEP * t_u,
+            survivor_probe=p.survivor_probe,
+        )
+        tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
         rounds = run_rounds(pool, advance, size, t_u, guess[rows])
         res = pool.result()
@@ -341,7 +355,7 @@ class Engine:
         stiff = np.zeros(n, dtype=bool)
         if p.fallback is not None:
             stiff = pilot_status == int(Status.MAX_STEPS)
-        lockstep = _Lockstep(len(self.devices))
+        lockstep = _Lockstep()
         primary = np.flatnonzero(~stiff)
         self._solve_pool(
             input_index, primary, p.settings, self.call_size, points, x0, cost, out, lockstep

@@ -2,9 +2,10 @@
 
 Each kernel is `jit(vmap(point function))`, built once per (formulations, solver, step budget)
 and compiled once per (input kind, batch shape, device); parameters, states, times and
-tolerances are traced arguments. `DeviceSplit` cuts a batch into one slice per device and runs
-the slices from one thread each, so the devices step independently, and their first compiles
-overlap.
+tolerances are traced arguments. A sweep runs its calls through `DeviceQueue`, which gives each
+call whole to the next free device; `DeviceSplit` (the benchmark's steady workload) cuts one
+batch into a slice per device. Either way each device has its own thread, so the devices step
+independently, and their first compiles overlap.
 
 `jax.shard_map` would compile once for all devices, but equinox's closure conversion, which
 the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
@@ -17,6 +18,7 @@ the root-finder of diffrax's event uses, rejects the arguments it sees inside sh
 
 from __future__ import annotations
 
+import queue
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from typing import Any
@@ -42,8 +44,8 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
     """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls)`, a
     `PairSolution` of one chunk of at most `max_steps` steps per lane.
 
-    Batched arguments: D, A, P, fit_weight, t0, dt0 (N,), x0 (N, 2, 4), alive (N, 2), shift
-    (N, 5).
+    Batched arguments: D, A, P, fit_weight, t0, dt0, t1 (N,), x0 (N, 2, 4), alive (N, 2),
+    shift (N, 5).
     """
     solver = pair_solver(method)
 
@@ -65,7 +67,7 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
             controls,
         )
 
-    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None, None)
+    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None)
     return jax.jit(jax.vmap(point, in_axes=batched))
 
 
@@ -83,7 +85,7 @@ class PilotChunk(eqx.Module):
 def pilot_kernel(form: Formulation, max_steps: int) -> Any:
     """`kernel(signal, D, A, P, x0, t0, dt0, t1, controls) -> PilotChunk`: a chunk of at most
     `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,),
-    first step dt0 (N,)."""
+    first step dt0 (N,), to t1 (N,)."""
     solver = SOLVERS["tsit5"]()
     unit = (1.0, 1.0, 1.0, 1.0)
 
@@ -106,7 +108,7 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
         final = jnp.stack(tuple(out.final))
         return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, 0, None, None)))
+    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
 
 
 def lane_steps(
@@ -153,3 +155,34 @@ class DeviceSplit:
 
         parts = list(self.pool.map(run, range(n)))
         return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *parts)
+
+
+class DeviceQueue:
+    """Runs calls of a kernel on whichever local device is free, one thread per device.
+
+    A sweep's round of chunks is a list of independent calls of one shape; each goes whole to
+    one device, so a device that finishes a short call takes the next at once, and no call is
+    padded beyond its own size. Results do not depend on the device or the number of devices:
+    every device runs the same compiled kernel on the same lanes.
+    """
+
+    def __init__(self, devices: tuple[Any, ...]):
+        self.devices = devices
+        self.pool = ThreadPoolExecutor(max_workers=len(devices))
+        self.free: queue.SimpleQueue = queue.SimpleQueue()
+        for device in devices:
+            self.free.put(device)
+
+    def map(self, kernel: Any, shared: tuple, calls: list[tuple], tail: tuple) -> list[Any]:
+        """[kernel(*shared, *batched, *tail) for batched in calls] as host numpy arrays."""
+
+        def run(batched: tuple) -> Any:
+            device = self.free.get()
+            try:
+                args = jax.device_put((shared, batched, tail), device)
+                out = kernel(*args[0], *args[1], *args[2])
+                return jax.tree.map(np.asarray, out)
+            finally:
+                self.free.put(device)
+
+        return list(self.pool.map(run, calls))
