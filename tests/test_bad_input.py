@@ -1,5 +1,6 @@
 """(h) Bad input: a clear error naming what is wrong, from the API and from the command line."""
 
+import os
 import subprocess
 import sys
 
@@ -93,3 +94,20 @@ def test_info_missing_file(tmp_path):
     )
     assert proc.returncode == 2
     assert "no such file" in proc.stderr
+
+
+def test_a_reader_that_stops_early_ends_the_command_without_a_traceback(repo_root):
+    read, write = os.pipe()
+    os.close(read)  # like `| head` that has already exited
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "cylsweep", "run", "configs/quick.yaml", "--dry-run"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=repo_root,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 141
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
