@@ -128,7 +128,7 @@ def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
     def advance(groups):
         return [one(group) for group in groups]
 
-    rounds = run_rounds(pool, advance, 2, 1.0, guess=need.astype(float))
+    rounds = run_rounds(pool, advance, 2, guess=need.astype(float))
     assert rounds == 4 and len(pool.pending()) == 0
     assert pool.steps.tolist() == need.tolist()
     assert seen[:3] == [[4], [0, 2], [1, 3]]  # the partial batch holds the cheapest point
@@ -145,13 +145,13 @@ def test_a_survivors_first_chunk_is_a_short_probe_ranked_with_the_cheapest():
     # 8 of the last step (0.01, `_chunk`); the continued first segment runs on to t1.
     np.testing.assert_allclose(pool.lanes(np.array([0, 1]))[-1], [2.08, 5.0])
     # Point 1 goes on at 20 steps per unit time: 60 to go. The survivor costs its probe.
-    np.testing.assert_allclose(pool.remaining(np.array([0, 1]), 5.0, np.zeros(2)), [8.0, 60.0])
+    np.testing.assert_allclose(pool.remaining(np.array([0, 1]), np.zeros(2)), [8.0, 60.0])
     # A probe that reaches its end without an event completes short of t1: it continues.
     pool.absorb(np.array([0]), _chunk(1, t_end=[2.08], ending=[ENDED_COMPLETED], steps=[8]))
     assert pool.pending().tolist() == [0, 1] and pool.t0[0] == 2.08
     assert pool.lanes(np.array([0]))[-1].tolist() == [5.0]  # the probe was the first chunk only
     # Ranked now by its own segment's rate (8 steps over 0.08), not by the first segment's.
-    np.testing.assert_allclose(pool.remaining(np.array([0]), 5.0, np.zeros(1)), [292.0])
+    np.testing.assert_allclose(pool.remaining(np.array([0]), np.zeros(1)), [292.0])
     pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[30]))
     res = pool.result()
     assert res["status"][0].tolist() == [1, int(Status.COMPLETED)]

@@ -100,8 +100,9 @@ def _record(n: int) -> dict[str, np.ndarray]:
 
 class _Pool:
     """What every pool has: where each point's task continues from (`t0`), with which first
-    step (`dt0`), and its steps so far."""
+    step (`dt0`), its steps so far, and where every task ends (`t1`)."""
 
+    t1: float
     t0: np.ndarray
     dt0: np.ndarray
     steps: np.ndarray  # all chunks of the point, for its step rate
@@ -112,10 +113,10 @@ class _Pool:
         ok = np.isfinite(dt) & (dt > 0)
         self.dt0[rows] = np.where(ok, dt, self.dt0[rows])
 
-    def remaining(self, rows: np.ndarray, t1: float, guess: np.ndarray) -> np.ndarray:
+    def remaining(self, rows: np.ndarray, guess: np.ndarray) -> np.ndarray:
         """Expected steps left for `rows`: `guess` before a point's first chunk, then its step
         rate so far times the time it has left."""
-        t = self.t0[rows]
+        t1, t = self.t1, self.t0[rows]
         started = (self.steps[rows] > 0) & (t > 0)
         rate = np.divide(self.steps[rows], t, out=np.full(len(rows), np.inf), where=started)
         later = np.where(np.isfinite(rate), rate * (t1 - t), np.inf)
@@ -203,20 +204,22 @@ class PairPool(_Pool):
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.segment > 0)
 
-    def remaining(self, rows: np.ndarray, t1: float, guess: np.ndarray) -> np.ndarray:
+    def _starting_survivors(self, rows: np.ndarray) -> np.ndarray:
+        """Mask of the `rows` whose second segment has not run a chunk yet."""
+        return (self.segment[rows] == 2) & (self.segment_steps[rows] == 0)
+
+    def remaining(self, rows: np.ndarray, guess: np.ndarray) -> np.ndarray:
         """As `_Pool.remaining`, with a survivor's step rate that of its own segment, and a
         survivor about to start expected to cost what its probe allows (`stops`), so that
         such lanes share their batches."""
-        out = super().remaining(rows, t1, guess)
-        second = self.segment[rows] == 2
+        out = super().remaining(rows, guess)
         steps, t = self.segment_steps[rows], self.t0[rows]
         span = t - self.segment_t0[rows]
-        going = second & (steps > 0) & (span > 0)
+        going = (self.segment[rows] == 2) & (steps > 0) & (span > 0)
         rate = np.divide(steps, span, out=np.zeros(len(rows)), where=going)
-        out = np.where(going, rate * np.maximum(t1 - t, 0.0), out)
+        out = np.where(going, rate * np.maximum(self.t1 - t, 0.0), out)
         if self.survivor_probe > 0:
-            fresh = second & (steps == 0)
-            out = np.where(fresh, float(self.survivor_probe), out)
+            out = np.where(self._starting_survivors(rows), float(self.survivor_probe), out)
         return out
 
     def stops(self, rows: np.ndarray) -> np.ndarray:
@@ -226,7 +229,7 @@ class PairPool(_Pool):
         within the initial transient, where the steps are short."""
         out = np.full(len(rows), self.t1)
         if self.survivor_probe > 0:
-            fresh = (self.segment[rows] == 2) & (self.segment_steps[rows] == 0)
+            fresh = self._starting_survivors(rows)
             ahead = self.t0[rows] + self.survivor_probe * self.dt0[rows]
             out[fresh] = np.minimum(ahead, self.t1)[fresh]
         return out
@@ -311,7 +314,6 @@ def run_rounds(
     pool: PilotPool | PairPool,
     advance: Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]],
     size: int,
-    t1: float,
     guess: np.ndarray,
 ) -> int:
     """Advance every task of `pool` to its end; returns the number of rounds.
@@ -323,7 +325,7 @@ def run_rounds(
     """
     rounds = 0
     while len(pending := pool.pending()):
-        order = pending[np.argsort(pool.remaining(pending, t1, guess), kind="stable")]
+        order = pending[np.argsort(pool.remaining(pending, guess), kind="stable")]
         groups = list(cost_batches(order, size))
         for group, chunk in zip(groups, advance(groups), strict=True):
             pool.absorb(group, chunk)

@@ -241,7 +241,7 @@ class Engine:
         advance = self._chunk_calls(
             kernel, input_index, (controls,), self.call_size, (D, A, P), pool, lockstep=None
         )
-        run_rounds(pool, advance, self.call_size, t_u, np.zeros(len(D)))
+        run_rounds(pool, advance, self.call_size, np.zeros(len(D)))
         return pool.steps, pool.status
 
     def _chunk_calls(
@@ -312,7 +312,7 @@ class Engine:
         )
         tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
-        rounds = run_rounds(pool, advance, size, t_u, guess[rows])
+        rounds = run_rounds(pool, advance, size, guess[rows])
         res = pool.result()
         fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
         out["fit"][rows] = np.asarray(fit)

@@ -167,7 +167,6 @@ class DeviceQueue:
     """
 
     def __init__(self, devices: tuple[Any, ...]):
-        self.devices = devices
         self.pool = ThreadPoolExecutor(max_workers=len(devices))
         self.free: queue.SimpleQueue = queue.SimpleQueue()
         for device in devices:
