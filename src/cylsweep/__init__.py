@@ -1,17 +1,16 @@
 """cylsweep: the conventional and the proposed hydraulic-cylinder models, side by side.
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
-which single precision cannot resolve. When the persistent compilation cache is asked for
-(`CYLSWEEP_COMPILATION_CACHE`, see `cylsweep.compilation_cache`), it also makes equinox's
-runtime checks return NaN instead of raising through a host callback, which JAX cannot cache.
+which single precision cannot resolve. It first sets the XLA and equinox options its kernels
+need (`cylsweep.xla_setup`): equinox's runtime checks return NaN instead of raising through a
+host callback, and XLA:CPU hoists a solver's whole loop into one function.
 """
 
-import os
+from cylsweep import xla_setup
 
-if os.environ.get("CYLSWEEP_COMPILATION_CACHE", "off").lower() != "off":
-    os.environ.setdefault("EQX_ON_ERROR", "nan")  # before equinox is first imported
+xla_setup.configure()  # before JAX starts and equinox is first imported
 
-import jax
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -1,33 +1,31 @@
-"""An opt-in persistent cache of compiled kernels, so that later runs skip compilation.
+"""The persistent cache of compiled kernels: on by default, so that a machine compiles once.
 
-Compiling the pair kernel takes 6–15 s per device and the stiff-fallback kernel about 30 s
-(docs/performance.md). JAX can keep compiled executables on disk, keyed by the program, the
-jaxlib version, the backend, the flags and the devices, and reuse them in later processes:
-measured on the 2-core machine, the quick job's sweep goes from 101 s (cold) to 70 s (warm),
-and its peak RSS from 2.2 GB to 1.0 GB.
+JAX keeps compiled executables on disk, keyed by the program, the jaxlib version, the backend,
+the flags and the devices, and reuses them in later processes. The `cylsweep` command turns it
+on before it compiles anything (`bench` does not: it measures compilation), in
+`$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax`. `CYLSWEEP_COMPILATION_CACHE`
+overrides that: `off` turns it off, `default` is the default directory, anything else is the
+directory to use.
 
-It is off by default, because jaxlib 0.10's CPU loader prints a long error-level message on
-every cache hit ("Target machine feature +prefer-no-gather is not supported on the host
-machine ... could lead to execution errors such as SIGILL"): a false positive on tuning
-flags, reported as openxla/xla#44565 and jax-ml/jax#38445, which the loader then ignores.
-Only `TF_CPP_MIN_LOG_LEVEL=3` silences it, and that hides every other XLA error too.
+What a cache hit saves is XLA's compilation; tracing a kernel in Python is paid once per
+process either way (docs/performance.md has both).
 
-Turn it on with `CYLSWEEP_COMPILATION_CACHE=default` (the directory
-`$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax`) or `=DIR`. Then:
-
-- `cylsweep/__init__.py` sets `EQX_ON_ERROR=nan` before equinox is imported, because JAX
-  refuses to cache programs with host callbacks and equinox's runtime checks are callbacks
-  otherwise; a failed check then yields NaN, which the sweep records as a failed point.
-- The `cylsweep` command calls `enable` before it compiles anything (`bench` does not: it
-  measures compilation).
-
-The cache is trusted code: a directory others can write to lets them run code in your
-process, so it is created private to the user.
+- The kernels hold no host callback, which JAX refuses to cache: `cylsweep.xla_setup` sets
+  `EQX_ON_ERROR=nan` before equinox is imported.
+- jaxlib 0.10 prints an error-level line on every cache hit ("Target machine feature
+  +prefer-no-gather is not supported on the host machine ... SIGILL"), a false positive on
+  LLVM tuning flags, not instruction sets (openxla/xla#44565, jax-ml/jax#38445); the loader
+  then uses the entry. The command drops exactly those lines (`cylsweep.stderr_filter`).
+- The cache is trusted code: whoever can write to it can run code in your process. The
+  directory is created private to the user, and an existing one that is not owned by the
+  user, or that others can write to, is refused with a warning (the command then compiles).
 """
 
 from __future__ import annotations
 
 import os
+import stat
+import sys
 from pathlib import Path
 
 import jax
@@ -35,7 +33,11 @@ import jax
 ENV_VAR = "CYLSWEEP_COMPILATION_CACHE"
 
 #: Programs that compile faster than this are not worth a disk entry.
-MIN_COMPILE_SECONDS = 1.0
+MIN_COMPILE_SECONDS = 0.5
+
+
+class UnsafeCacheError(Exception):
+    """The cache directory could let another user run code in this process."""
 
 
 def default_dir() -> Path:
@@ -43,24 +45,67 @@ def default_dir() -> Path:
     return Path(base) / "cylsweep" / "jax"
 
 
-def enable(path: str | os.PathLike[str] | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache at `path`, or as `CYLSWEEP_COMPILATION_CACHE`
-    says; returns its directory, or None if off.
+def chosen_dir(path: str | os.PathLike[str] | None = None) -> Path | None:
+    """The directory the cache would use: `path`, else as `CYLSWEEP_COMPILATION_CACHE` says
+    (None: off)."""
+    if path is not None:
+        return Path(path).expanduser()
+    setting = os.environ.get(ENV_VAR, "default").strip()
+    if setting.lower() == "off":
+        return None
+    if setting.lower() in ("default", ""):
+        return default_dir()
+    return Path(setting).expanduser()
+
+
+def check_private(directory: Path) -> None:
+    """Raise `UnsafeCacheError` unless `directory` is owned by this user and writable by no
+    one else."""
+    info = directory.stat()
+    if hasattr(os, "getuid") and info.st_uid != os.getuid():
+        raise UnsafeCacheError(f"{directory} is owned by another user")
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise UnsafeCacheError(
+            f"{directory} is writable by other users; run `chmod go-w {directory}` or set "
+            f"{ENV_VAR} to another directory"
+        )
+
+
+def enable(path: str | os.PathLike[str] | None = None, *, warn: bool = True) -> Path | None:
+    """Turn on JAX's persistent compilation cache (see the module docstring); returns its
+    directory, or None if it is off or unusable.
 
     Must run before the first compilation of the process to take effect. A directory that
-    cannot be created disables the cache rather than failing the command.
+    cannot be created or written disables the cache rather than failing the command; an
+    unsafe one does too, with a one-line warning on stderr when `warn`.
     """
-    setting = os.environ.get(ENV_VAR, "off")
-    if path is None and setting.lower() == "off":
+    directory = chosen_dir(path)
+    if directory is None:
         return None
-    chosen = path or (default_dir() if setting.lower() == "default" else setting)
-    directory = Path(chosen).expanduser()
     try:
         directory.mkdir(parents=True, exist_ok=True, mode=0o700)
+        check_private(directory)
+    except UnsafeCacheError as exc:
+        if warn:
+            print(f"warning: compilation cache not used: {exc}", file=sys.stderr)
+        return None
     except OSError:
         return None
     if not os.access(directory, os.W_OK):
         return None
     jax.config.update("jax_compilation_cache_dir", str(directory))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if _false_sigill_warning():
+        from cylsweep import stderr_filter
+
+        stderr_filter.install()
     return directory
+
+
+def _false_sigill_warning() -> bool:
+    """Whether this jaxlib prints the false SIGILL line on a cache hit (jaxlib < 0.11)."""
+    import jaxlib
+
+    parts = jaxlib.__version__.split(".")
+    return (int(parts[0]), int(parts[1])) < (0, 11)

@@ -411,6 +411,10 @@ class SolverSpec(_Block):
     # last step, so that the many survivors that end at once share short calls (cylsweep.pools).
     survivor_probe: int = Field(default=16, ge=0)
     fallback: FallbackSpec | None = FallbackSpec()
+    # How a batch of points is solved (cylsweep.batching): `map`, one trajectory per hoisted
+    # loop (CPU devices); `vmap`, lanes in lockstep with lane refill (accelerators); `auto`
+    # picks by the kind of the devices. chunk_steps and survivor_probe are vmap's only.
+    batching: Literal["auto", "map", "vmap"] = "auto"
 
 
 class StoreSpec(_Block):

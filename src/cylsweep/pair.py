@@ -77,6 +77,7 @@ def pair_core(
     t1: Any,
     ts: Any,
     controls: Controls,
+    track_last_step: bool = True,
 ) -> PairSolution:
     """One segment of the pair (reference, candidate) from pressure states x0 (2, 4) at t0.
 
@@ -87,7 +88,9 @@ def pair_core(
     and inherit their accuracy. `dt0` is the first step: a continued chunk starts with the
     last accepted step of the chunk before (diffrax's own first-step heuristic evaluates the
     vector field at an Euler step ahead, which can leave the domain near a boundary and make
-    the whole chunk NaN).
+    the whole chunk NaN). `track_last_step` is that of `solve.integrate`: without it
+    `last_dt` is NaN, and a solve stopped by its step limit ends where diffrax says, which is
+    its last accepted step when the point is solved on its own (not a lane of a vmap).
     """
     TRACE_COUNTS[("pair", forms[0].model, forms[1].model, type(solver).__name__)] += 1
     ref, cand = forms
@@ -153,7 +156,7 @@ def pair_core(
         ts=ts,
         norm=lambda e: optx.rms_norm((e[0], e[1])),
         dt0=dt0,
-        track_last_step=True,
+        track_last_step=track_last_step,
     )
     states, margins, (s1, s2, err) = run.end
     samples = jnp.where(run.saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
@@ -168,5 +171,5 @@ def pair_core(
         s2=s2,
         err=err,
         num_steps=run.stats["num_steps"],
-        last_dt=run.last_dt,
+        last_dt=run.last_dt if track_last_step else jnp.full((), jnp.nan),
     )

@@ -98,6 +98,13 @@ def _record(n: int) -> dict[str, np.ndarray]:
     }
 
 
+def _idle(t1: np.ndarray, t0: np.ndarray, idle: np.ndarray | None) -> np.ndarray:
+    """`t1` with the `idle` lanes' end moved to their start: a padding lane of a call whose
+    lanes are solved one after another (`batching` map) then takes no step; its results are
+    discarded."""
+    return t1 if idle is None else np.where(idle, t0, t1)
+
+
 class _Pool:
     """What every pool has: where each point's task continues from (`t0`), with which first
     step (`dt0`), its steps so far, and where every task ends (`t1`)."""
@@ -144,9 +151,11 @@ class PilotPool(_Pool):
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.running)
 
-    def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, t0, dt0, t1) of the chunks that continue `rows`."""
-        return self.x[rows], self.t0[rows], self.dt0[rows], np.full(len(rows), self.t1)
+    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """(x0, t0, dt0, t1) of the chunks that continue `rows`; lanes where `idle` is True
+        end where they start (`_idle`)."""
+        t0 = self.t0[rows]
+        return self.x[rows], t0, self.dt0[rows], _idle(np.full(len(rows), self.t1), t0, idle)
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         self._next_step(rows, chunk)
@@ -234,11 +243,12 @@ class PairPool(_Pool):
             out[fresh] = np.minimum(ahead, self.t1)[fresh]
         return out
 
-    def lanes(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x0, alive, fit_weight, shift, t0, dt0, t1) of the chunks that continue `rows`."""
+    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """(x0, alive, fit_weight, shift, t0, dt0, t1) of the chunks that continue `rows`;
+        lanes where `idle` is True end where they start (`_idle`)."""
         fit_weight = (self.segment[rows] == 1).astype(float)
-        x, alive, shift = self.x[rows], self.alive[rows], self.shift[rows]
-        return x, alive, fit_weight, shift, self.t0[rows], self.dt0[rows], self.stops(rows)
+        x, alive, shift, t0 = self.x[rows], self.alive[rows], self.shift[rows], self.t0[rows]
+        return x, alive, fit_weight, shift, t0, self.dt0[rows], _idle(self.stops(rows), t0, idle)
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         """Take the chunk (per-lane arrays, aligned with `rows`) and set up each row's next task."""

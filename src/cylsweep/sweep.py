@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
+from cylsweep import batching
 from cylsweep.config import JobConfig
 from cylsweep.fit import fit_from_integrals
 from cylsweep.grid import Grid, Tile, block_shape, padded, tiles, windows
@@ -67,6 +68,7 @@ class Plan:
     fallback_after: int | None
     chunk_steps: int
     survivor_probe: int
+    batching: str  # auto | map | vmap, resolved per device kind by the engine
 
     @property
     def windows(self) -> list[list[Tile]]:
@@ -156,6 +158,7 @@ def plan(job: JobConfig) -> Plan:
         fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
         chunk_steps=s.chunk_steps,
         survivor_probe=s.survivor_probe,
+        batching=s.batching,
     )
 
 
@@ -199,8 +202,12 @@ class _Lockstep:
         self.useful = 0.0
         self.paid = 0.0
 
-    def add(self, steps: np.ndarray, real: np.ndarray) -> None:
+    def add(self, steps: np.ndarray, real: np.ndarray, *, together: bool = True) -> None:
+        """Count one call; `together`: its lanes step in lockstep (`vmap`), else each lane
+        pays its own steps only (`map`)."""
         useful, paid = lane_steps(steps, 1, real)
+        if not together:
+            paid = float(np.asarray(steps, dtype=float).sum())
         self.useful += useful
         self.paid += paid
 
@@ -223,8 +230,18 @@ class Engine:
         self.plan = p
         self.devices = tuple(devices or jax.local_devices())
         self.queue = DeviceQueue(self.devices)
+        self.batching = batching.resolve(p.batching, self.devices)
         self.call_size = p.job.batch_size
-        self.fallback_size = self.FALLBACK_PER_DEVICE
+        self.fallback_size = self.FALLBACK_PER_DEVICE if self.lockstep else p.job.batch_size
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether a batch's lanes step together (`vmap`): only then do chunks, probes and the
+        pilot's ranking pay (`cylsweep.pools`). Under `map` every segment is one chunk."""
+        return self.batching == "vmap"
+
+    def _chunk(self, budget: int) -> int:
+        return min(self.plan.chunk_steps, budget) if self.lockstep else budget
 
     def _primary_budget(self) -> int:
         p = self.plan
@@ -234,7 +251,7 @@ class Engine:
         """(steps, status) of the pilot at each point: a loose-tolerance solve of the reference
         model, in chunks (`pools.PilotPool`), capped at `PILOT.max_steps` steps in all."""
         p = self.plan
-        kernel = pilot_kernel(p.forms[0], min(p.chunk_steps, PILOT.max_steps))
+        kernel = pilot_kernel(p.forms[0], self._chunk(PILOT.max_steps), self.batching)
         t_u = p.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
         pool = PilotPool(x0[:, 0], t_u, PILOT.max_steps, FIRST_STEP * t_u)
@@ -264,13 +281,17 @@ class Engine:
             calls, masks = [], []
             for group in groups:
                 idx = padded(group, size, front=True)
-                masks.append(np.arange(size) >= size - len(group))
-                calls.append((D[idx], A[idx], P[idx], *pool.lanes(idx)))
+                real = np.arange(size) >= size - len(group)
+                masks.append(real)
+                # Under `map` a padding lane costs a whole solve unless it has nothing to do;
+                # under `vmap` it runs beside the others anyway, and is left as it was.
+                idle = None if self.lockstep else ~real
+                calls.append((D[idx], A[idx], P[idx], *pool.lanes(idx, idle=idle)))
             out = []
             for raw, real in zip(self.queue.map(kernel, shared, calls, tail), masks, strict=True):
                 chunk = lane_arrays(raw)
                 if lockstep is not None:
-                    lockstep.add(chunk["num_steps"], real)
+                    lockstep.add(chunk["num_steps"], real, together=self.lockstep)
                 out.append({k: v[real] for k, v in chunk.items()})
             return out
 
@@ -298,7 +319,7 @@ class Engine:
         t_u = p.durations[input_index]
         ts = p.times[input_index]
         budget = self._primary_budget() if settings is p.settings else settings.max_steps
-        kernel = pair_kernel(p.forms, settings.method, min(p.chunk_steps, budget))
+        kernel = pair_kernel(p.forms, settings.method, self._chunk(budget), self.batching)
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
         pool = PairPool(
@@ -308,7 +329,7 @@ class Engine:
             t_u,
             budget,
             FIRST_STEP * t_u,
-            survivor_probe=p.survivor_probe,
+            survivor_probe=p.survivor_probe if self.lockstep else 0,
         )
         tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
@@ -351,10 +372,15 @@ class Engine:
             "num_steps": np.zeros((n, 2), dtype=np.int64),
             "samples": np.full((n, 2, p.job.samples, 5), np.nan),
         }
-        cost, pilot_status = self.pilot(input_index, *points, x0)
+        # Without lockstep, ranking buys nothing, and a stiff point costs only its primary
+        # budget before its fallback: the pilot would cost more than it saves (measured,
+        # docs/performance.md).
+        cost = np.zeros(n)
         stiff = np.zeros(n, dtype=bool)
-        if p.fallback is not None:
-            stiff = pilot_status == int(Status.MAX_STEPS)
+        if self.lockstep:
+            cost, pilot_status = self.pilot(input_index, *points, x0)
+            if p.fallback is not None:
+                stiff = pilot_status == int(Status.MAX_STEPS)
         lockstep = _Lockstep()
         primary = np.flatnonzero(~stiff)
         self._solve_pool(

@@ -1,8 +1,9 @@
 """The compiled batch kernels of a sweep, and their split across the local devices.
 
-Each kernel is `jit(vmap(point function))`, built once per (formulations, solver, step budget)
-and compiled once per (input kind, batch shape, device); parameters, states, times and
-tolerances are traced arguments. A sweep runs its calls through `DeviceQueue`, which gives each
+Each kernel is a point function batched by `cylsweep.batching` (`map`: one trajectory per
+hoisted loop, for CPU devices; `vmap`: lanes, for accelerators), built once per (formulations,
+solver, step budget, batching) and compiled once per (input kind, batch shape, device);
+parameters, states, times and tolerances are traced arguments. A sweep runs its calls through `DeviceQueue`, which gives each
 call whole to the next free device; `DeviceSplit` (the benchmark's steady workload) cuts one
 batch into a slice per device. Either way each device has its own thread, so the devices step
 independently, and their first compiles overlap.
@@ -28,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.batching import Batching, batch_kernel
 from cylsweep.models import Formulation, State
 from cylsweep.pair import pair_core
 from cylsweep.pair_newton import pair_solver
@@ -40,14 +42,23 @@ def _theta(D: Any, A: Any, P: Any) -> Any:
 
 
 @lru_cache(maxsize=32)
-def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: int) -> Any:
+def pair_kernel(
+    forms: tuple[Formulation, Formulation],
+    method: str,
+    max_steps: int,
+    batching: Batching = "vmap",
+) -> Any:
     """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls)`, a
     `PairSolution` of one chunk of at most `max_steps` steps per lane.
 
     Batched arguments: D, A, P, fit_weight, t0, dt0, t1 (N,), x0 (N, 2, 4), alive (N, 2),
-    shift (N, 5).
+    shift (N, 5). Under `vmap` every accepted step is recorded, so that a lane stopped by its
+    step limit ends at its last accepted step whatever its batch did (`solve.integrate`);
+    under `map` a point is solved on its own, diffrax's end is already that, and `last_dt`
+    is NaN (a continuation starts with the pool's first step).
     """
     solver = pair_solver(method)
+    track = batching == "vmap"
 
     def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls):
         return pair_core(
@@ -65,10 +76,11 @@ def pair_kernel(forms: tuple[Formulation, Formulation], method: str, max_steps: 
             t1,
             ts,
             controls,
+            track_last_step=track,
         )
 
     batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None)
-    return jax.jit(jax.vmap(point, in_axes=batched))
+    return batch_kernel(point, batched, batching)
 
 
 class PilotChunk(eqx.Module):
@@ -82,7 +94,7 @@ class PilotChunk(eqx.Module):
 
 
 @lru_cache(maxsize=32)
-def pilot_kernel(form: Formulation, max_steps: int) -> Any:
+def pilot_kernel(form: Formulation, max_steps: int, batching: Batching = "vmap") -> Any:
     """`kernel(signal, D, A, P, x0, t0, dt0, t1, controls) -> PilotChunk`: a chunk of at most
     `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,),
     first step dt0 (N,), to t1 (N,)."""
@@ -108,7 +120,7 @@ def pilot_kernel(form: Formulation, max_steps: int) -> Any:
         final = jnp.stack(tuple(out.final))
         return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+    return batch_kernel(point, (None, 0, 0, 0, 0, 0, 0, 0, None), batching)
 
 
 def lane_steps(

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.batching import batch_kernel, resolve
 from cylsweep.inputs import Sine, as_arrays
 from cylsweep.models import formulation
 from cylsweep.params import ThetaStar
@@ -110,11 +111,18 @@ class KernelOutput(eqx.Module):
 
 
 @lru_cache(maxsize=8)
-def steady_kernel(model: str, method: str, max_steps: int, coordinates: str = "pressure") -> Any:
+def steady_kernel(
+    model: str,
+    method: str,
+    max_steps: int,
+    coordinates: str = "pressure",
+    batching: str = "auto",
+) -> Any:
     """`kernel(signal, D, A, P, t1, ts, controls) -> KernelOutput`, batched over D, A, P.
 
     The sweep's single-model core (`cylsweep.solve.solve_core`: domain event, stall floor,
-    `SaveAt(ts)`), jit(vmap)-ed over points like `cylsweep.tile.pilot_kernel`. The initial
+    `SaveAt(ts)`), batched over points like the sweep's kernels (`cylsweep.batching`; `auto`:
+    `map` on a CPU backend, `vmap` on an accelerator). The initial
     state is built inside from the point, as the sweep builds it. Coordinate scales are 1:
     in the special representation (M = L = A_cap = b = 1) every scale of θ* is 1.
     `coordinates` picks the state the solver integrates (pressure, casimir, volume; see
@@ -137,7 +145,7 @@ def steady_kernel(model: str, method: str, max_steps: int, coordinates: str = "p
             num_rejected=out.num_rejected,
         )
 
-    return jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, None, None, None)))
+    return batch_kernel(point, (None, 0, 0, 0, None, None, None), resolve(batching))
 
 
 def steady_tail(
