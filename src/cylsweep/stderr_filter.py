@@ -16,6 +16,7 @@ original descriptor is put back at exit.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import faulthandler
 import os
 import re
@@ -62,10 +63,8 @@ def _pump(read_fd: int, write_fd: int) -> None:
             return
         out, held = filter_chunks(held + data)
         if out:
-            try:
+            with contextlib.suppress(OSError):
                 os.write(write_fd, out)
-            except OSError:
-                pass
 
 
 def install() -> None:
@@ -91,10 +90,8 @@ def install() -> None:
     thread.start()
 
     def restore() -> None:
-        try:
+        with contextlib.suppress(OSError, ValueError):
             sys.stderr.flush()
-        except (OSError, ValueError):
-            pass
         os.dup2(real, 2)  # closes the pipe's write end held at fd 2: the pump sees EOF
         thread.join(timeout=2.0)
 

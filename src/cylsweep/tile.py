@@ -3,10 +3,11 @@
 Each kernel is a point function batched by `cylsweep.batching` (`map`: one trajectory per
 hoisted loop, for CPU devices; `vmap`: lanes, for accelerators), built once per (formulations,
 solver, step budget, batching) and compiled once per (input kind, batch shape, device);
-parameters, states, times and tolerances are traced arguments. A sweep runs its calls through `DeviceQueue`, which gives each
-call whole to the next free device; `DeviceSplit` (the benchmark's steady workload) cuts one
-batch into a slice per device. Either way each device has its own thread, so the devices step
-independently, and their first compiles overlap.
+parameters, states, times and tolerances are traced arguments. A sweep runs its calls
+through `DeviceQueue`, which gives each call whole to the next free device; `DeviceSplit`
+(the benchmark's steady workload) cuts one batch into a slice per device. Either way each
+device has its own thread, so the devices step independently, and their first compiles
+overlap.
 
 `jax.shard_map` would compile once for all devices, but equinox's closure conversion, which
 the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
