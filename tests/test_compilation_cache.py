@@ -10,14 +10,15 @@ import sys
 import jax
 import pytest
 
-from cylsweep import compilation_cache, stderr_filter
+from cylsweep import compilation_cache, kernel_store, stderr_filter
 
 
 @pytest.fixture
 def restore_cache_dir():
-    before = jax.config.jax_compilation_cache_dir
+    before = jax.config.jax_compilation_cache_dir, kernel_store.directory()
     yield
-    jax.config.update("jax_compilation_cache_dir", before)
+    jax.config.update("jax_compilation_cache_dir", before[0])
+    kernel_store.set_directory(before[1])
 
 
 def test_on_by_default_in_the_user_cache(monkeypatch, tmp_path, restore_cache_dir):
@@ -25,7 +26,7 @@ def test_on_by_default_in_the_user_cache(monkeypatch, tmp_path, restore_cache_di
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     target = tmp_path / "cylsweep" / "jax"
     assert compilation_cache.enable(warn=False) == target
-    assert jax.config.jax_compilation_cache_dir == str(target)
+    assert jax.config.jax_compilation_cache_dir == str(target / "xla")
     assert target.stat().st_mode & 0o077 == 0
 
 
@@ -39,7 +40,8 @@ def test_directory_from_the_environment(monkeypatch, tmp_path, restore_cache_dir
     target = tmp_path / "cache"
     monkeypatch.setenv(compilation_cache.ENV_VAR, str(target))
     assert compilation_cache.enable() == target
-    assert target.is_dir() and jax.config.jax_compilation_cache_dir == str(target)
+    assert jax.config.jax_compilation_cache_dir == str(target / "xla")
+    assert kernel_store.directory() == target / "kernels" and target.stat().st_mode & 0o077 == 0
 
 
 def test_default_directory_follows_xdg(monkeypatch, tmp_path, restore_cache_dir):

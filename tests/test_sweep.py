@@ -9,6 +9,7 @@ import pytest
 import xarray as xr
 
 import cylsweep as cs
+from cylsweep import kernel_store
 from cylsweep.config import load_job
 from cylsweep.fit import fit_ratio
 from cylsweep.runner import run
@@ -34,9 +35,14 @@ def small_sweep(tmp_path_factory):
         initial_state="paper",
     )
     pair_kernel.cache_clear()  # other tests of this process may have built the same kernel
-    pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair")
-    job, summary = _run(path)
-    pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair") - pair_traces
+    stored = kernel_store.directory()
+    kernel_store.set_directory(None)  # trace here, not load what another test traced
+    try:
+        pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair")
+        job, summary = _run(path)
+        pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair") - pair_traces
+    finally:
+        kernel_store.set_directory(stored)
     return job, summary, pair_traces
 
 

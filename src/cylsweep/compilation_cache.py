@@ -1,14 +1,12 @@
 """The persistent cache of compiled kernels: on by default, so that a machine compiles once.
 
 JAX keeps compiled executables on disk, keyed by the program, the jaxlib version, the backend,
-the flags and the devices, and reuses them in later processes. The `cylsweep` command turns it
-on before it compiles anything (`bench` does not: it measures compilation), in
-`$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax`. `CYLSWEEP_COMPILATION_CACHE`
-overrides that: `off` turns it off, `default` is the default directory, anything else is the
-directory to use.
-
-What a cache hit saves is XLA's compilation; tracing a kernel in Python is paid once per
-process either way (docs/performance.md has both).
+the flags and the devices, and reuses them in later processes; `cylsweep.kernel_store` keeps
+the traced kernels beside them, so that a later process skips tracing too. The `cylsweep`
+command turns both on before it compiles anything (`bench` does not: it measures
+compilation), in `$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax` (`xla/` for
+JAX's cache, `kernels/` for the traced kernels). `CYLSWEEP_COMPILATION_CACHE` overrides that:
+`off` turns it off, `default` is the default directory, anything else is the directory to use.
 
 - The kernels hold no host callback, which JAX refuses to cache: `cylsweep.xla_setup` sets
   `EQX_ON_ERROR=nan` before equinox is imported.
@@ -29,6 +27,8 @@ import sys
 from pathlib import Path
 
 import jax
+
+from cylsweep import kernel_store
 
 ENV_VAR = "CYLSWEEP_COMPILATION_CACHE"
 
@@ -93,7 +93,13 @@ def enable(path: str | os.PathLike[str] | None = None, *, warn: bool = True) -> 
         return None
     if not os.access(directory, os.W_OK):
         return None
-    jax.config.update("jax_compilation_cache_dir", str(directory))
+    xla = directory / "xla"
+    try:
+        xla.mkdir(exist_ok=True, mode=0o700)
+        kernel_store.set_directory(directory / "kernels")
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(xla))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     if _false_sigill_warning():

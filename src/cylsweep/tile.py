@@ -31,8 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.batching import Batching, batch_kernel
+from cylsweep.kernel_store import StoredKernel
 from cylsweep.models import Formulation, State
-from cylsweep.pair import pair_core
+from cylsweep.pair import PairSolution, pair_core
 from cylsweep.pair_newton import pair_solver
 from cylsweep.params import ThetaStar
 from cylsweep.solve import SOLVERS, solve_core
@@ -81,7 +82,8 @@ def pair_kernel(
         )
 
     batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None)
-    return batch_kernel(point, batched, batching)
+    key = (forms, method, max_steps, batching)
+    return StoredKernel("pair", key, batch_kernel(point, batched, batching), PairSolution)
 
 
 class PilotChunk(eqx.Module):
@@ -121,7 +123,8 @@ def pilot_kernel(form: Formulation, max_steps: int, batching: Batching = "vmap")
         final = jnp.stack(tuple(out.final))
         return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
 
-    return batch_kernel(point, (None, 0, 0, 0, 0, 0, 0, 0, None), batching)
+    jitted = batch_kernel(point, (None, 0, 0, 0, 0, 0, 0, 0, None), batching)
+    return StoredKernel("pilot", (form, max_steps, batching), jitted, PilotChunk)
 
 
 def lane_steps(

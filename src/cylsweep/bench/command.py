@@ -1,8 +1,10 @@
 """`cylsweep bench` as a library call: run the workloads and baselines, write the files.
 
 Everything is measured in one process, one after the other, so that ratios compare like with
-like on a machine that other work shares: steady kernel runs, then the baselines, then the
-accuracy check, then the sweep. Call `cylsweep.devices.configure_cpu_devices()` before JAX
+like on a machine that other work shares: steady kernel runs, then the baselines (the numba
+one where numba is installed), then the accuracy check, then the sweep, then the numba
+baseline on the sweep's job. Without numba the run says so in one line and skips only that
+baseline; its entries are null. Call `cylsweep.devices.configure_cpu_devices()` before JAX
 starts (the command line does), or only one host device exists to split over.
 """
 
@@ -22,7 +24,7 @@ import jax
 import numpy as np
 
 from cylsweep import provenance
-from cylsweep.bench import accuracy, baselines, report
+from cylsweep.bench import accuracy, baselines, numba_baseline, report
 from cylsweep.bench.measure import measure_steady, peak_rss_mb
 from cylsweep.bench.sweep_workload import measure_sweep
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_SEED, draw_points
@@ -52,6 +54,8 @@ class Sizes:
     subsample: int
     scipy_repeats: int
     sweep_config: str
+    numba_repeats: int
+    numba_grid_repeats: int
 
 
 FULL = Sizes(
@@ -61,6 +65,8 @@ FULL = Sizes(
     subsample=16,
     scipy_repeats=5,
     sweep_config="configs/quick.yaml",
+    numba_repeats=5,
+    numba_grid_repeats=3,
 )
 QUICK = Sizes(
     points=256,
@@ -69,6 +75,8 @@ QUICK = Sizes(
     subsample=4,
     scipy_repeats=3,
     sweep_config="configs/smoke.yaml",
+    numba_repeats=3,
+    numba_grid_repeats=2,
 )
 
 #: The issue's goals, recorded beside the measurements (never asserted).
@@ -105,7 +113,7 @@ def machine() -> dict[str, Any]:
     """CPU, cores, JAX devices and package versions of this run."""
     devices = sweep_devices()
     versions = provenance.versions()
-    for name in ("scipy", "matplotlib"):
+    for name in ("scipy", "matplotlib", "numba"):
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -266,6 +274,18 @@ def run_bench(
     )
     outputs["plain_vmap"] = plain_out[: sizes.subsample]
     say(f"baseline plain_vmap: {base['plain_vmap']['traj_per_s']:.0f} traj/s")
+    use_numba = numba_baseline.available()
+    if use_numba:
+        base["numba"], numba_out = numba_baseline.steady_baseline(points, sizes.numba_repeats)
+        outputs["numba"] = numba_out[: sizes.subsample]
+        nb = base["numba"]
+        say(
+            f"baseline numba: {nb['traj_per_s']:.0f} traj/s on {nb['threads']} thread(s), "
+            f"first call {nb['first_call_s']:.1f} s"
+        )
+    else:
+        say(numba_baseline.missing_message())
+        base["numba"] = None
     steady["baselines"] = base
     for key in ("scipy_lsoda", "scipy_dop853", "plain_vmap"):
         steady[f"speedup_vs_{key}"] = steady["traj_per_s"] / base[key]["traj_per_s"]
@@ -274,6 +294,9 @@ def run_bench(
     same = [r for r in steady["runs"] if r["devices"] == 1 and r["batch"] == sizes.points]
     steady["speedup_vs_plain_vmap_same_batch"] = (
         same[0]["traj_per_s"] / base["plain_vmap"]["traj_per_s"] if same else None
+    )
+    steady["cylsweep_vs_numba"] = (
+        steady["traj_per_s"] / base["numba"]["traj_per_s"] if use_numba else None
     )
     steady["peak_rss_mb_after_baselines"] = peak_rss_mb()
 
@@ -289,6 +312,16 @@ def run_bench(
     say(f"accuracy: max error {acc['max_gated']:.3g} (non-dimensional), {worst_rel:.3g} of peak")
 
     sweep = {**measure_sweep(sweep_config, say), "config": sizes.sweep_config}
+    sweep["numba"] = None
+    sweep["quick_cylsweep_vs_numba_wall"] = None
+    if use_numba:
+        grid = numba_baseline.grid_baseline(sweep_config, sizes.numba_grid_repeats, say)
+        sweep["numba"] = {**grid, "config": sizes.sweep_config}
+        sweep["quick_cylsweep_vs_numba_wall"] = sweep["wall_s"] / grid["wall_s"]
+        say(
+            f"numba grid {sizes.sweep_config}: {grid['wall_s']:.2f} s compiled; cylsweep's sweep "
+            f"{sweep['wall_s']:.1f} s is {sweep['quick_cylsweep_vs_numba_wall']:.2f}x that"
+        )
     result = {
         "schema": "cylsweep-bench/1",
         "mode": "quick" if quick else "full",

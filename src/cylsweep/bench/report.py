@@ -16,7 +16,21 @@ BASELINE_LABELS = {
     "scipy_lsoda": "scipy LSODA",
     "scipy_dop853": "scipy DOP853",
     "plain_vmap": "plain jit(vmap(diffeqsolve))",
+    "numba": "numba DP5, prange over trajectories",
 }
+
+#: Shown where the numba baseline was skipped.
+NUMBA_MISSING = 'numba baseline: not run, numba is not installed (pip install -e ".[bench]")'
+
+
+def _speedup(steady: dict[str, Any], key: str) -> Any:
+    """cylsweep's best steady throughput over a baseline's (`cylsweep_vs_numba` for numba)."""
+    return steady.get("cylsweep_vs_numba" if key == "numba" else f"speedup_vs_{key}")
+
+
+def _ran(base: dict[str, Any]) -> list[str]:
+    """The baselines present in a result (the numba one is None where numba is missing)."""
+    return [k for k in BASELINE_LABELS if base.get(k) is not None]
 
 
 def write(result: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -115,7 +129,8 @@ def markdown(result: dict[str, Any]) -> str:
         "### Baselines",
         "",
         f"On the first {st['baselines']['points']} points (plain vmap: all "
-        f"{st['baselines']['plain_vmap']['batch']} points as one batch), same tolerances.",
+        f"{st['baselines']['plain_vmap']['batch']} points as one batch; numba: all points in "
+        "one parallel call, errors on the first points), same tolerances.",
         "",
     ]
     base = st["baselines"]
@@ -125,12 +140,24 @@ def markdown(result: dict[str, Any]) -> str:
             [
                 BASELINE_LABELS[k],
                 base[k]["traj_per_s"],
-                st[f"speedup_vs_{k}"],
-                max(acc["baselines"][k][c] for c in acc["gated_channels"]),
+                _speedup(st, k),
+                max(acc["baselines"][k][c] for c in acc["gated_channels"])
+                if k in acc["baselines"]
+                else None,
             ]
-            for k in BASELINE_LABELS
+            for k in _ran(base)
         ],
     )
+    if base.get("numba") is None:
+        out += [NUMBA_MISSING + ".", ""]
+    else:
+        nb = base["numba"]
+        out += [
+            f"numba: {nb['threads']} thread(s), steps mean {_num(nb['steps_mean'])}, first call "
+            f"{_num(nb['first_call_s'])} s (compiles on a fresh machine, else loads the cache); "
+            f"cylsweep_vs_numba = {_num(st['cylsweep_vs_numba'])}.",
+            "",
+        ]
     if st.get("speedup_vs_plain_vmap_same_batch") is not None:
         out += [
             "Like for like (cylsweep on 1 device at the plain baseline's batch size): "
@@ -205,6 +232,30 @@ def markdown(result: dict[str, Any]) -> str:
             ["peak RSS MiB (process, so far)", sw["peak_rss_mb"]],
         ],
     )
+    nb = sw.get("numba")
+    out += ["### numba baseline on the sweep job", ""]
+    if nb is None:
+        out += [NUMBA_MISSING + ".", ""]
+    else:
+        out += [
+            f"`{nb['config']}` as bare numba solves: both models at every point and input, the "
+            "job's initial state, samples and tolerances, the domain event and the stall floor, "
+            "in one parallel call. The sweep also computes FIT, writes HDF5 and runs its "
+            "fallback solver; the ratio compares the whole job with bare solves.",
+            "",
+        ]
+        out += _table(
+            ["quantity", "value"],
+            [
+                ["trajectories", nb["trajectories"]],
+                ["threads", nb["threads"]],
+                ["first call, wall s", nb["first_call_s"]],
+                ["wall s (compiled, median)", nb["wall_s"]],
+                ["element steps (mean / max)", f"{nb['steps_mean']:.0f} / {nb['steps_max']:,}"],
+                ["element steps/s", nb["element_steps_per_s"]],
+                ["cylsweep sweep wall s / numba wall s", sw["quick_cylsweep_vs_numba_wall"]],
+            ],
+        )
     out += ["## Targets (recorded, not asserted)", ""]
     out += _table(
         ["target", "goal", "measured", "met"],
@@ -229,8 +280,9 @@ def figure(result: dict[str, Any], stem: Path) -> list[Path]:
             marker="o",
             label=f"cylsweep, {_split_label(devices)}",
         )
-    styles = {"scipy_lsoda": ":", "scipy_dop853": "-.", "plain_vmap": "--"}
-    for key, label in BASELINE_LABELS.items():
+    styles = {"scipy_lsoda": ":", "scipy_dop853": "-.", "plain_vmap": "--", "numba": "-"}
+    for key in _ran(st["baselines"]):
+        label = BASELINE_LABELS[key]
         rate = st["baselines"][key]["traj_per_s"]
         ax.axhline(rate, linestyle=styles[key], color="0.35", linewidth=1.0)
         ax.annotate(

@@ -23,6 +23,7 @@ import numpy as np
 
 from cylsweep.batching import batch_kernel, resolve
 from cylsweep.inputs import Sine, as_arrays
+from cylsweep.kernel_store import StoredKernel
 from cylsweep.models import formulation
 from cylsweep.params import ThetaStar
 from cylsweep.solve import SOLVERS, Controls, SolverSettings, initial_state, solve_core
@@ -145,7 +146,10 @@ def steady_kernel(
             num_rejected=out.num_rejected,
         )
 
-    return batch_kernel(point, (None, 0, 0, 0, None, None, None), resolve(batching))
+    batching = resolve(batching)
+    jitted = batch_kernel(point, (None, 0, 0, 0, None, None, None), batching)
+    key = (model, method, max_steps, coordinates, batching)
+    return StoredKernel("steady", key, jitted, KernelOutput)
 
 
 def steady_tail(
