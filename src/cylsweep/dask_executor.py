@@ -74,7 +74,7 @@ def prepare_worker() -> None:
     if not _backend_started():
         os.environ.update(worker_environment())
         configure_cpu_devices(int(os.environ.get(WORKER_DEVICES_ENV, "1")))
-        compilation_cache.enable()  # off unless CYLSWEEP_COMPILATION_CACHE asks, as in the CLI
+        compilation_cache.enable()  # as in the CLI: on unless CYLSWEEP_COMPILATION_CACHE=off
 
 
 def prepare_driver() -> None:

@@ -81,27 +81,31 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     - `offset`: the shift c (only used to judge whether the reference is constant).
     - `duration`: T_e.
 
-    All arrays share a shape (..., channels). **Returns:** `(fit, reason)` as `fit_ratio`.
+    All arrays share a shape (..., channels). **Returns:** `(fit, reason)` as `fit_ratio`, as
+    numpy arrays: this runs on the host, on what the sweep's kernels returned (eager JAX ops
+    would compile a small program for every new pool size).
     """
-    duration = jnp.asarray(duration)[..., None]
+    s1, s2, err, offset = (np.asarray(x, dtype=float) for x in (s1, s2, err, offset))
+    duration = np.asarray(duration)[..., None]
     empty = duration <= 0
-    safe_t = jnp.where(empty, 1.0, duration)
+    safe_t = np.where(empty, 1.0, duration)
     mean_dev = s1 / safe_t
-    spread2 = jnp.maximum(s2 - s1 * mean_dev, 0.0)
+    spread2 = np.maximum(s2 - s1 * mean_dev, 0.0)
     magnitude2 = s2 + 2 * offset * s1 + offset**2 * safe_t
     constant = spread2 <= CONSTANT_TOLERANCE**2 * magnitude2
-    reason = jnp.where(
+    reason = np.where(
         empty,
         int(FitReason.EMPTY_WINDOW),
-        jnp.where(
+        np.where(
             constant,
             int(FitReason.CONSTANT_REFERENCE),
-            jnp.where(err >= 0, int(FitReason.OK), int(FitReason.UNRESOLVED_INTEGRAL)),
+            np.where(err >= 0, int(FitReason.OK), int(FitReason.UNRESOLVED_INTEGRAL)),
         ),
     )
     ok = reason == int(FitReason.OK)
-    fit = 100.0 * (1.0 - jnp.sqrt(jnp.where(ok, err, 0.0) / jnp.where(ok, spread2, 1.0)))
-    return jnp.where(ok, fit, jnp.nan), reason.astype(jnp.uint8)
+    with np.errstate(invalid="ignore"):
+        fit = 100.0 * (1.0 - np.sqrt(np.where(ok, err, 0.0) / np.where(ok, spread2, 1.0)))
+    return np.where(ok, fit, np.nan), reason.astype(np.uint8)
 
 
 def min_over_channels(fit: Any) -> np.ndarray:

@@ -1,0 +1,101 @@
+"""Batching per device kind, and the process settings it needs.
+
+`map` (one trajectory per loop) and `vmap` (lanes) run the same point function, so a point
+solved alone gives the same result either way up to floating-point rounding; under `map` the
+whole diffrax loop is compiled as one function, which needs the XLA option and equinox setting
+of `cylsweep.xla_setup`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cylsweep import batching, xla_setup
+from cylsweep.bench.workloads import STEADY, draw_points, steady_kernel, steady_tail
+
+
+BOTH = ("map", "vmap")
+
+
+class _Device:
+    def __init__(self, platform: str):
+        self.platform = platform
+
+
+def test_auto_is_map_on_cpu_devices_and_vmap_elsewhere():
+    assert batching.resolve("auto", [_Device("cpu"), _Device("cpu")]) == "map"
+    assert batching.resolve("auto", [_Device("gpu")]) == "vmap"
+    assert batching.resolve("auto", [_Device("cpu"), _Device("gpu")]) == "vmap"
+    assert batching.resolve("vmap", [_Device("cpu")]) == "vmap"
+    assert batching.resolve("map", [_Device("gpu")]) == "map"
+    with pytest.raises(ValueError, match="auto, map, vmap"):
+        batching.resolve("scan")
+
+
+def test_map_and_vmap_batch_the_same_arguments():
+    def point(shared, x, y):
+        return {"sum": shared * x + y.sum(), "rows": y * x}
+
+    args = (jnp.asarray(2.0), jnp.arange(3.0), jnp.arange(6.0).reshape(3, 2))
+    outs = [batching.batch_kernel(point, (None, 0, 0), b)(*args) for b in ("map", "vmap")]
+    for key in ("sum", "rows"):
+        np.testing.assert_array_equal(outs[0][key], outs[1][key])
+    with pytest.raises(ValueError, match="0 or None"):
+        batching.batch_kernel(point, (None, 1, 0), "map")
+
+
+@pytest.mark.parametrize(
+    ("current", "expected"),
+    [
+        ("", f"--xla_backend_extra_options={xla_setup._THRESHOLD}={xla_setup.LOOP_BYTES}"),
+        (
+            "--xla_dump_to=/d --xla_backend_extra_options=a=1",
+            f"--xla_dump_to=/d --xla_backend_extra_options=a=1,{xla_setup._THRESHOLD}="
+            f"{xla_setup.LOOP_BYTES}",
+        ),
+        (
+            f"--xla_backend_extra_options={xla_setup._THRESHOLD}=5",
+            f"--xla_backend_extra_options={xla_setup._THRESHOLD}=5",
+        ),
+    ],
+)
+def test_the_loop_threshold_is_merged_into_xla_flags(current, expected):
+    assert xla_setup.xla_flags(current) == expected
+
+
+def test_configure_keeps_what_the_user_set():
+    env = {"EQX_ON_ERROR": "raise", "XLA_FLAGS": "--xla_dump_to=/d"}
+    xla_setup.configure(env)
+    assert env["EQX_ON_ERROR"] == "raise"
+    assert env["XLA_FLAGS"].startswith("--xla_dump_to=/d --xla_backend_extra_options=")
+    fresh: dict[str, str] = {}
+    xla_setup.configure(fresh)
+    assert fresh["EQX_ON_ERROR"] == "nan"
+
+
+def test_the_solver_loop_compiles_to_one_function_without_host_callbacks():
+    """Under `map`, XLA:CPU hoists the whole diffrax loop (`xla_cpu_small_call`); a custom call
+    (an equinox check as a host callback) or a scatter would prevent it."""
+    kernel = steady_kernel(STEADY.model, STEADY.method, STEADY.max_steps, batching="map")
+    D, A, P = (jnp.asarray(x) for x in draw_points(2))
+    text = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail()).compile().as_text()
+    assert "xla_cpu_small_call" in text
+    assert "custom-call" not in text and "scatter(" not in text
+
+
+def test_map_and_vmap_solve_the_steady_points_alike():
+    D, A, P = (jnp.asarray(x) for x in draw_points(4))
+    args = (STEADY.signal(), D, A, P, *steady_tail())
+    kernels = [steady_kernel(STEADY.model, STEADY.method, 20000, "pressure", b) for b in BOTH]
+    outs = [jax.tree.map(np.asarray, kernel(*args)) for kernel in kernels]
+    # Vectorised and scalar transcendental functions round differently, so the step sequences
+    # part after a while; what agrees is the solution, to the solver's global error (Tsit5 at
+    # rtol 1e-8: 2e-5 of each channel's peak against a tight reference, SolverSettings), so
+    # two solves lie within twice that of each other.
+    np.testing.assert_array_equal(outs[0].status, outs[1].status)
+    np.testing.assert_allclose(outs[0].num_accepted, outs[1].num_accepted, rtol=0.05)
+    peak = np.abs(outs[1].outputs).max(axis=1, keepdims=True)
+    assert np.all(np.abs(outs[0].outputs - outs[1].outputs) <= 4e-5 * peak)
