@@ -16,7 +16,6 @@ import pytest
 from cylsweep import batching, xla_setup
 from cylsweep.bench.workloads import STEADY, draw_points, steady_kernel, steady_tail
 
-
 BOTH = ("map", "vmap")
 
 
