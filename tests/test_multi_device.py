@@ -15,8 +15,9 @@ import sys
 
 import h5py
 import numpy as np
+import pytest
 
-from sweep_helpers import write_job
+from sweep_helpers import BASE, write_job
 
 DEVICES = 3
 
@@ -60,9 +61,11 @@ def _read(path):
         return data, f.attrs["devices"], f["tile_lockstep_efficiency"][...]
 
 
-def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path):
-    many = write_job(tmp_path, "many", **JOB)
-    one = write_job(tmp_path, "one", **JOB)
+@pytest.mark.parametrize("batching", ["map", "vmap"])
+def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path, batching):
+    job = {**JOB, "solver": {**BASE["solver"], "batching": batching}}
+    many = write_job(tmp_path, "many", **job)
+    one = write_job(tmp_path, "one", **job)
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT.format(devices=DEVICES), str(many), str(one)],
         capture_output=True,
