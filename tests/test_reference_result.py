@@ -21,8 +21,17 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
 REFERENCE = ROOT / "results" / "reference" / "coarse.h5"
 
-FIT_ATOL = 1e-3  # percentage points
-T_E_RTOL = 1e-6
+#: Tolerances from the solver's, not from one compiler's rounding. A recomputation differs from
+#: the stored file by rounding only (another jaxlib, CPU, batching), but rounding changes the
+#: step sequence, so the two solutions differ by up to the solver's global error, twice.
+#: Tsit5 at rtol 1e-8 keeps that below 2e-5 of each channel's peak (measured against DOP853 at
+#: rtol 1e-12, `SolverSettings`; tests/test_reference.py), i.e. 2000 rtol. A FIT is
+#: 100 (1 - |e| / |y - mean y|), so a relative error ε of the trajectories moves it by about
+#: 100 ε points where the spread is of the order of the peak.
+RTOL = 1e-8  # coarse.yaml's solver.rtol
+GLOBAL_ERROR = 2000 * RTOL
+T_E_RTOL = 2 * GLOBAL_ERROR
+FIT_ATOL = 100 * 2 * GLOBAL_ERROR  # percentage points
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +45,11 @@ def recomputed(tmp_path_factory) -> Path:
 def _read(path: Path) -> dict[str, np.ndarray]:
     with h5py.File(path, "r") as f:
         return {k: f[k][...] for k in ("fit", "fit_reason", "status", "t_e", "t_fit", "done")}
+
+
+def test_the_tolerances_follow_the_config():
+    job, _ = load_job(CONFIG)
+    assert job.solver.rtol == RTOL and job.solver.method == "tsit5"
 
 
 def test_reference_file_is_complete_and_from_this_config():
