@@ -232,7 +232,8 @@ class Engine:
         self.queue = DeviceQueue(self.devices)
         self.batching = batching.resolve(p.batching, self.devices)
         self.call_size = p.job.batch_size
-        self.fallback_size = self.FALLBACK_PER_DEVICE if self.lockstep else p.job.batch_size
+        # Few points go to the fallback: small calls share them out over the devices.
+        self.fallback_size = self.FALLBACK_PER_DEVICE
 
     @property
     def lockstep(self) -> bool:
