@@ -83,8 +83,9 @@ QUICK = Sizes(
 TARGETS = {
     "steady_speedup_vs_scipy_lsoda": (">=", 200.0),
     "steady_speedup_vs_plain_vmap": (">=", 2.5),
-    "sweep_lockstep_efficiency": (">=", 0.8),
+    "steady_vs_numba": (">=", 1.0),
     "sweep_wall_s_without_compile": ("<", 30.0),
+    "sweep_wall_vs_numba": ("<", 2.0),
 }
 
 
@@ -134,21 +135,17 @@ def _targets(steady: dict[str, Any], sweep: dict[str, Any], quick: bool) -> dict
     measured = {
         "steady_speedup_vs_scipy_lsoda": steady["speedup_vs_scipy_lsoda"],
         "steady_speedup_vs_plain_vmap": steady["speedup_vs_plain_vmap"],
-        "sweep_lockstep_efficiency": sweep["lockstep_efficiency"],
+        "steady_vs_numba": steady.get("cylsweep_vs_numba"),
         "sweep_wall_s_without_compile": sweep["wall_s"],
+        "sweep_wall_vs_numba": sweep.get("quick_cylsweep_vs_numba_wall"),
     }
     out = {}
     for key, (op, goal) in TARGETS.items():
         value = measured[key]
         # The sweep goals are for configs/quick.yaml; --quick runs the smoke job instead.
-        applies = not (quick and key.startswith("sweep_"))
-        out[key] = {
-            "op": op,
-            "goal": goal,
-            "measured": value,
-            "met": bool(value >= goal if op == ">=" else value < goal),
-            "applies": applies,
-        }
+        applies = not (quick and key.startswith("sweep_")) and value is not None
+        met = None if value is None else bool(value >= goal if op == ">=" else value < goal)
+        out[key] = {"op": op, "goal": goal, "measured": value, "met": met, "applies": applies}
     return out
 
 

@@ -13,7 +13,8 @@ Lockstep efficiency: under vmap every lane of a device's slice steps until the s
 of that slice is done, so a slice of m lanes pays m * max(steps) lane-steps for sum(steps)
 useful ones. The reported efficiency is sum(useful) / sum(paid) over all slices of a pass,
 that is the slice efficiencies averaged with their paid cost as weights. Steps are accepted
-plus rejected steps.
+plus rejected steps. Under map batching (CPU devices, `cylsweep.batching`) there is no
+lockstep and the efficiency is 1.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from cylsweep import batching
 from cylsweep.bench.workloads import STEADY, KernelOutput, Steady, steady_kernel, steady_tail
 from cylsweep.solve import Status
 from cylsweep.tile import DeviceSplit, lane_steps
@@ -101,10 +103,11 @@ def measure_steady(
     steps = np.concatenate(per_call)
     status = np.concatenate([np.asarray(o.status) for o in parts])
     useful = paid = 0.0
+    lockstep = batching.resolve("auto", split.devices) == "vmap"
     for chunk in per_call:
         u, p = lane_steps(chunk, devices)
         useful += u
-        paid += p
+        paid += p if lockstep else u  # under map each trajectory pays its own steps only
     wall = statistics.median(pass_s)
     trajectories = calls * batch
     entry = {
