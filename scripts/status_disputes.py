@@ -266,7 +266,12 @@ def main(argv=None):
 
     wins = Counter(t["winner"] for t in tasks)
     kinds = Counter(
-        (SHORT[t["status_a"]], SHORT[t["status_b"]], SHORT.get(t["scipy"]["end"]), t["winner"])
+        (
+            SHORT[t["status_a"]],
+            SHORT[t["status_b"]],
+            SHORT.get(t["scipy"]["end"], t["scipy"]["end"]),
+            t["winner"],
+        )
         for t in tasks
     )
     print(
