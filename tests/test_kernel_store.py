@@ -1,19 +1,26 @@
 """Traced kernels on disk: a second process (here: a second kernel object) loads instead of
-tracing, and gives the same bits; a damaged file is traced again; any change of the argument
-shapes is a different file."""
+tracing and gives the same bits; a damaged file is traced again; another argument shape is
+another file. The sweep's own kernels go through the same store in every command-line test."""
 
 from __future__ import annotations
 
+from typing import Any
+
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from cylsweep import kernel_store
-from cylsweep.bench.workloads import STEADY, KernelOutput, draw_points, steady_tail
 from cylsweep.kernel_store import StoredKernel
-from cylsweep.models import formulation
-from cylsweep.solve import SOLVERS, TRACE_COUNTS, solve_core
-from cylsweep.tile import _theta
+
+TRACES = {"n": 0}
+
+
+class Out(eqx.Module):
+    root: Any
+    iterations: Any
 
 
 @pytest.fixture
@@ -25,70 +32,74 @@ def store(tmp_path):
 
 
 def _kernel() -> StoredKernel:
-    """A fresh kernel object each call, as a new process would build it."""
-    import jax
+    """A fresh kernel object each call, as a new process would build it: Newton's iteration
+    for the cube root of each x in a while loop, with a traced tolerance."""
 
-    form, solver = formulation("proposed"), SOLVERS["tsit5"]()
+    def point(x, tol):
+        TRACES["n"] += 1
 
-    def point(signal, d, a, p, t1, ts, controls):
-        from cylsweep.solve import initial_state
+        def step(state):
+            y, k = state
+            return y - (y**3 - x) / (3 * y**2), k + 1
 
-        theta = _theta(d, a, p)
-        out = solve_core(
-            form, solver, 4000, signal, theta, initial_state("balanced", theta), 0.0 * t1, t1,
-            ts, controls, (1.0, 1.0, 1.0, 1.0),
-        )  # fmt: skip
-        return KernelOutput(
-            jnp.stack(out.outputs, -1), out.status, out.num_accepted, out.num_rejected
-        )
+        def going(state):
+            y, k = state
+            return (jnp.abs(y**3 - x) > tol * x) & (k < 100)
 
-    jitted = jax.jit(jax.vmap(point, in_axes=(None, 0, 0, 0, None, None, None)))
-    return StoredKernel("test-steady", ("proposed", 4000), jitted, KernelOutput)
+        y, k = jax.lax.while_loop(going, step, (x, 0))
+        return Out(y, k)
+
+    jitted = jax.jit(jax.vmap(point, in_axes=(0, None)))
+    return StoredKernel("test-cube-root", ("newton",), jitted, Out)
 
 
 def _args(n: int) -> tuple:
-    D, A, P = (jnp.asarray(x) for x in draw_points(n))
-    return (STEADY.signal(), D, A, P, *steady_tail())
-
-
-def _traces() -> int:
-    return sum(TRACE_COUNTS.values())
+    return jnp.linspace(1.0, 30.0, n), jnp.asarray(1e-14)
 
 
 def test_a_stored_kernel_is_loaded_not_traced_and_gives_the_same_bits(store):
     args = _args(3)
-    before = _traces()
+    before = TRACES["n"]
     first = _kernel()(*args)
-    assert _traces() == before + 1
-    assert len(list(store.glob("test-steady-*.jaxexport"))) == 1
+    assert TRACES["n"] == before + 1
+    assert len(list(store.glob("test-cube-root-*.jaxexport"))) == 1
     second = _kernel()(*args)
-    assert _traces() == before + 1, "the second kernel traced instead of loading"
-    assert isinstance(second, KernelOutput)
-    for a, b in zip(vars(first).values(), vars(second).values(), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert TRACES["n"] == before + 1, "the second kernel traced instead of loading"
+    assert isinstance(second, Out)
+    np.testing.assert_array_equal(np.asarray(first.root), np.asarray(second.root))
+    np.testing.assert_array_equal(np.asarray(first.iterations), np.asarray(second.iterations))
+    np.testing.assert_allclose(np.asarray(first.root) ** 3, np.asarray(args[0]), rtol=1e-13)
 
 
 def test_the_stored_kernel_computes_what_the_jitted_one_does(store):
-    args = _args(2)
+    args = _args(4)
     stored = _kernel()(*args)
     kernel_store.set_directory(None)
     plain = _kernel()(*args)
-    for a, b in zip(vars(stored).values(), vars(plain).values(), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(np.asarray(stored.root), np.asarray(plain.root))
 
 
 def test_a_new_shape_is_a_new_file_and_a_damaged_file_is_traced_again(store):
     _kernel()(*_args(2))
-    _kernel()(*_args(4))
-    files = sorted(store.glob("test-steady-*.jaxexport"))
+    _kernel()(*_args(5))
+    files = sorted(store.glob("test-cube-root-*.jaxexport"))
     assert len(files) == 2
     for path in files:
         path.write_bytes(path.read_bytes()[:100])
-    before = _traces()
-    out = _kernel()(*_args(4))
-    assert _traces() == before + 1
-    assert np.asarray(out.status).shape == (4,)
-    assert max(p.stat().st_size for p in store.glob("test-steady-*.jaxexport")) > 100
+    before = TRACES["n"]
+    out = _kernel()(*_args(5))
+    assert TRACES["n"] == before + 1
+    assert np.asarray(out.root).shape == (5,)
+    assert max(p.stat().st_size for p in store.glob("test-cube-root-*.jaxexport")) > 100
+
+
+def test_a_different_tolerance_value_reuses_the_kernel(store):
+    kernel = _kernel()
+    kernel(*_args(3))
+    before = TRACES["n"]
+    loose = kernel(_args(3)[0], jnp.asarray(1e-3))
+    assert TRACES["n"] == before
+    assert (np.asarray(loose.iterations) <= np.asarray(kernel(*_args(3)).iterations)).all()
 
 
 def test_the_key_follows_the_source():
