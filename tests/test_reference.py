@@ -3,7 +3,8 @@
 20 seeded random points over D* in [1e-4, 10] (log-uniform), A* in (0.05, 1], P* in [1e-3, 1]
 (log-uniform); both models, both initial states, the seed's two test frequencies. At the default
 tolerances every channel's error, max|x - x_ref| / max|x_ref| over the common existence
-interval, is at most 1e-6, and t_e agrees to 1e-6 (relative).
+interval, is at most 1e-6 (for the force, relative to max(|p_cap| + A*|p_rod|), the size of
+the terms it is the difference of), and t_e agrees to 1e-6 (relative).
 """
 
 import warnings
@@ -54,6 +55,11 @@ def test_matches_scipy_dop853(point, model, initial):
     final = np.array([*sim.final_state, sim.final_state.p_cap - A * sim.final_state.p_rod])
     ours = np.vstack([sim.outputs[:n], final])
     theirs = np.vstack([ref[:n], ref_final])
-    error = np.max(np.abs(ours - theirs), axis=0) / np.max(np.abs(theirs), axis=0)
+    # The force f = p_cap - A* p_rod is a difference of two pressure terms and can be a
+    # thousand times smaller than either (the balanced state starts at f = 0): its error is
+    # measured against the size of those terms, the scale its rounding and truncation live on.
+    scale = np.max(np.abs(theirs), axis=0)
+    scale[4] = np.max(np.abs(theirs[:, 2]) + A * np.abs(theirs[:, 3]))
+    error = np.max(np.abs(ours - theirs), axis=0) / scale
     assert np.all(error <= 1e-6), dict(zip(cs.CHANNELS, error, strict=True))
     assert np.all(np.isnan(sim.outputs[sim.t > sim.t_e]))
