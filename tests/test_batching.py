@@ -8,6 +8,9 @@ of `cylsweep.xla_setup`.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -75,12 +78,31 @@ def test_configure_keeps_what_the_user_set():
     assert fresh["EQX_ON_ERROR"] == "nan"
 
 
+def test_equinox_imported_first_still_returns_nan_instead_of_calling_back():
+    code = (
+        "import os; os.environ.pop('EQX_ON_ERROR', None)\n"
+        "import equinox._errors as e\n"
+        "import cylsweep\n"
+        "print(e.EQX_ON_ERROR, os.environ['EQX_ON_ERROR'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["nan", "nan"]
+
+
 def test_the_solver_loop_compiles_to_one_function_without_host_callbacks():
     """Under `map`, XLA:CPU hoists the whole diffrax loop (`xla_cpu_small_call`); a custom call
     (an equinox check as a host callback) or a scatter would prevent it."""
     kernel = steady_kernel(STEADY.model, STEADY.method, STEADY.max_steps, batching="map")
     D, A, P = (jnp.asarray(x) for x in draw_points(2))
-    text = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail()).compile().as_text()
+    lowered = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail())
+    # Compiled here, not loaded from a persistent cache that another test may have filled: a
+    # loaded executable need not carry its HLO text.
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        text = lowered.compile().as_text()
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
     assert "xla_cpu_small_call" in text
     assert "custom-call" not in text and "scatter(" not in text
 

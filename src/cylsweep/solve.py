@@ -98,9 +98,10 @@ class SolverSettings:
     DOP853 reference at rtol 1e-12 (tests/test_reference.py), the force's measured against the
     peak of its two pressure terms: f = A_cap p_cap - A_rod p_rod can be a thousand times
     smaller than the pressures, so its error relative to its own peak is the pressures' times
-    that ratio (up to 2.5e-6 at one low-damping point of that test on jax 0.10.1). Tsit5 at rtol 1e-8 gives up to about
-    2e-5 on the same comparison, and at 1e-10 up to 5e-6; Dopri8 at 1e-11 needs about a third of
-    Tsit5's steps for the same accuracy (numbers in docs/performance.md).
+    that ratio (up to 2.5e-6 at one low-damping point of that test on jax 0.10.1). Tsit5 at
+    rtol 1e-8 gives up to about 2e-5 on the same comparison, and at 1e-10 up to 5e-6; Dopri8
+    at 1e-11 needs about a third of Tsit5's steps for the same accuracy (numbers in
+    docs/performance.md).
     """
 
     method: str = "dopri8"

@@ -18,6 +18,7 @@ starts its CPU backend), so `cylsweep/__init__.py` calls `configure` first.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import MutableMapping
 
 LOOP_BYTES = 1_000_000_000
@@ -39,6 +40,15 @@ def xla_flags(current: str) -> str:
 
 
 def configure(environ: MutableMapping[str, str] = os.environ) -> None:
-    """Set EQX_ON_ERROR and XLA_FLAGS in `environ` as the module docstring says."""
+    """Set EQX_ON_ERROR and XLA_FLAGS in `environ` as the module docstring says.
+
+    If equinox was imported before cylsweep (and the user did not choose EQX_ON_ERROR), it
+    has already read the variable; its module-level setting is then changed too, since a
+    host callback in every solver loop would make the sweep about forty times slower.
+    """
+    chosen = "EQX_ON_ERROR" in environ
     environ.setdefault("EQX_ON_ERROR", "nan")
     environ["XLA_FLAGS"] = xla_flags(environ.get("XLA_FLAGS", ""))
+    errors = sys.modules.get("equinox._errors")
+    if not chosen and errors is not None and environ is os.environ:
+        errors.EQX_ON_ERROR = "nan"
