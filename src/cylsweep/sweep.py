@@ -1,10 +1,12 @@
 """Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
-pool of points):
+pool of points), batched as the devices say (`cylsweep.batching`: `map` on CPU devices, one
+trajectory per loop, where steps 1's ranking and the chunks of `cylsweep.pools` buy nothing and
+are skipped; `vmap` on accelerators):
 
-1. a pilot (a capped, loose-tolerance solve of the reference model) ranks the tile's points by
-   cost, and flags as stiff those that run out of its cap;
+1. under `vmap`, a pilot (a capped, loose-tolerance solve of the reference model) ranks the
+   tile's points by cost, and flags as stiff those that run out of its cap;
 2. the primary solver (the job's `solver.method`) solves the other points in batches of
    similar cost, with the step budget `solver.fallback.after_steps` when a fallback is set;
 3. stiff points, and points that ran out of that budget, are solved from the start by the
