@@ -2,7 +2,7 @@
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
 pool of points), batched as the devices say (`cylsweep.batching`: `map` on CPU devices, one
-trajectory per loop, where steps 1's ranking and the chunks of `cylsweep.pools` buy nothing and
+trajectory per loop, where step 1's ranking and the chunks of `cylsweep.pools` buy nothing and
 are skipped; `vmap` on accelerators):
 
 1. under `vmap`, a pilot (a capped, loose-tolerance solve of the reference model) ranks the
