@@ -125,8 +125,7 @@ class StoredKernel:
         if exported is None:
             exported = self._export(leaves, treedef)
             _write(path, exported.serialize())
-        call = jax.jit(exported.call)
-        return call
+        return jax.jit(exported.call)
 
     def _export(self, leaves: list, treedef: Any) -> Any:
         jitted, output = self.jitted, self.output
