@@ -27,6 +27,7 @@ import logging
 import os
 import time
 import uuid
+from asyncio import CancelledError
 from collections.abc import Callable
 from typing import Any
 
@@ -234,20 +235,21 @@ class DaskExecutor:
         failures: list[TileFailure] = []
         for future in as_completed(futures, loop=self.client.loop):
             tiles = futures[future]
-            if future.status == "finished":
-                results = {out["tile"]: out for out in future.result()}
-                future.release()
+            # `result()`, not `status`: a window whose worker dies after it finished but before
+            # its result is fetched is recomputed elsewhere, and `result()` waits for that.
+            try:
+                outputs = future.result()
+            except (Exception, CancelledError) as exc:
+                attempts = self.spec.retries + 1
+                error = _one_line(exc)
+                failures += [TileFailure(t.index, t.input, attempts, error) for t in tiles]
+            else:
+                results = {out["tile"]: out for out in outputs}
                 for tile in tiles:
                     out = results[tile.index]
                     write(TileResult(tile=tile, data=out["data"], stats=out["stats"]))
                     self.handoff_s.append(time.time() - out["finished"])
-            else:
-                try:
-                    error = _one_line(future.exception())
-                except Exception as exc:  # a cancelled future has no exception to give
-                    error = _one_line(exc)
-                attempts = self.spec.retries + 1
-                failures += [TileFailure(t.index, t.input, attempts, error) for t in tiles]
+            finally:
                 future.release()
         return failures
 
