@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
-import yaml
-
-from cylsweep.config import SynthConfig, parse
+from cylsweep.config import SynthConfig, parse, read_yaml
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.synth import generate
 
@@ -19,7 +16,7 @@ def synth_config(
 ) -> SynthConfig:
     """configs/synth.yaml, optionally without friction and leakage (`nominal`: the truth is the
     proposed model), without any noise, with other converter bits or a shorter experiment."""
-    data = copy.deepcopy(yaml.safe_load(SYNTH_YAML.read_text()))
+    data = read_yaml(SYNTH_YAML)
     synth = data["synth"]
     if nominal:
         synth["friction"].update(coulomb=0.0, stribeck=0.0)

@@ -1,22 +1,26 @@
 """YAML configuration files: the schema, loading, and one-line error messages.
 
-Every block forbids unknown keys. A validation problem becomes a `ConfigError` whose message
-names the key path, for example `theta.A_rod: A_rod must not exceed A_cap`.
+Every block forbids unknown keys, a file may not give a key twice, and a number is a finite int
+or float, never a string or a boolean. A validation problem becomes a `ConfigError` whose
+message names the file and the key path, for example `job.yaml: grid.A.linspace: A* must lie
+in (0, 1]`.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
 from pydantic import (
+    AllowInfNan,
     BaseModel,
     ConfigDict,
     Field,
-    PositiveFloat,
+    Strict,
     ValidationError,
     field_validator,
     model_validator,
@@ -30,6 +34,13 @@ class ConfigError(ValueError):
     """A configuration file that cannot be used; the message is one line."""
 
 
+# A number in a file is an int or a float, never a string or a boolean (`"3"`, `true`), and
+# finite: an inf or nan would pass the bounds below and make every point a solver failure.
+Number = Annotated[float, Strict(), AllowInfNan(False)]
+PositiveNumber = Annotated[Number, Field(gt=0)]
+Integer = Annotated[int, Strict()]
+
+
 class _Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -37,14 +48,14 @@ class _Block(BaseModel):
 class ThetaBlock(_Block):
     """Dimensional parameters, SI units (physics.md §1)."""
 
-    M: PositiveFloat = Field(description="moving mass [kg]")
-    D: PositiveFloat = Field(description="viscous damping [N s/m]")
-    L: PositiveFloat = Field(description="stroke [m]")
-    A_cap: PositiveFloat = Field(description="cap-side piston area [m^2]")
-    A_rod: PositiveFloat = Field(description="rod-side piston area [m^2]")
-    b: PositiveFloat = Field(description="bulk modulus [Pa]")
-    C: PositiveFloat = Field(description="valve flow gain [m^(5/2)/kg^(1/2)]")
-    P: PositiveFloat = Field(description="supply pressure [Pa]")
+    M: PositiveNumber = Field(description="moving mass [kg]")
+    D: PositiveNumber = Field(description="viscous damping [N s/m]")
+    L: PositiveNumber = Field(description="stroke [m]")
+    A_cap: PositiveNumber = Field(description="cap-side piston area [m^2]")
+    A_rod: PositiveNumber = Field(description="rod-side piston area [m^2]")
+    b: PositiveNumber = Field(description="bulk modulus [Pa]")
+    C: PositiveNumber = Field(description="valve flow gain [m^(5/2)/kg^(1/2)]")
+    P: PositiveNumber = Field(description="supply pressure [Pa]")
 
     @model_validator(mode="after")
     def _rod_not_larger(self) -> ThetaBlock:
@@ -58,8 +69,8 @@ class ThetaBlock(_Block):
 
 class SineInput(_Block):
     kind: Literal["sine"]
-    amplitude: float = Field(description="spool amplitude (m, or U_s when non-dimensional)")
-    frequency: PositiveFloat = Field(description="frequency (Hz, or 1/T_s when non-dimensional)")
+    amplitude: Number = Field(description="spool amplitude (m, or U_s when non-dimensional)")
+    frequency: PositiveNumber = Field(description="frequency (Hz, or 1/T_s when non-dimensional)")
 
     def to_signal(self) -> Signal:
         return Sine(self.amplitude, self.frequency)
@@ -67,10 +78,10 @@ class SineInput(_Block):
 
 class ChirpInput(_Block):
     kind: Literal["chirp"]
-    amplitude: float
-    f0: PositiveFloat
-    f1: PositiveFloat
-    duration: PositiveFloat
+    amplitude: Number
+    f0: PositiveNumber
+    f1: PositiveNumber
+    duration: PositiveNumber
 
     def to_signal(self) -> Signal:
         return Chirp(self.amplitude, self.f0, self.f1, self.duration)
@@ -78,9 +89,9 @@ class ChirpInput(_Block):
 
 class StepInput(_Block):
     kind: Literal["step"]
-    amplitude: float
-    time: float = 0.0
-    duration: PositiveFloat
+    amplitude: Number
+    time: Number = 0.0
+    duration: PositiveNumber
 
     def to_signal(self) -> Signal:
         return Step(self.amplitude, self.time, self.duration)
@@ -88,8 +99,8 @@ class StepInput(_Block):
 
 class TabulatedInput(_Block):
     kind: Literal["tabulated"]
-    times: list[float] = Field(min_length=2)
-    values: list[float] = Field(min_length=2)
+    times: list[Number] = Field(min_length=2)
+    values: list[Number] = Field(min_length=2)
 
     @model_validator(mode="after")
     def _same_length(self) -> TabulatedInput:
@@ -121,9 +132,39 @@ class InfoConfig(_Block):
     input: InputBlock | None = None
 
 
+# pydantic puts the branch of a union in the key path: a kind of input, or a type such as
+# `literal['paper', 'balanced']` or `tuple[float, float, float, float]`.
+_INPUT_KINDS = ("sine", "chirp", "step", "tabulated", "multisine")
+_UNION_BRANCH = re.compile(r"\w+\[.*\]")
+
+
+def _is_branch(part: Any) -> bool:
+    return isinstance(part, str) and (part in _INPUT_KINDS or bool(_UNION_BRANCH.fullmatch(part)))
+
+
 def _location(loc: tuple[Any, ...]) -> str:
-    parts = [str(p) for p in loc if not str(p).startswith("function-")]
+    parts = [str(p) for p in loc if not _is_branch(p) and not str(p).startswith("function-")]
     return ".".join(parts) if parts else "(top level)"
+
+
+def _other_branch(error: dict[str, Any]) -> bool:
+    """Whether the error is that of a union branch the value was not meant for: the names for
+    anything but a string, the list form for a string (`initial_state: resting`)."""
+    loc = error["loc"]
+    if not any(isinstance(p, str) and _UNION_BRANCH.fullmatch(p) for p in loc):
+        return False
+    if error["type"] == "literal_error":
+        return not isinstance(error["input"], str)
+    return _is_branch(loc[-1]) and isinstance(error["input"], str)
+
+
+_PLAIN_NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, str) and _PLAIN_NUMBER.fullmatch(value.strip()):
+        return f", got the string {value!r} (remove the quotes)"
+    return f", got {value!r}"
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -132,31 +173,87 @@ def format_validation_error(error: ValidationError) -> str:
     Unknown keys come first: a misspelt key also shows up as a missing one, and the spelling is
     what the user has to fix.
     """
-    errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    errors = sorted(
+        error.errors(), key=lambda e: (e["type"] != "extra_forbidden", _other_branch(e))
+    )
     first = errors[0]
-    kinds = ("sine", "chirp", "step", "tabulated", "multisine")
-    loc = tuple(p for p in first["loc"] if p not in kinds)
-    message = first["msg"].removeprefix("Value error, ")
+    message = first["msg"].removeprefix("Value error, ").replace("a valid tuple", "a list")
     if first["type"] == "extra_forbidden":
         message = "unknown key (check the spelling; see the README for the allowed keys)"
     elif first["type"] == "missing":
         message = "required key is missing"
-    more = len(error.errors()) - 1
+    elif first["type"] in ("float_type", "int_type", "finite_number") and isinstance(
+        first["input"], str | bool | int | float
+    ):
+        message += _got(first["input"])
+    more = sum(not _other_branch(e) for e in errors[1:])
     suffix = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
-    return f"{_location(loc)}: {message}{suffix}".replace("\n", " ")
+    return f"{_location(first['loc'])}: {message}{suffix}".replace("\n", " ")
+
+
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key: Any, line: int, first_line: int):
+        super().__init__(f"duplicate key {key!r}")
+        self.key, self.line, self.first_line = key, line, first_line
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe loading that refuses a key given twice in one mapping (plain YAML keeps the last),
+    and reads `1e-8` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 wants `1.0e-8`)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        lines: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # `<<: *defaults` may be overridden by the keys beside it
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = lines.get(key)
+            except TypeError:
+                continue  # an unhashable key: the base constructor says so
+            if first is not None:
+                raise _DuplicateKey(key, line, first)
+            lines[key] = line
+        return super().construct_mapping(node, deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML mapping, turning every failure into a one-line `ConfigError`."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
+            f"(line {line}); save the file as UTF-8"
+        ) from None
+    try:
+        data = yaml.load(text, Loader=_Loader)
+    except _DuplicateKey as exc:
+        raise ConfigError(
+            f"{path}: line {exc.line}: key {exc.key!r} is given twice in one mapping (first at "
+            f"line {exc.first_line}); keep one"
+        ) from None
+    except yaml.reader.ReaderError as exc:
+        line = text[: exc.position].count("\n") + 1
+        raise ConfigError(
+            f"{path}: line {line}: character U+{exc.character:04X} is not allowed ({exc.reason})"
+        ) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -188,9 +285,9 @@ class MultiSineInput(_Block):
     """Equal-amplitude sines with Schroeder phases, dimensional (m, Hz, s)."""
 
     kind: Literal["multisine"]
-    amplitude: float = Field(description="amplitude of each component [m]")
-    frequencies: list[PositiveFloat] = Field(min_length=1, description="component frequencies")
-    duration: PositiveFloat
+    amplitude: Number = Field(description="amplitude of each component [m]")
+    frequencies: list[PositiveNumber] = Field(min_length=1, description="component frequencies")
+    duration: PositiveNumber
 
     def to_signal(self) -> Signal:
         n = len(self.frequencies)
@@ -200,30 +297,30 @@ class MultiSineInput(_Block):
 class FrictionBlock(_Block):
     """Coulomb + Stribeck friction of the synthetic truth (`cylsweep.experiment.truth`)."""
 
-    coulomb: float = Field(ge=0, description="Coulomb force F_c [N]")
-    stribeck: float = Field(ge=0, description="static (breakaway) force F_s [N]")
-    stribeck_velocity: PositiveFloat = Field(description="Stribeck velocity v_s [m/s]")
-    smoothing_velocity: PositiveFloat = Field(description="tanh smoothing velocity v_eps [m/s]")
+    coulomb: Number = Field(ge=0, description="Coulomb force F_c [N]")
+    stribeck: Number = Field(ge=0, description="static (breakaway) force F_s [N]")
+    stribeck_velocity: PositiveNumber = Field(description="Stribeck velocity v_s [m/s]")
+    smoothing_velocity: PositiveNumber = Field(description="tanh smoothing velocity v_eps [m/s]")
 
 
 class ChannelValues(_Block):
     """One number per recorded channel."""
 
-    u: float = Field(ge=0)
-    s: float = Field(ge=0)
-    p_cap: float = Field(ge=0)
-    p_rod: float = Field(ge=0)
-    p_supply: float = Field(ge=0)
+    u: Number = Field(ge=0)
+    s: Number = Field(ge=0)
+    p_cap: Number = Field(ge=0)
+    p_rod: Number = Field(ge=0)
+    p_supply: Number = Field(ge=0)
 
 
 class SensorRanges(_Block):
     """Full-scale range [low, high] of each sensor, SI units; the converter spans it."""
 
-    u: tuple[float, float]
-    s: tuple[float, float]
-    p_cap: tuple[float, float]
-    p_rod: tuple[float, float]
-    p_supply: tuple[float, float]
+    u: tuple[Number, Number]
+    s: tuple[Number, Number]
+    p_cap: tuple[Number, Number]
+    p_rod: tuple[Number, Number]
+    p_supply: tuple[Number, Number]
 
     @model_validator(mode="after")
     def _ordered(self) -> SensorRanges:
@@ -241,17 +338,17 @@ class SynthExperiment(_Block):
     """One synthetic experiment: its input, seed and initial state."""
 
     input: SynthInputBlock
-    seed: int = Field(ge=0)
-    initial_state: Literal["paper", "balanced"] | tuple[float, float, float, float] = "balanced"
+    seed: Integer = Field(ge=0)
+    initial_state: Literal["paper", "balanced"] | tuple[Number, Number, Number, Number] = "balanced"
 
 
 class SynthBlock(_Block):
     """The richer truth, the sensors and the experiments of `cylsweep synth`."""
 
-    sample_interval: PositiveFloat = 1e-3
-    bits: int = Field(default=16, ge=2, le=32)
+    sample_interval: PositiveNumber = 1e-3
+    bits: Integer = Field(default=16, ge=2, le=32)
     friction: FrictionBlock
-    leakage: float = Field(ge=0, description="laminar leakage coefficient C_L [m^3/(s Pa)]")
+    leakage: Number = Field(ge=0, description="laminar leakage coefficient C_L [m^3/(s Pa)]")
     noise: ChannelValues = Field(description="standard deviation of the sensor noise, SI")
     ranges: SensorRanges
     experiments: dict[str, SynthExperiment] = Field(min_length=1)
@@ -278,10 +375,10 @@ class AxisSpec(_Block):
     """One grid axis: `{linspace: [lo, hi], num: N}`, `{logspace: [lo_exp, hi_exp], num: N}`
     (base 10), or `{values: [...]}`."""
 
-    linspace: tuple[float, float] | None = None
-    logspace: tuple[float, float] | None = None
-    values: list[float] | None = None
-    num: int | None = None
+    linspace: tuple[Number, Number] | None = None
+    logspace: tuple[Number, Number] | None = None
+    values: list[Number] | None = None
+    num: Integer | None = None
 
     @model_validator(mode="after")
     def _one_kind(self) -> AxisSpec:
@@ -295,7 +392,23 @@ class AxisSpec(_Block):
                 raise ValueError("the axis is empty; give at least one value")
         elif self.num is None or self.num < 1:
             raise ValueError("num must be an integer >= 1")
+        if self.values is None and self.num > 1:
+            low, high = self.linspace or self.logspace
+            if low >= high:
+                raise ValueError(f"{self.kind} must increase: give [low, high] with low < high")
         return self
+
+    # Unsorted values would be stored, and drawn, out of order; sorting them here would move
+    # the indices the user counts on, so they are refused instead.
+    @field_validator("values")
+    @classmethod
+    def _increasing(cls, values: list[float] | None) -> list[float] | None:
+        for a, b in zip(values or [], (values or [])[1:], strict=False):
+            if b <= a:
+                raise ValueError(
+                    f"values must increase, without repeats ({b:g} after {a:g}); sort them"
+                )
+        return values
 
     @property
     def kind(self) -> str:
@@ -378,8 +491,8 @@ class _KeyedError(ValueError):
 class DurationSpec(_Block):
     """Test period: `{periods: N}` of a periodic input, or `{time: T}` in T_s."""
 
-    periods: PositiveFloat | None = None
-    time: PositiveFloat | None = None
+    periods: PositiveNumber | None = None
+    time: PositiveNumber | None = None
 
     @model_validator(mode="after")
     def _one(self) -> DurationSpec:
@@ -395,21 +508,21 @@ class FallbackSpec(_Block):
     """Re-solve points that exceed `after_steps` steps with `method`, an implicit solver."""
 
     method: SolverName = "kvaerno5"
-    after_steps: int = Field(default=20_000, ge=1)
+    after_steps: Integer = Field(default=20_000, ge=1)
 
 
 class SolverSpec(_Block):
     method: SolverName = "tsit5"
-    rtol: PositiveFloat = 1e-8
-    atol: PositiveFloat = 1e-10
-    max_steps: int = Field(default=1_000_000, ge=1)
-    stall_step: PositiveFloat = 1e-12
+    rtol: PositiveNumber = 1e-8
+    atol: PositiveNumber = 1e-10
+    max_steps: Integer = Field(default=1_000_000, ge=1)
+    stall_step: PositiveNumber = 1e-12
     # Steps per lockstep chunk: a longer solve continues from where its chunk stopped, in a
     # batch of lanes with similar remaining cost (cylsweep.pools).
-    chunk_steps: int = Field(default=500, ge=1)
+    chunk_steps: Integer = Field(default=500, ge=1)
     # The first chunk of a survivor's second segment spans this many of the first segment's
     # last step, so that the many survivors that end at once share short calls (cylsweep.pools).
-    survivor_probe: int = Field(default=16, ge=0)
+    survivor_probe: Integer = Field(default=16, ge=0)
     fallback: FallbackSpec | None = FallbackSpec()
     # How a batch of points is solved (cylsweep.batching): `map`, one trajectory per hoisted
     # loop (CPU devices); `vmap`, lanes in lockstep with lane refill (accelerators); `auto`
@@ -456,8 +569,8 @@ class ExecutorSpec(_Block):
     kind: Literal["local", "dask"] = "local"
     cluster: str | None = None
     scheduler: str | None = None
-    retries: int = Field(default=2, ge=0)
-    connect_timeout: PositiveFloat = 30.0
+    retries: Integer = Field(default=2, ge=0)
+    connect_timeout: PositiveNumber = 30.0
     security: SecuritySpec | None = None
 
     @field_validator("cluster")
@@ -497,15 +610,15 @@ class JobConfig(_Block):
     grid: GridSpec
     inputs: list[InputBlock] = Field(min_length=1)
     duration: DurationSpec = DurationSpec(periods=5)
-    samples: int = Field(default=1000, ge=2)
-    initial_state: Literal["paper", "balanced"] | tuple[float, float, float, float] = "paper"
+    samples: Integer = Field(default=1000, ge=2)
+    initial_state: Literal["paper", "balanced"] | tuple[Number, Number, Number, Number] = "paper"
     coordinates: Literal["pressure", "casimir"] = "pressure"
     solver: SolverSpec = SolverSpec()
     reference: Literal["conventional", "proposed"] = "conventional"
     store: StoreSpec = StoreSpec()
-    tile_size: int = Field(default=256, ge=1)
-    batch_size: int = Field(default=32, ge=1)
-    window_size: int = Field(default=2048, ge=1)
+    tile_size: Integer = Field(default=256, ge=1)
+    batch_size: Integer = Field(default=32, ge=1)
+    window_size: Integer = Field(default=2048, ge=1)
     output: str = "results/sweep.h5"
     executor: ExecutorSpec = ExecutorSpec()
 
