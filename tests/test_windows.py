@@ -44,7 +44,7 @@ def test_windows_keep_order_and_input_and_respect_the_size():
     all_tiles = tiles(grid, 20)  # 3 tiles of 20 points per input
     for limit in (1, 20, 39, 40, 60, 1000):
         groups = list(windows(all_tiles, limit))
-        assert [t for w in groups for t in w] == all_tiles
+        assert [t for w in groups for t in w] == list(all_tiles)
         for w in groups:
             assert len({t.input for t in w}) == 1
             assert len(w) == 1 or sum(t.size for t in w) <= limit

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -67,32 +68,78 @@ class Tile:
 
 def block_shape(grid: Grid, tile_size: int) -> tuple[int, int, int]:
     """(bD, bA, bP) of at most `tile_size` points, filling P*, then A*, then D*."""
-    _, n_d, n_a, n_p = grid.shape
+    return block_for(grid.shape, tile_size)
+
+
+def block_for(shape: tuple[int, int, int, int], tile_size: int) -> tuple[int, int, int]:
+    """`block_shape` from the grid's (input, D, A, P) shape alone."""
+    _, n_d, n_a, n_p = shape
     b_p = min(n_p, tile_size)
     b_a = min(n_a, tile_size // b_p) if b_p == n_p else 1
     b_d = min(n_d, tile_size // (b_p * b_a)) if b_a == n_a else 1
     return (max(b_d, 1), max(b_a, 1), b_p)
 
 
-def tiles(grid: Grid, tile_size: int) -> list[Tile]:
+def tile_count(shape: tuple[int, int, int, int], tile_size: int) -> int:
+    """The number of tiles of a grid of `shape`, without making them."""
+    b_d, b_a, b_p = block_for(shape, tile_size)
+    n_in, n_d, n_a, n_p = shape
+    return n_in * -(-n_d // b_d) * -(-n_a // b_a) * -(-n_p // b_p)
+
+
+class Tiles(Sequence[Tile]):
+    """All tiles of the grid, input-major, then in (D, A, P) order, made when asked for.
+
+    Tile `i` follows from `i` by arithmetic, so a grid of 10^9 points costs no memory for its
+    tiles until they are used.
+    """
+
+    def __init__(self, grid: Grid, tile_size: int):
+        self.block = block_shape(grid, tile_size)
+        _, n_d, n_a, n_p = grid.shape
+        self._extent = (n_d, n_a, n_p)
+        b_d, b_a, b_p = self.block
+        self._counts = (-(-n_d // b_d), -(-n_a // b_a), -(-n_p // b_p))
+        self._per_input = self._counts[0] * self._counts[1] * self._counts[2]
+        self._len = grid.n_inputs * self._per_input
+
+    def __len__(self) -> int:
+        return self._len
+
+    @overload
+    def __getitem__(self, index: int) -> Tile: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Tile]: ...
+
+    def __getitem__(self, index: int | slice) -> Tile | list[Tile]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self._len))]
+        if index < 0:
+            index += self._len
+        if not 0 <= index < self._len:
+            raise IndexError(f"tile {index} of {self._len}")
+        i, rest = divmod(index, self._per_input)
+        _, c_a, c_p = self._counts
+        d, rest = divmod(rest, c_a * c_p)
+        a, p = divmod(rest, c_p)
+        starts = (d * self.block[0], a * self.block[1], p * self.block[2])
+        d_s, a_s, p_s = (
+            slice(start, min(start + b, n))
+            for start, b, n in zip(starts, self.block, self._extent, strict=True)
+        )
+        return Tile(index=index, input=i, d=d_s, a=a_s, p=p_s)
+
+    def __iter__(self) -> Iterator[Tile]:
+        return (self[i] for i in range(self._len))
+
+    def of_input(self, i: int) -> list[Tile]:
+        return self[i * self._per_input : (i + 1) * self._per_input]
+
+
+def tiles(grid: Grid, tile_size: int) -> Tiles:
     """All tiles of the grid, input-major, then in (D, A, P) order."""
-    b_d, b_a, b_p = block_shape(grid, tile_size)
-    n_in, n_d, n_a, n_p = grid.shape
-    out: list[Tile] = []
-    for i in range(n_in):
-        for d0 in range(0, n_d, b_d):
-            for a0 in range(0, n_a, b_a):
-                for p0 in range(0, n_p, b_p):
-                    out.append(
-                        Tile(
-                            index=len(out),
-                            input=i,
-                            d=slice(d0, min(d0 + b_d, n_d)),
-                            a=slice(a0, min(a0 + b_a, n_a)),
-                            p=slice(p0, min(p0 + b_p, n_p)),
-                        )
-                    )
-    return out
+    return Tiles(grid, tile_size)
 
 
 def padded(values: np.ndarray, size: int, *, front: bool = False) -> np.ndarray:

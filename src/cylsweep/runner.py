@@ -9,15 +9,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cylsweep import provenance
+from cylsweep import provenance, sizing
 from cylsweep.config import JobConfig
 from cylsweep.devices import describe, sweep_devices
 from cylsweep.executors import Executor, TileFailure, start
-from cylsweep.store import ResultStore, StoreError
+from cylsweep.result_file import open_store
+from cylsweep.store import ResultStore, StoreError, check_writable
 from cylsweep.summary import summarize
-from cylsweep.sweep import FIT_METHOD, Engine, Plan, TileResult, open_store, pending_tiles, plan
+from cylsweep.sweep import FIT_METHOD, Engine, Plan, TileResult, pending_tiles, plan
 from cylsweep.sweep import resolved_yaml as _resolved_yaml
 
 
@@ -67,7 +66,7 @@ def dry_run(p: Plan) -> dict[str, Any]:
     engine = Engine(p, devices)
     per_input = []
     for i in range(p.grid.n_inputs):
-        tiles = [t for t in p.tiles if t.input == i]
+        tiles = p.tiles.of_input(i)
         pilot = tiles[len(tiles) // 2]
         t0 = time.perf_counter()
         engine.solve(pilot)
@@ -77,19 +76,16 @@ def dry_run(p: Plan) -> dict[str, Any]:
         per_input.append((len(tiles), time.perf_counter() - t0, first))
     run_s = sum(n * t for n, t, _ in per_input)
     compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
-    n_points = p.grid.n_points
-    traj_bytes = 2 * n_points * p.job.samples * 5 * np.dtype(p.job.store.dtype).itemsize
-    other_bytes = n_points * (5 * 9 + 8 + 2 * (8 + 1 + 8) + 2)
+    need = sizing.footprint(p.job)
     return {
         "grid": list(p.grid.shape),
-        "points": n_points,
-        "trajectories": 2 * n_points,
-        "tiles": len(p.tiles),
+        "points": need.points,
+        "trajectories": 2 * need.points,
+        "tiles": need.tiles,
         "tile_block": list(p.block),
         "devices": describe(devices),
-        "file_bytes_uncompressed": int(
-            other_bytes + (traj_bytes if p.job.store.trajectories else 0)
-        ),
+        "file_bytes_uncompressed": need.file_bytes,
+        "memory_bytes": need.memory_bytes,
         "estimated_run_s": run_s,
         "estimated_compile_s": compile_s,
         "note": "estimate from one tile per input, run twice; the cost varies across the grid",
@@ -103,31 +99,64 @@ def run(
     overwrite: bool,
     progress: Progress | None = None,
     executor: Executor | None = None,
+    limits: Limits | None = None,
 ) -> dict[str, Any]:
     """Run or resume `job` on `executor` (default: the one `job.executor` asks for, started
     here and closed at the end); returns the summary of the finished file.
 
     Tiles that fail on every attempt (Dask executor) are listed in the `failed_tiles`
     attribute and the summary; their points stay not done, so `--resume` retries them.
+    With `overwrite`, an existing file is replaced only once the new one is complete
+    (`cylsweep.result_file`); the summary is then of the file written so far.
     """
     progress = progress or Progress()
-    p = plan(job)
     output = Path(job.output)
+    check_writable(output)
+    guard_size(job, output, resume=resume, limits=limits)
+    p = plan(job)
     owned = executor is None
     executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
     try:
         where = executor.provenance()
-        store = open_store(
-            p, output, resume=resume, overwrite=overwrite, attrs=_provenance_attrs(p, where)
+        store, replacement = open_store(
+            output,
+            config_hash=p.hash,
+            layout=p.layout(),
+            resume=resume,
+            overwrite=overwrite,
+            attrs=_provenance_attrs(p, where),
         )
+        written = store.path
         try:
             _run_tiles(p, store, executor, where, resume=resume, progress=progress)
+            if replacement is not None and store.done_mask().all():
+                replacement.commit(store)
+                written = output
         finally:
             store.close()
+            if replacement is not None:
+                replacement.release()
     finally:
         if owned:
             executor.close()
-    return summarize(output)
+    return summarize(written)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """`--max-disk` and `--max-memory` in bytes; None: what the machine has free now."""
+
+    disk: int | None = None
+    memory: int | None = None
+
+
+def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
+    """Refuse a job too big for the disk or the memory (`cylsweep.sizing`), before any work."""
+    limits = limits or Limits()
+    existing = output.stat().st_size if resume and output.is_file() else 0
+    sizing.guard(
+        job, output, max_disk=limits.disk, max_memory=limits.memory, existing_bytes=existing
+    )
 
 
 def _run_tiles(
@@ -140,7 +169,7 @@ def _run_tiles(
     progress: Progress,
 ) -> list[TileFailure]:
     todo = pending_tiles(p, store)
-    done_points = sum(t.size for t in p.tiles) - sum(t.size for t in todo)
+    done_points = p.grid.n_points - sum(t.size for t in todo)
     progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
     t0 = time.perf_counter()
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from cylsweep.disk import MARGIN, Reserve, free_bytes, is_no_space, reserve_path
 from cylsweep.fit import FitReason
 from cylsweep.grid import Grid, Tile
 from cylsweep.models import CHANNELS, MODELS
@@ -51,6 +53,19 @@ class StoreError(ValueError):
     """A result file that cannot be used as asked; the message is one line."""
 
 
+#: Files whose HDF5 handle could not be closed after a failed write. The library would try
+#: again at the interpreter's exit and may crash there; `cli.main` exits without that.
+ABANDONED: list[Path] = []
+
+
+class DiskFullError(StoreError):
+    """A run stopped because the disk could not take its next write; `--resume` continues."""
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300]
+
+
 #: Job keys that say where and how a sweep runs, not what it computes.
 SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
 
@@ -71,7 +86,7 @@ class Layout:
     """Everything needed to create the file."""
 
     grid: Grid
-    tiles: list[Tile]
+    tiles: Sequence[Tile]
     block: tuple[int, int, int]
     samples: int
     times: np.ndarray  # (input, sample), T_s units
@@ -96,6 +111,26 @@ class ResultStore:
     def __init__(self, file: h5py.File, path: Path):
         self.file = file
         self.path = path
+        self.reserve = Reserve(path)
+        #: Set when a write failed and the file could not be closed whole afterwards.
+        self.abandoned = False
+        self._done_points = int(np.count_nonzero(file["done"][...]))
+        self._points = int(np.prod(file["done"].shape))
+        # Held open for the file's life: a dataset object that h5py drops flushes its chunk
+        # cache as it goes, and a failure there is printed and ignored instead of raised.
+        self._datasets = {name: file[name] for name in file if isinstance(file[name], h5py.Dataset)}
+
+    def hold_reserve(self) -> None:
+        """Hold the disk reserve (see `cylsweep.disk`), or refuse to start in one line."""
+        try:
+            self.reserve.hold()
+        except OSError as exc:
+            self.close()
+            raise DiskFullError(
+                f"{self.path}: no room on the disk for the {self.reserve.size >> 20} MB reserve "
+                f"a safe run keeps beside the file ({exc.strerror}); free space and rerun"
+                + (" with --resume" if self._done_points else "")
+            ) from None
 
     # --- creation -----------------------------------------------------------------------
 
@@ -110,7 +145,13 @@ class ResultStore:
             f.close()
             path.unlink(missing_ok=True)
             raise
-        return cls(f, path)
+        store = cls(f, path)
+        try:
+            store.hold_reserve()
+        except DiskFullError:
+            path.unlink(missing_ok=True)
+            raise
+        return store
 
     @staticmethod
     def _build(f: h5py.File, layout: Layout, attrs: dict[str, Any]) -> None:
@@ -152,8 +193,8 @@ class ResultStore:
         def var(name, dims, dtype, fill, chunks=None, long_name="", units=None, **extra):
             shape = tuple(len(scales[d]) for d in dims)
             kwargs = {"chunks": chunks} if chunks else {}
-            if chunks:
-                kwargs |= comp
+            if chunks:  # a checksum per chunk: damage is an error on reading, not wrong data
+                kwargs |= comp | {"fletcher32": True}
             ds = f.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, **kwargs)
             for i, d in enumerate(dims):
                 ds.dims[i].attach_scale(scales[d])
@@ -283,23 +324,22 @@ class ResultStore:
 
     @classmethod
     def open_for_resume(cls, path: Path, expected_hash: str) -> ResultStore:
-        try:
-            f = h5py.File(path, "r+")
-        except OSError as exc:
-            raise StoreError(
-                f"{path}: cannot be opened for resume ({exc}); rerun with --overwrite"
-            ) from None
-        found = f.attrs.get("config_hash")
-        if found != expected_hash:
-            f.close()
-            raise StoreError(
-                f"{path} was written by a different config (hash {str(found)[:12]}, this config "
-                f"{expected_hash[:12]}); use --overwrite to replace it or -o for another file"
-            )
-        return cls(f, path)
+        """Open a file to continue it: checked read-only first, so a refusal changes no byte."""
+        with _open(path, "r") as f:
+            found = f.attrs.get("config_hash")
+            if found != expected_hash:
+                raise StoreError(
+                    f"{path} was written by a different config (hash {str(found)[:12]}, this "
+                    f"config {expected_hash[:12]}); use --overwrite to replace it or -o for "
+                    "another file"
+                )
+            _check_whole(f, path)
+        store = cls(_open(path, "r+"), path)
+        store.hold_reserve()
+        return store
 
     def done_mask(self) -> np.ndarray:
-        return self.file["done"][...].astype(bool)
+        return self._datasets["done"][...].astype(bool)
 
     # --- writing ------------------------------------------------------------------------
 
@@ -307,29 +347,132 @@ class ResultStore:
         """Write one tile's arrays, flush, then mark its points done and flush again.
 
         `data` holds arrays shaped like the tile region: per-point arrays (bD, bA, bP, ...),
-        per-model arrays (2, bD, bA, bP, ...), in model order `MODELS`.
+        per-model arrays (2, bD, bA, bP, ...), in model order `MODELS`. Refuses, before writing,
+        when the disk has less room than the tile's uncompressed bytes (`cylsweep.disk`).
         """
-        f = self.file
+        self._check_room(sum(np.asarray(v).nbytes for v in data.values()))
+        f = self._datasets
         region = tile.region
-        for name in ("fit", "fit_reason", "t_fit", "solver_pass"):
-            f[name][region] = data[name]
-        for name in ("t_e", "status", "num_steps"):
-            f[name][(slice(None), *region)] = data[name]
-        if "trajectories" in f and "trajectories" in data:
-            f["trajectories"][(slice(None), *region)] = data["trajectories"]
-        for key, value in stats.items():
-            f[f"tile_{key}"][tile.index] = value
-        f.flush()
-        f["done"][region] = 1
-        f.flush()
+        try:
+            for name in ("fit", "fit_reason", "t_fit", "solver_pass"):
+                f[name][region] = data[name]
+            for name in ("t_e", "status", "num_steps"):
+                f[name][(slice(None), *region)] = data[name]
+            if "trajectories" in f and "trajectories" in data:
+                f["trajectories"][(slice(None), *region)] = data["trajectories"]
+            for key, value in stats.items():
+                f[f"tile_{key}"][tile.index] = value
+            self.file.flush()
+            f["done"][region] = 1
+            self.file.flush()
+        except (OSError, RuntimeError) as exc:
+            self._write_failed(exc)
+        self._done_points += tile.size
+
+    def _check_room(self, need: int) -> None:
+        free = free_bytes(self.path)
+        if free < need + MARGIN:
+            self.close()
+            raise DiskFullError(
+                self._stopped(
+                    f"the disk is full ({free >> 20} MB free, the next tile needs up to "
+                    f"{(need + MARGIN) >> 20} MB)"
+                )
+            )
+
+    def _stopped(self, what: str) -> str:
+        return (
+            f"{self.path}: {what}; stopped before writing: the {self._done_points} of "
+            f"{self._points} points done are safe; free space and rerun with --resume"
+        )
+
+    def _write_failed(self, exc: BaseException) -> None:
+        """Give the library the reserve's room to close the file whole, then stop in one line."""
+        reason = "no space left on the disk" if is_no_space(exc) else _one_line(exc)
+        self.reserve.release()
+        try:
+            self._datasets.clear()
+            self.file.close()
+        except Exception:
+            self.abandoned = True
+            ABANDONED.append(self.path)
+            raise DiskFullError(
+                f"{self.path}: a write failed ({reason}) and the file could not be closed "
+                f"whole; points marked done before it were flushed: free space and rerun with "
+                "--resume, which refuses the file if it is damaged"
+            ) from None
+        raise DiskFullError(
+            f"{self.path}: a write failed ({reason}); the {self._done_points} of "
+            f"{self._points} points done are safe; free space and rerun with --resume"
+        ) from None
 
     def set_attrs(self, attrs: dict[str, Any]) -> None:
-        for key, value in attrs.items():
-            self.file.attrs[key] = value
-        self.file.flush()
+        self._check_room(sum(len(str(v)) for v in attrs.values()))
+        try:
+            for key, value in attrs.items():
+                self.file.attrs[key] = value
+            self.file.flush()
+        except (OSError, RuntimeError) as exc:
+            self._write_failed(exc)
 
     def close(self) -> None:
-        self.file.close()
+        """Close the file (again is a no-op) and give back the reserve."""
+        if not self.abandoned and self.file.id.valid:
+            self.file.close()
+        self.reserve.release()
+
+
+#: What an HDF5 error says when another process holds the file's lock.
+_LOCKED = ("unable to lock file", "errno = 11,", "Resource temporarily unavailable")
+
+
+def _open(path: Path, mode: str) -> h5py.File:
+    """`h5py.File`, with a lock held elsewhere and a damaged file as one-line `StoreError`s."""
+    try:
+        return h5py.File(path, mode)
+    except BlockingIOError:
+        raise StoreError(held_elsewhere(path)) from None
+    except OSError as exc:
+        if any(text in str(exc) for text in _LOCKED):
+            raise StoreError(held_elsewhere(path)) from None
+        raise StoreError(
+            f"{path} cannot be read as an HDF5 file ({_one_line(exc)}); it is damaged or not "
+            "a result: rerun with --overwrite to replace it"
+        ) from None
+
+
+def held_elsewhere(path: Path) -> str:
+    return (
+        f"{path} is open in another process (a run writing it, or a reader); wait for it to "
+        "finish or stop it, then retry"
+    )
+
+
+#: The datasets a resume reads or writes, besides `done`.
+_RESUMED = ("fit", "fit_reason", "t_fit", "t_e", "status", "num_steps", "solver_pass", "done")
+
+
+def _check_whole(f: h5py.File, path: Path) -> None:
+    """Refuse, in one line, a file whose datasets cannot all be read back.
+
+    Every dataset a resume keeps is read back, the trajectories a chunk at a time; each chunk
+    carries a Fletcher-32 checksum, so zeroed or overwritten bytes fail the read. This costs a
+    read of the file (about a second per GB here) at each resume, against a run of minutes.
+    """
+    try:
+        if f.attrs.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"format_version {f.attrs.get('format_version')!r}")
+        for name in _RESUMED:
+            f[name][...]
+        if "trajectories" in f:
+            trajectories = f["trajectories"]
+            for chunk in trajectories.iter_chunks():
+                trajectories[chunk]
+    except Exception as exc:
+        raise StoreError(
+            f"{path} is damaged ({_one_line(exc)}); it cannot be resumed: rerun with "
+            "--overwrite (a damaged HDF5 file cannot be repaired)"
+        ) from None
 
 
 def check_writable(path: Path) -> None:
@@ -339,5 +482,15 @@ def check_writable(path: Path) -> None:
         raise StoreError(f"{path}: directory {parent} does not exist; create it first")
     if not os.access(parent, os.W_OK):
         raise StoreError(f"{path}: directory {parent} is not writable")
+    if not parent.is_dir():
+        raise StoreError(f"{path}: {parent} is not a directory; give a path inside a directory")
     if path.exists() and path.is_dir():
         raise StoreError(f"{path} is a directory; give a file name")
+    longest = max(len(os.fsencode(n)) for n in (path.name, reserve_path(path).name))
+    limit = os.pathconf(parent, "PC_NAME_MAX")
+    if longest > limit:
+        raise StoreError(
+            f"{path}: the file name is {len(os.fsencode(path.name))} bytes and this filesystem "
+            f"takes names up to {limit - (longest - len(os.fsencode(path.name)))}; "
+            "give a shorter name"
+        )

@@ -23,7 +23,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import jax
@@ -40,7 +39,7 @@ from cylsweep.models import MODELS, Formulation, State, formulation, outputs
 from cylsweep.params import ThetaStar
 from cylsweep.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.solve import Controls, SolverSettings, Status, initial_state
-from cylsweep.store import Layout, ResultStore, StoreError, check_writable, config_hash
+from cylsweep.store import Layout, ResultStore, config_hash
 from cylsweep.tile import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
 
 FIT_METHOD = (
@@ -59,7 +58,7 @@ class Plan:
     resolved: dict[str, Any]
     hash: str
     grid: Grid
-    tiles: list[Tile]
+    tiles: Sequence[Tile]
     block: tuple[int, int, int]
     signals: list[Signal]
     durations: list[float]
@@ -469,20 +468,6 @@ def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
 
 def resolved_yaml(p: Plan) -> str:
     return yaml.safe_dump(p.resolved, sort_keys=False)
-
-
-def open_store(p: Plan, output: Path, *, resume: bool, overwrite: bool, attrs: dict) -> ResultStore:
-    """Open or create the result file, refusing what would lose or mix results."""
-    check_writable(output)
-    if output.exists():
-        if resume:
-            return ResultStore.open_for_resume(output, p.hash)
-        if not overwrite:
-            raise StoreError(
-                f"{output} exists; use --resume to continue it or --overwrite to replace it"
-            )
-        output.unlink()
-    return ResultStore.create(output, p.layout(), attrs)
 
 
 def pending_tiles(p: Plan, store: ResultStore) -> list[Tile]:

@@ -1,0 +1,88 @@
+"""Disk space for a result file: the check before each write and the reserve behind it.
+
+HDF5 cannot repair a file damaged by a failed write, and a write that fails half way (no
+space left, quota) leaves the library holding metadata it can neither flush nor drop: closing
+then fails again, and the interpreter's exit may crash. So a sweep never lets a write meet a
+full disk if it can help it:
+
+- before each tile is written, the free space is checked against the tile's uncompressed bytes
+  plus `MARGIN`; short of that, the run stops before writing, with the file as the last flush
+  left it (every `done` point complete);
+- a *reserve* file beside the result (`.NAME.reserve`, `RESERVE` bytes, allocated with
+  `posix_fallocate`) is held while the file is open. If a write fails anyway (another process
+  filled the disk between the check and the write), the reserve is deleted first, which gives
+  the library the room to finish its flush and close the file whole.
+
+The reserve is removed when the file is closed; one left by a killed run is replaced by the next.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+from pathlib import Path
+
+#: Room kept beyond a tile's own bytes for HDF5's metadata, chunk index and attributes.
+MARGIN = 4 << 20
+
+#: The reserve's size: several tiles' metadata and a chunk cache's worth of data.
+RESERVE = 32 << 20
+
+#: The errors of a full disk or an exceeded quota or file size limit.
+NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+
+
+def reserve_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.reserve")
+
+
+def free_bytes(path: Path) -> int:
+    """Free bytes for this user on the filesystem that holds `path`."""
+    return shutil.disk_usage(path.parent if str(path.parent) else Path(".")).free
+
+
+def is_no_space(exc: BaseException) -> bool:
+    """Whether an OSError, or an h5py error that quotes an errno, means the disk is full."""
+    if isinstance(exc, OSError) and exc.errno in NO_SPACE:
+        return True
+    text = str(exc)
+    return any(f"errno = {code}," in text for code in NO_SPACE) or "No space left" in text
+
+
+class Reserve:
+    """`size` bytes held beside `path` until `release`."""
+
+    def __init__(self, path: Path, size: int = RESERVE):
+        self.path = reserve_path(path)
+        self.size = size
+        self.held = False
+
+    def hold(self) -> None:
+        """Allocate the reserve; an OSError if the disk has not the room."""
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            try:
+                os.posix_fallocate(fd, 0, self.size)
+            except OSError as exc:
+                if exc.errno in NO_SPACE:
+                    raise
+                _write_zeros(fd, self.size)  # a filesystem without fallocate
+            os.fsync(fd)
+        except OSError:
+            os.close(fd)
+            self.path.unlink(missing_ok=True)
+            raise
+        os.close(fd)
+        self.held = True
+
+    def release(self) -> None:
+        self.path.unlink(missing_ok=True)
+        self.held = False
+
+
+def _write_zeros(fd: int, size: int) -> None:
+    block = b"\0" * (1 << 20)
+    left = size
+    while left > 0:
+        left -= os.write(fd, block[: min(left, len(block))])

@@ -1,0 +1,268 @@
+"""Fault injection on the result file: a full disk at each moment of a run, an interrupted
+`--overwrite`, a second writer, damaged files. Each test asserts the one-line error, the exit
+code, and that no finished point was lost: the file resumed afterwards equals an uninterrupted
+run, bit for bit.
+
+The full disk is a small tmpfs (the tests run as root in CI). Where no tmpfs can be mounted,
+the free-space check is fed a full disk instead, and the tests of a write that meets a really
+full disk are skipped with that reason.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from cylsweep import cli
+from sweep_helpers import KILL_JOB, write_job
+
+HERE = Path(__file__).parent
+KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass", "done")
+ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
+#: Tiles (one point each) written before the disk fills.
+BEFORE = 5
+
+
+def _arrays(path):
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in (*KEYS, "trajectories")}
+
+
+def _assert_same(path, expected):
+    got = _arrays(path)
+    for key, value in expected.items():
+        np.testing.assert_array_equal(got[key], value, err_msg=key)
+
+
+def _done(path):
+    with h5py.File(path, "r") as f:
+        return int(f["done"][...].sum())
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("uninterrupted")
+    job = write_job(directory, "kill", **KILL_JOB)
+    assert cli.main(["run", str(job), "-q"]) == 0
+    return _arrays(directory / "kill.h5")
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """A 40 MB tmpfs (the run's reserve is 32 MB of it), or None where none can be mounted."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    tool = shutil.which("mount")
+    if os.geteuid() != 0 or tool is None:
+        yield None
+        return
+    made = subprocess.run(
+        [tool, "-t", "tmpfs", "-o", "size=40m", "tmpfs", str(mount)], capture_output=True
+    )
+    if made.returncode != 0:
+        yield None
+        return
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+def _faulted(job, when, n, *, check=True, fake=False):
+    """`cylsweep run job` in a subprocess with the disk filled at (`when`, `n`)."""
+    ballast = job.parent / "ballast"
+    args = [sys.executable, str(HERE / "fault_run.py"), str(ballast), when, str(n)]
+    if fake:
+        args.append("--fake-full")
+    if not check:
+        args.append("--no-check")
+    out = subprocess.run(
+        [*args, "--", "run", str(job), "-q"], capture_output=True, text=True, env=ENV
+    )
+    ballast.unlink(missing_ok=True)  # the space is freed
+    return out
+
+
+def _one_line(out, *words):
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr[-3000:]
+    for word in words:
+        assert word in lines[0], lines[0]
+    assert "Traceback" not in out.stderr
+    return lines[0]
+
+
+CASES = {
+    # The check before a tile sees the full disk: nothing is written after it.
+    "before_a_tile": ("tile", BEFORE, True, BEFORE),
+    # The check passes (disabled) and the tile's data writes meet the full disk.
+    "during_a_tile": ("tile", BEFORE, False, BEFORE),
+    # The disk fills just before the flush of a tile's data: HDF5's caches hold it.
+    "data_flush": ("flush", 2 * BEFORE + 2, False, BEFORE),
+    # ... and just before the flush of its `done` mark.
+    "done_flush": ("flush", 2 * BEFORE + 3, False, BEFORE),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_full_disk_stops_in_one_line_and_resume_equals_an_uninterrupted_run(
+    case, disk, reference, tmp_path
+):
+    when, n, check, at_least = CASES[case]
+    if disk is None and not check:
+        pytest.skip("no tmpfs can be mounted here, so no write can meet a really full disk")
+    job = write_job(disk or tmp_path, "kill", **KILL_JOB)
+    out = _faulted(job, when, n, check=check, fake=disk is None)
+    assert out.returncode == 2, out.stderr[-3000:]
+    line = _one_line(out, str(job.with_suffix(".h5")), "--resume", "of 18 points done are safe")
+    assert "disk" in line
+    output = job.with_suffix(".h5")
+    done = _done(output)
+    assert at_least <= done < 18
+    partly = _arrays(output)
+    mask = partly["done"].astype(bool)
+    for key in ("fit", "t_fit", "solver_pass"):  # the done points are already final
+        np.testing.assert_array_equal(partly[key][mask], reference[key][mask], err_msg=key)
+    assert not (output.parent / ".kill.h5.reserve").exists()
+    assert cli.main(["run", str(job), "-q", "--resume"]) == 0
+    _assert_same(output, reference)
+
+
+def test_a_disk_too_small_for_the_job_is_refused_before_any_file(disk, tmp_path, capsys):
+    if disk is None:
+        pytest.skip("no tmpfs can be mounted here")
+    job = write_job(disk, "big", **{**KILL_JOB, "samples": 200000})
+    assert cli.main(["run", str(job), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--max-disk" in err[0] and "free" in err[0]
+    assert sorted(p.name for p in disk.iterdir()) == ["big.yaml"]
+
+
+def _run_until(job, output, predicate, *extra):
+    """Start `cylsweep run job *extra`, SIGKILL it once `predicate()` holds; its exit code."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cylsweep", "run", str(job), "-q", *extra],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        if predicate():
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    return proc.wait()
+
+
+def _partly_done(path):
+    def check():
+        try:
+            with h5py.File(path, "r", locking=False) as f:
+                return 0 < int(f["done"][...].sum()) < 18
+        except (OSError, KeyError):
+            return False
+
+    return check
+
+
+def test_interrupted_overwrite_leaves_the_old_file_and_resume_finishes_the_new_one(
+    reference, tmp_path
+):
+    job = write_job(tmp_path, "kill", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    assert cli.main(["run", str(job), "-q"]) == 0
+    before = output.read_bytes()
+    partial = output.with_name("kill.h5.partial")
+    code = _run_until(job, output, _partly_done(partial), "--overwrite")
+    assert code == -signal.SIGKILL, "the run ended before it could be interrupted"
+    assert output.read_bytes() == before
+    assert partial.exists()
+    assert cli.main(["run", str(job), "-q"]) == 2  # neither --resume nor --overwrite: refused
+    assert cli.main(["run", str(job), "-q", "--resume"]) == 0
+    assert not partial.exists()
+    _assert_same(output, reference)
+
+
+def _hold(path, mode):
+    """Another process with `path` open in `mode` (h5py), until it is killed."""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time, h5py; f = h5py.File(sys.argv[1], sys.argv[2]);"
+            " print('open', flush=True); time.sleep(600)",
+            str(path),
+            mode,
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "open"
+    return holder
+
+
+@pytest.mark.parametrize("flag", ["--overwrite", "--resume"])
+def test_a_file_held_by_another_writer_is_refused_and_left_alone(flag, tmp_path, capsys):
+    job = write_job(tmp_path, "kill", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    assert cli.main(["run", str(job), "-q"]) == 0
+    capsys.readouterr()
+    before = output.read_bytes()
+    holder = _hold(output, "r+")
+    try:
+        assert cli.main(["run", str(job), "-q", flag]) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "open in another process" in err[0], err
+    assert "--overwrite" not in err[0]
+    assert output.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kill.h5", "kill.yaml"]
+
+
+def _damage(path, how):
+    data = bytearray(path.read_bytes())
+    if how == "zeroed_middle":
+        middle = len(data) // 2
+        data[middle - 4096 : middle + 4096] = bytes(8192)
+    elif how == "truncated":
+        data = data[: len(data) // 2]
+    elif how == "zeroed_start":
+        data[:4096] = bytes(4096)
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("how", ["zeroed_middle", "truncated", "zeroed_start"])
+def test_resume_of_a_damaged_file_is_one_line_and_changes_no_byte(how, tmp_path, capsys):
+    job = write_job(tmp_path, "kill", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    assert cli.main(["run", str(job), "-q"]) == 0
+    _damage(output, how)
+    before = output.read_bytes()
+    capsys.readouterr()
+    assert cli.main(["run", str(job), "-q", "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(output) in err[0] and "--overwrite" in err[0], err
+    assert output.read_bytes() == before
+
+
+def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
+    job = write_job(tmp_path, "kill", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    assert cli.main(["run", str(job), "-q"]) == 0
+    before = output.read_bytes()
+    other = write_job(tmp_path, "kill", **{**KILL_JOB, "samples": 121})
+    capsys.readouterr()
+    assert cli.main(["run", str(other), "-q", "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "different config" in err[0]
+    assert output.read_bytes() == before
