@@ -215,25 +215,29 @@ def test_a_file_held_by_another_writer_is_refused_and_left_alone(flag, tmp_path,
     output = job.with_suffix(".h5")
     assert cli.main(["run", str(job), "-q"]) == 0
     capsys.readouterr()
-    before = output.read_bytes()
     holder = _hold(output, "r+")
     try:
+        before = output.read_bytes()  # as the other writer holds it
         assert cli.main(["run", str(job), "-q", flag]) == 2
+        after = output.read_bytes()
     finally:
         holder.kill()
         holder.wait()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "open in another process" in err[0], err
     assert "--overwrite" not in err[0]
-    assert output.read_bytes() == before
+    assert after == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["kill.h5", "kill.yaml"]
 
 
 def _damage(path, how):
+    if how == "zeroed_middle":  # the bytes of a chunk of `fit`, in the middle of the file
+        with h5py.File(path, "r") as f:
+            chunk = f["fit"].id.get_chunk_info(f["fit"].id.get_num_chunks() // 2)
+        start, size = chunk.byte_offset, chunk.size
     data = bytearray(path.read_bytes())
     if how == "zeroed_middle":
-        middle = len(data) // 2
-        data[middle - 4096 : middle + 4096] = bytes(8192)
+        data[start : start + size] = bytes(size)
     elif how == "truncated":
         data = data[: len(data) // 2]
     elif how == "zeroed_start":

@@ -455,9 +455,11 @@ _RESUMED = ("fit", "fit_reason", "t_fit", "t_e", "status", "num_steps", "solver_
 def _check_whole(f: h5py.File, path: Path) -> None:
     """Refuse, in one line, a file whose datasets cannot all be read back.
 
-    Every dataset a resume keeps is read back, the trajectories a chunk at a time; each chunk
-    carries a Fletcher-32 checksum, so zeroed or overwritten bytes fail the read. This costs a
-    read of the file (about a second per GB here) at each resume, against a run of minutes.
+    The per-point datasets are read back whole (a few dozen bytes a point; each chunk carries a
+    Fletcher-32 checksum, so zeroed or overwritten bytes fail the read). The trajectories'
+    chunk index is walked and each chunk must lie inside the file, without decompressing the
+    data: reading it all back costs about 30 s per GB here; a damaged trajectory chunk fails
+    its checksum when it is read, rather than giving wrong numbers.
     """
     try:
         if f.attrs.get("format_version") != FORMAT_VERSION:
@@ -465,9 +467,16 @@ def _check_whole(f: h5py.File, path: Path) -> None:
         for name in _RESUMED:
             f[name][...]
         if "trajectories" in f:
-            trajectories = f["trajectories"]
-            for chunk in trajectories.iter_chunks():
-                trajectories[chunk]
+            size = path.stat().st_size
+            outside = []
+
+            def check(chunk: Any) -> None:
+                if chunk.byte_offset + chunk.size > size:
+                    outside.append(chunk.chunk_offset)
+
+            f["trajectories"].id.chunk_iter(check)
+            if outside:
+                raise ValueError(f"{len(outside)} trajectory chunks lie outside the file")
     except Exception as exc:
         raise StoreError(
             f"{path} is damaged ({_one_line(exc)}); it cannot be resumed: rerun with "
