@@ -105,7 +105,7 @@ def test_lazy_tiles_are_the_eager_enumeration_and_cover_the_grid(shape, tile_siz
     got = [(t.input, t.d.start, t.d.stop, t.a.start, t.a.stop, t.p.start, t.p.stop) for t in tiles]
     assert got == _eager(grid, tile_size)
     assert [t.index for t in tiles] == list(range(len(tiles)))
-    assert tiles[-1] == tiles[len(tiles) - 1] and tiles[1:3] == [tiles[1], tiles[2]]
+    assert tiles[-1] == tiles[len(tiles) - 1] and tiles[1:3] == list(tiles)[1:3]
     covered = np.zeros(grid.shape, dtype=int)
     for t in tiles:
         covered[t.region] += 1

@@ -79,7 +79,7 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
     engine = Engine(p)
     alone = [engine.solve(t) for t in p.tiles]
     pooled = engine.solve_window(p.tiles)
-    assert len(p.tiles) == 9 and [r.tile for r in pooled] == p.tiles
+    assert len(p.tiles) == 9 and [r.tile for r in pooled] == list(p.tiles)
     for a, b in zip(alone, pooled, strict=True):
         np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-4)
         np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-7)
