@@ -150,7 +150,7 @@ def _session(args: argparse.Namespace):
     from cylsweep.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    return Session(args.results, args.output)
+    return Session(args.results, args.output, overwrite=args.overwrite)
 
 
 def _theta_arg(path: str | None):
@@ -229,7 +229,13 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     target = args.output or str(default_output_dir(Path(args.results)) / "report.html")
-    path = write(args.results, target, theta=_theta_arg(args.theta), sample=args.sample)
+    path = write(
+        args.results,
+        target,
+        theta=_theta_arg(args.theta),
+        sample=args.sample,
+        overwrite=args.overwrite,
+    )
     print(f"report written to {path}")
     return 0
 
@@ -280,7 +286,7 @@ def _fit_lines(fit: dict, indent: str = "  ") -> list[str]:
 def _cmd_validate(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_validate
 
-    out = run_validate(args.config, args.data, args.output)
+    out = run_validate(args.config, args.data, args.output, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -296,7 +302,15 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def _cmd_identify(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_identify
 
-    out = run_identify(args.config, args.data, args.free, args.validate, args.output, args.model)
+    out = run_identify(
+        args.config,
+        args.data,
+        args.free,
+        args.validate,
+        args.output,
+        args.model,
+        overwrite=args.overwrite,
+    )
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -329,7 +343,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_synth(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_synth
 
-    out = run_synth(args.config, args.output, args.experiment)
+    out = run_synth(args.config, args.output, args.experiment, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -338,6 +352,14 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         f"{out['duration_s']:.4g} s at {1e3 * out['sample_interval_s']:.4g} ms"
     )
     return 0
+
+
+#: --overwrite of the commands that replace their own earlier outputs.
+OWN_OUTPUTS_HELP = (
+    "also replace existing files that are not outputs of this command (without it, a file "
+    "where the command writes is replaced only if the command wrote one of its kind there, "
+    "e.g. a PNG where it draws a figure; anything else is refused)"
+)
 
 
 def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentParser:
@@ -353,6 +375,7 @@ def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentP
         help="random grid points the certificate re-solves (default 64)",
     )
     cmd.add_argument("--json", action="store_true", help="print one JSON object")
+    cmd.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     cmd.set_defaults(func=func)
     return cmd
 
@@ -423,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     report.add_argument("--sample", type=int, default=64, help="certificate sample (default 64)")
     report.add_argument("--theta", help="YAML file with a theta: block for the figure's units")
+    report.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     report.set_defaults(func=_cmd_report)
 
     bench = sub.add_parser("bench", help="throughput of the solver against baselines")
@@ -440,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-o", "--output", help="output directory (default results/experiment/<data name>/)"
     )
     validate.add_argument("--json", action="store_true", help="print one JSON object")
+    validate.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     validate.set_defaults(func=_cmd_validate)
 
     ident = sub.add_parser("identify", help="identify parameters from measured data")
@@ -462,6 +487,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(default results/experiment/<data name>/)",
     )
     ident.add_argument("--json", action="store_true", help="print one JSON object")
+    ident.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier identified.yaml and identify.json in the output directory "
+        "(without it, either existing file is refused: the config may have been edited)",
+    )
     ident.set_defaults(func=_cmd_identify)
 
     synth = sub.add_parser("synth", help="a realistic synthetic experiment from a richer truth")
@@ -469,6 +500,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("-o", "--output", required=True, help="data file to write (.csv[.gz]/.h5)")
     synth.add_argument("--experiment", help="name under synth.experiments (default: the first one)")
     synth.add_argument("--json", action="store_true", help="print one JSON object")
+    synth.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing file at -o (without it, any existing file is refused)",
+    )
     synth.set_defaults(func=_cmd_synth)
     return parser
 

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from cylsweep.outputs import replacing
 
 
 def _jsonable(value: Any) -> Any:
@@ -28,10 +29,9 @@ def _jsonable(value: Any) -> Any:
 
 
 def write_json(path: Path, value: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
-    tmp.write_text(json.dumps(_jsonable(value), indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(_jsonable(value), indent=2, allow_nan=False) + "\n"
+    with replacing(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def cached(path: Path, key: dict[str, Any], compute: Callable[[], Any]) -> tuple[Any, bool]:

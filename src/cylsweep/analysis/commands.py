@@ -3,20 +3,32 @@
 Each reads a result file, writes into an output directory and returns a JSON-able summary;
 `cylsweep.cli` only parses arguments and prints. The certificate and the worst-case search are
 cached in the output directory (`cache.py`), so a report after `worst` does not search again.
+
+Before it works, a command checks every file it will write: its own earlier outputs (a file
+of the kind it writes under that name) are replaced, anything else only with `overwrite`. A
+command that fails leaves no directory it created empty behind.
 """
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
 from cylsweep.analysis import certificate, fitmap, responses
 from cylsweep.analysis.cache import cached, write_json
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
-from cylsweep.analysis.figures import save
+from cylsweep.analysis.figures import VECTOR_FORMAT, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, AnalysisError, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
+from cylsweep.outputs import refuse_foreign, replacing, writing_into
 from cylsweep.params import EXPERIMENT_THETA, Theta, scales, to_star
+
+#: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).
+CACHE_KEYS = ("key", "value")
+FITMAP_SUMMARY_KEYS = ("file", "inputs", "all_inputs")
+FITMAP_TEXT = ("FIT of the candidate against the reference model",)
+WORST_REPORT_KEYS = ("grid_worst", "refined_worst")
 
 
 def default_output_dir(results: Path) -> Path:
@@ -37,12 +49,46 @@ def _key(rf: ResultFile, **extra: Any) -> dict[str, Any]:
 class Session:
     """One result file under analysis, with a lazily built evaluator shared by the steps."""
 
-    def __init__(self, results: str | Path, out_dir: str | Path | None = None):
+    def __init__(
+        self, results: str | Path, out_dir: str | Path | None = None, overwrite: bool = False
+    ):
         self.rf = load(results)
         self.out_dir = Path(out_dir) if out_dir is not None else default_output_dir(Path(results))
         if self.out_dir.exists() and not self.out_dir.is_dir():
             raise AnalysisError(f"-o {self.out_dir}: exists and is not a directory")
+        self.overwrite = overwrite
         self._evaluator: PointEvaluator | None = None
+
+    # --- the files each step writes ----------------------------------------------------
+
+    def _figures(self, stem: Path) -> dict[Path, tuple[str, ...]]:
+        return {stem.with_suffix(f".{ext}"): () for ext in ("png", VECTOR_FORMAT)}
+
+    def certify_targets(self) -> dict[Path, tuple[str, ...]]:
+        return {self.out_dir / "certificate.json": CACHE_KEYS}
+
+    def fitmap_targets(self) -> dict[Path, tuple[str, ...]]:
+        out = self.certify_targets()
+        out[self.out_dir / "fitmap_summary.json"] = FITMAP_SUMMARY_KEYS
+        out[self.out_dir / "fitmap_summary.txt"] = FITMAP_TEXT
+        for i in range(self.rf.n_inputs):
+            for c in CHANNEL_CHOICES:
+                out |= self._figures(fitmap.figure_stem(self.out_dir, c, i))
+        return out
+
+    def worst_targets(self, channel: str) -> dict[Path, tuple[str, ...]]:
+        out = self.certify_targets()
+        out[self.out_dir / f"worst_{channel}.json"] = CACHE_KEYS
+        out[self.out_dir / f"worst_{channel}_report.json"] = WORST_REPORT_KEYS
+        return out | self._figures(self.out_dir / f"worst_{channel}_responses")
+
+    def refuse_foreign(self, targets: dict[Path, tuple[str, ...]], command: str) -> None:
+        """Refuse, unless `overwrite`, to replace a file that is not an output of `command`."""
+        refuse_foreign(targets, self.overwrite, AnalysisError, command)
+
+    def writing(self) -> AbstractContextManager[None]:
+        """The context of a step's writes: a failure leaves no new empty directory."""
+        return writing_into(self.out_dir, AnalysisError)
 
     @property
     def evaluator(self) -> PointEvaluator:
@@ -55,25 +101,31 @@ class Session:
     def certify(self, size: int = certificate.DEFAULT_SAMPLE, seed: int = 0) -> dict:
         if size < 0:
             raise AnalysisError(f"--sample must be >= 0, got {size}")
-        value, _ = cached(
-            self.out_dir / "certificate.json",
-            _key(self.rf, size=size, seed=seed),
-            lambda: certificate.certify(self.rf, self.evaluator, size, seed),
-        )
+        self.refuse_foreign(self.certify_targets(), "certify")
+        with self.writing():
+            value, _ = cached(
+                self.out_dir / "certificate.json",
+                _key(self.rf, size=size, seed=seed),
+                lambda: certificate.certify(self.rf, self.evaluator, size, seed),
+            )
         return value
 
     # --- fitmap -----------------------------------------------------------------------
 
     def fitmap(self, sample: int = certificate.DEFAULT_SAMPLE) -> dict[str, Any]:
-        cert = self.certify(sample)
-        stats = fitmap.summary(self.rf)
-        stats["numerical_uncertainty"] = certificate.statement(cert)
-        files = fitmap.write_maps(self.rf, self.out_dir, certificate.statement(cert))
-        stats["figures"] = [str(p) for p in files]
-        write_json(self.out_dir / "fitmap_summary.json", stats)
-        (self.out_dir / "fitmap_summary.txt").write_text(
-            fitmap.format_summary(stats) + "\n" + stats["numerical_uncertainty"] + "\n"
-        )
+        self.refuse_foreign(self.fitmap_targets(), "fitmap")
+        with self.writing():
+            cert = self.certify(sample)
+            stats = fitmap.summary(self.rf)
+            stats["numerical_uncertainty"] = certificate.statement(cert)
+            files = fitmap.write_maps(self.rf, self.out_dir, certificate.statement(cert))
+            stats["figures"] = [str(p) for p in files]
+            write_json(self.out_dir / "fitmap_summary.json", stats)
+            with replacing(self.out_dir / "fitmap_summary.txt") as tmp:
+                tmp.write_text(
+                    fitmap.format_summary(stats) + "\n" + stats["numerical_uncertainty"] + "\n",
+                    encoding="utf-8",
+                )
         return stats
 
     # --- worst ------------------------------------------------------------------------
@@ -89,7 +141,13 @@ class Session:
             raise AnalysisError(
                 f"--channel {channel!r} is unknown; choose one of {', '.join(CHANNEL_CHOICES)}"
             )
-        theta = theta or EXPERIMENT_THETA
+        self.refuse_foreign(self.worst_targets(channel), "worst")
+        with self.writing():
+            return self._worst(channel, theta or EXPERIMENT_THETA, sample, max_iterations)
+
+    def _worst(
+        self, channel: str, theta: Theta, sample: int, max_iterations: int
+    ) -> dict[str, Any]:
         cert = self.certify(sample)
         search, _ = cached(
             self.out_dir / f"worst_{channel}.json",

@@ -12,6 +12,8 @@ matplotlib.use("Agg")  # no display anywhere this runs; must precede pyplot
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from cylsweep.outputs import replacing
+
 STYLE = {
     "font.size": 9,
     "axes.titlesize": 9,
@@ -21,6 +23,10 @@ STYLE = {
     "savefig.dpi": 130,
     "svg.fonttype": "none",
 }
+
+#: Keyword arguments for a title or label that holds text from a file or a config: shown as
+#: written, never parsed as mathtext (a `$` in a file name would otherwise fail the figure).
+PLAIN = {"parse_math": False}
 
 #: The vector format written beside every PNG.
 VECTOR_FORMAT = "svg"
@@ -32,17 +38,20 @@ def new_figure(width: float, height: float) -> Figure:
 
 
 def save(fig: Figure, stem: Path) -> list[Path]:
-    """Write `stem`.png and `stem`.svg; returns both paths. Closes the figure."""
-    stem.parent.mkdir(parents=True, exist_ok=True)
+    """Write `stem`.png and `stem`.svg; returns both paths. Closes the figure.
+
+    Each file is written beside its target and renamed onto it, or removed on an error.
+    """
     paths = []
-    with plt.rc_context(STYLE):
-        for ext in ("png", VECTOR_FORMAT):
-            path = stem.with_suffix(f".{ext}")
-            tmp = path.with_name(f".{path.name}.part")
-            fig.savefig(tmp, format=ext)
-            tmp.replace(path)
-            paths.append(path)
-    plt.close(fig)
+    try:
+        with plt.rc_context(STYLE):
+            for ext in ("png", VECTOR_FORMAT):
+                path = stem.with_suffix(f".{ext}")
+                with replacing(path) as tmp:
+                    fig.savefig(tmp, format=ext)
+                paths.append(path)
+    finally:
+        plt.close(fig)
     return paths
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from matplotlib.colors import TwoSlopeNorm
 
-from cylsweep.analysis.figures import new_figure, save
+from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
 from cylsweep.summary import THRESHOLD, fit_statistics
 
@@ -50,6 +50,7 @@ def summary(rf: ResultFile) -> dict[str, Any]:
                 "channels": {c: _stats(rf.values(c)[i][done]) for c in CHANNEL_CHOICES},
             }
         )
+    out["points_done"], out["points_total"] = int(rf.done.sum()), int(rf.done.size)
     out["all_inputs"] = {c: _stats(rf.values(c)[rf.done]) for c in CHANNEL_CHOICES}
     out["exists_whole_period"] = float(exists[rf.done].mean())
     return out
@@ -57,6 +58,14 @@ def summary(rf: ResultFile) -> dict[str, Any]:
 
 def format_summary(s: dict[str, Any]) -> str:
     lines = [f"{s['file']}: FIT of the candidate against the reference model [%]"]
+    done, total = s["points_done"], s["points_total"]
+    if done < total:
+        lines.append(
+            f"  {done} of {total} points done: a partial sweep, the shares and statistics are "
+            f"over the done points only (`cylsweep run CONFIG --resume -o {s['file']}` finishes it)"
+        )
+    else:
+        lines.append(f"  {done} of {total} points done")
     header = f"  {'input':22s} {'channel':8s} {'> 90 %':>8s} {'min':>9s} {'median':>9s} {'max':>9s}"
     lines.append(header)
     rows = [(e["label"], e["channels"]) for e in s["inputs"]] + [("all", s["all_inputs"])]
@@ -189,6 +198,7 @@ def draw(
         f"× no existence of both models over the whole test period; grey: FIT undefined; "
         f"black line: 90 %; {uncertainty}",
         fontsize=8,
+        **PLAIN,
     )
     return fig
 

@@ -209,14 +209,30 @@ def _image(page: Page, png: Path, alt: str) -> None:
     page.image(png.read_bytes(), alt=alt, caption=alt)
 
 
+#: What marks an HTML file as a report of this command (the page's title starts so).
+REPORT_MARKERS = ("<title>cylsweep report: ",)
+
+
 def write(
-    results: str | Path, html_path: str | Path, theta: Theta | None = None, sample: int = 64
+    results: str | Path,
+    html_path: str | Path,
+    theta: Theta | None = None,
+    sample: int = 64,
+    overwrite: bool = False,
 ) -> Path:
+    """Write the report of `results` to `html_path`, and the steps' outputs beside it.
+
+    An existing file there is replaced if it is an output of the report or of its steps, any
+    other file only if `overwrite`; checked before any work.
+    """
     html_path = Path(html_path)
     if html_path.is_dir():
         raise AnalysisError(f"-o {html_path} is a directory; give the report's file name")
     if html_path.suffix.lower() not in {".html", ".htm"}:
         raise AnalysisError(f"-o {html_path}: the report is HTML; give a name ending in .html")
-    session = Session(results, html_path.parent if str(html_path.parent) else Path("."))
-    page = build(session, theta=theta, sample=sample)
-    return page.write(html_path)
+    session = Session(results, html_path.parent if str(html_path.parent) else Path("."), overwrite)
+    targets = {html_path: REPORT_MARKERS} | session.fitmap_targets() | session.worst_targets("min")
+    session.refuse_foreign(targets, "report")
+    with session.writing():
+        page = build(session, theta=theta, sample=sample)
+        return page.write(html_path)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from cylsweep.analysis.evaluate import Evaluation
-from cylsweep.analysis.figures import new_figure
+from cylsweep.analysis.figures import PLAIN, new_figure
 from cylsweep.models import CHANNELS, MODELS
 from cylsweep.params import Theta, scales
 
@@ -91,7 +91,7 @@ def draw(r: Responses, title: str, note: str) -> Any:
         )
     ax.set_ylabel("s [mm]")
     ax.set_xlabel("time t [s]")
-    fig.suptitle(f"{title}\n{note}", fontsize=8)
+    fig.suptitle(f"{title}\n{note}", fontsize=8, **PLAIN)
     return fig
 
 

@@ -2,7 +2,8 @@
 
 Every analysis command starts here. `load` refuses, with a one-line `AnalysisError`, a path
 that does not exist, a file that is not HDF5, an HDF5 file that `cylsweep run` did not write,
-and a file with no FIT computed yet. Trajectories are not loaded (they can be large); the
+a damaged file (one that h5py cannot read, or whose arrays do not fit together), and a file
+with no FIT computed yet. Trajectories are not loaded (they can be large); the
 analysis re-solves the few points it draws.
 """
 
@@ -19,13 +20,33 @@ import yaml
 
 from cylsweep.config import ConfigError, JobConfig, parse
 from cylsweep.fit import min_over_channels
-from cylsweep.models import CHANNELS
+from cylsweep.models import CHANNELS, MODELS
 from cylsweep.solve import Status
 
 #: The channel names an analysis accepts: the five outputs, and their minimum.
 CHANNEL_CHOICES = (*CHANNELS, "min")
 
 AXES = ("D", "A", "P")
+
+#: The file attributes an analysis reads (`ResultFile.attrs`).
+ATTRIBUTES = (
+    "config_yaml",
+    "format_version",
+    "config_hash",
+    "created",
+    "fit_candidate",
+    "fit_reference",
+    "fit_method",
+    "run_history",
+    "versions",
+    "wall_time_s",
+    "trajectories_per_s",
+    "git_commit",
+    "cpu",
+    "devices",
+    "executor",
+    "cluster",
+)
 
 #: The datasets an analysis reads; a file without one of them is refused.
 REQUIRED = (
@@ -137,41 +158,96 @@ def load(path: str | Path) -> ResultFile:
         f = h5py.File(path, "r")
     except OSError as exc:
         raise AnalysisError(f"{path}: cannot be opened ({exc})") from None
-    with f:
-        if "config_yaml" not in f.attrs or "format_version" not in f.attrs:
-            raise AnalysisError(
-                f"{path}: an HDF5 file, but not one written by `cylsweep run` "
-                "(no config_yaml/format_version attributes)"
-            )
-        _require(f, path, REQUIRED)
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-        try:
-            raw = yaml.safe_load(attrs["config_yaml"])
-            job = parse(JobConfig, raw, f"{path} (stored config)")
-        except (yaml.YAMLError, ConfigError) as exc:
-            raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
-        done = f["done"][...].astype(bool)
-        if not done.any():
-            raise AnalysisError(
-                f"{path}: holds no finished point yet, so no FIT; run or resume the sweep first "
-                f"(cylsweep run CONFIG --resume -o {path})"
-            )
-        spacing = {a: str(f[a].attrs.get("spacing", "values")) for a in AXES}
-        return ResultFile(
-            path=path,
-            job=job,
-            attrs=attrs,
-            D=f["D"][...],
-            A=f["A"][...],
-            P=f["P"][...],
-            spacing=spacing,
-            input_specs=[json.loads(s) for s in f["input_spec"].asstr()[...]],
-            T_u=f["T_u"][...],
-            fit=f["fit"][...],
-            fit_reason=f["fit_reason"][...],
-            status=f["status"][...],
-            t_e=f["t_e"][...],
-            t_fit=f["t_fit"][...],
-            done=done,
-            solver_pass=f["solver_pass"][...],
+    try:
+        with f:
+            rf = _read(f, path)
+    except AnalysisError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+        # h5py reports a damaged file by the structure it could not read, as any of these
+        detail = exc.args[0] if exc.args else type(exc).__name__
+        raise AnalysisError(damaged(path, " ".join(str(detail).split()))) from None
+    _check_consistent(rf)
+    return rf
+
+
+def damaged(path: Path, detail: str) -> str:
+    return f"{path} is damaged or not a cylsweep result: {detail}; rerun the sweep"
+
+
+def _read(f: h5py.File, path: Path) -> ResultFile:
+    if "config_yaml" not in f.attrs or "format_version" not in f.attrs:
+        raise AnalysisError(
+            f"{path}: an HDF5 file, but not one written by `cylsweep run` "
+            "(no config_yaml/format_version attributes)"
         )
+    _require(f, path, REQUIRED)
+    # Only the attributes an analysis uses: HDF5 can hang on a damaged attribute it reads.
+    attrs = {k: f.attrs[k] for k in ATTRIBUTES if k in f.attrs}
+    attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in attrs.items()}
+    try:
+        raw = yaml.safe_load(attrs["config_yaml"])
+        job = parse(JobConfig, raw, f"{path} (stored config)")
+    except (yaml.YAMLError, ConfigError) as exc:
+        raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
+    done = f["done"][...]
+    if not np.isin(done, (0, 1)).all():
+        raise AnalysisError(damaged(path, "done holds values other than 0 and 1"))
+    done = done.astype(bool)
+    if not done.any():
+        raise AnalysisError(
+            f"{path}: holds no finished point yet, so no FIT; run or resume the sweep first "
+            f"(cylsweep run CONFIG --resume -o {path})"
+        )
+    spacing = {a: str(f[a].attrs.get("spacing", "values")) for a in AXES}
+    return ResultFile(
+        path=path,
+        job=job,
+        attrs=attrs,
+        D=f["D"][...],
+        A=f["A"][...],
+        P=f["P"][...],
+        spacing=spacing,
+        input_specs=[json.loads(s) for s in f["input_spec"].asstr()[...]],
+        T_u=f["T_u"][...],
+        fit=f["fit"][...],
+        fit_reason=f["fit_reason"][...],
+        status=f["status"][...],
+        t_e=f["t_e"][...],
+        t_fit=f["t_fit"][...],
+        done=done,
+        solver_pass=f["solver_pass"][...],
+    )
+
+
+def _check_consistent(rf: ResultFile) -> None:
+    """The arrays fit together and the grid is what a sweep writes; a damaged file fails here
+    when h5py read it without noticing."""
+    point = (rf.n_inputs, len(rf.D), len(rf.A), len(rf.P))
+    expected = {
+        "fit": (*point, len(CHANNELS)),
+        "fit_reason": (*point, len(CHANNELS)),
+        "status": (len(MODELS), *point),
+        "t_e": (len(MODELS), *point),
+        "t_fit": point,
+        "done": point,
+        "solver_pass": point,
+        "T_u": (rf.n_inputs,),
+    }
+    for name, shape in expected.items():
+        if getattr(rf, name).shape != shape:
+            raise AnalysisError(
+                damaged(rf.path, f"{name} has shape {getattr(rf, name).shape}, expected {shape}")
+            )
+    for axis in AXES:
+        v = getattr(rf, axis)
+        if v.ndim != 1 or not v.size or not np.all(np.isfinite(v) & (v > 0)):
+            raise AnalysisError(damaged(rf.path, f"the grid axis {axis} is not positive"))
+    if not np.all(np.isfinite(rf.T_u) & (rf.T_u > 0)):
+        raise AnalysisError(damaged(rf.path, "the test periods T_u are not positive"))
+    if not all(isinstance(s, dict) for s in rf.input_specs):
+        raise AnalysisError(damaged(rf.path, "input_spec is not a list of inputs"))
+    if not np.isin(rf.status[:, rf.done], [int(s) for s in Status]).all():
+        raise AnalysisError(damaged(rf.path, "status holds codes no solve ends with"))
+    if not np.isin(rf.solver_pass[rf.done], (0, 1)).all():
+        raise AnalysisError(damaged(rf.path, "solver_pass holds values other than 0 and 1"))

@@ -8,13 +8,19 @@ from typing import Any
 import yaml
 
 from cylsweep.analysis.cache import write_json
+from cylsweep.analysis.figures import VECTOR_FORMAT
 from cylsweep.config import load_info_config, load_synth_config
-from cylsweep.experiment import data
+from cylsweep.experiment import ExperimentError, data
 from cylsweep.experiment.figures import validation_figure
 from cylsweep.experiment.identify import identify, parse_free
 from cylsweep.experiment.synth import generate
 from cylsweep.experiment.validate import validate
+from cylsweep.outputs import refuse_existing, refuse_foreign, replacing, writing_into
 from cylsweep.params import THETA_FIELDS, THETA_UNITS, Theta
+
+FIGURE_FORMATS = ("png", VECTOR_FORMAT)
+#: Top-level keys of validation.json: what tells an earlier output of `validate` apart.
+VALIDATION_KEYS = ("data", "fit", "models")
 
 
 def default_output_dir(data_path: str | Path) -> Path:
@@ -22,17 +28,35 @@ def default_output_dir(data_path: str | Path) -> Path:
     return Path("results") / "experiment" / Path(data_path).name.split(".")[0]
 
 
-def run_validate(config: str | Path, data_path: str | Path, out_dir: str | Path | None) -> dict:
-    """Both models against the data: FIT table, figure and JSON in `out_dir`."""
+def run_validate(
+    config: str | Path,
+    data_path: str | Path,
+    out_dir: str | Path | None,
+    overwrite: bool = False,
+) -> dict:
+    """Both models against the data: FIT table, figure and JSON in `out_dir`.
+
+    Replaces its own earlier outputs there; any other file of those names only if `overwrite`.
+    """
     theta = load_info_config(config).theta.to_theta()
+    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    _refuse_file_as_directory(out)
+    targets = {out / "validation.json": VALIDATION_KEYS}
+    targets |= {out / f"validation.{ext}": () for ext in FIGURE_FORMATS}
+    refuse_foreign(targets, overwrite, ExperimentError, "validate")
     measurement = data.load(data_path)
     result = validate(theta, measurement)
-    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
     summary = result.summary() | {"config": str(config), "theta": theta.as_dict()}
-    figures = validation_figure(result, out / "validation")
-    summary["figures"] = [str(p) for p in figures]
-    write_json(out / "validation.json", summary)
+    with writing_into(out, ExperimentError):
+        figures = validation_figure(result, out / "validation")
+        summary["figures"] = [str(p) for p in figures]
+        write_json(out / "validation.json", summary)
     return summary
+
+
+def _refuse_file_as_directory(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ExperimentError(f"-o {out}: exists and is not a directory")
 
 
 def theta_config_text(theta: Theta, header: str, extra: dict[str, Any]) -> str:
@@ -52,21 +76,28 @@ def run_identify(
     crossval_path: str | Path | None,
     out_dir: str | Path | None,
     model: str = "proposed",
+    overwrite: bool = False,
 ) -> dict:
-    """Identify θ_free, write `identified.yaml` and `identify.json`, and validate the result."""
+    """Identify θ_free, write `identified.yaml` and `identify.json`, and validate the result.
+
+    An earlier identification there (either file) is replaced only if `overwrite`: the
+    identified config is a file a user may have edited.
+    """
     theta0 = load_info_config(config).theta.to_theta()
     names = parse_free(free)
+    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    _refuse_file_as_directory(out)
+    identified, record = out / "identified.yaml", out / "identify.json"
+    for target in (identified, record):
+        refuse_existing(target, overwrite, ExperimentError, "file")
     measurement = data.load(data_path)
     crossval = data.load(crossval_path) if crossval_path is not None else None
     result = identify(theta0, measurement, names, model=model)
-    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
     summary = result.summary() | {"config": str(config), "data": str(data_path)}
     summary["fit"] = validate(result.theta, measurement).fit
     if crossval is not None:
         summary["crossval_data"] = str(crossval_path)
         summary["crossval_fit"] = validate(result.theta, crossval).fit
-    identified = out / "identified.yaml"
-    identified.parent.mkdir(parents=True, exist_ok=True)
     extra = {
         "identified": {
             "model": model,
@@ -80,14 +111,23 @@ def run_identify(
         f"θ identified by `cylsweep identify {config} --data {data_path} --free {','.join(names)}`"
         f"\n(the {model} model; the other parameters are those of {config})."
     )
-    identified.write_text(theta_config_text(result.theta, header, extra))
     summary["identified_config"] = str(identified)
-    write_json(out / "identify.json", summary)
+    with writing_into(out, ExperimentError):
+        with replacing(identified) as tmp:
+            tmp.write_text(theta_config_text(result.theta, header, extra), encoding="utf-8")
+        write_json(record, summary)
     return summary
 
 
-def run_synth(config: str | Path, output: str | Path, experiment: str | None) -> dict:
-    """Generate one synthetic experiment of `config` and write it to `output`."""
+def run_synth(
+    config: str | Path, output: str | Path, experiment: str | None, overwrite: bool = False
+) -> dict:
+    """Generate one synthetic experiment of `config` and write it to `output`.
+
+    An existing `output` is replaced only if `overwrite`; it is checked before the work.
+    """
+    output = Path(output)
+    refuse_existing(output, overwrite, ExperimentError, "data file (.csv, .csv.gz or .h5)")
     cfg = load_synth_config(config)
     name = experiment or next(iter(cfg.synth.experiments))
     measurement = generate(cfg, name)
@@ -95,7 +135,8 @@ def run_synth(config: str | Path, output: str | Path, experiment: str | None) ->
         f"synthetic experiment {name!r} of {Path(config).as_posix()} "
         f"(cylsweep synth {Path(config).as_posix()} --experiment {name})"
     )
-    path = data.write(measurement, output, comment=comment)
+    with writing_into(output.parent, ExperimentError):
+        path = data.write(measurement, output, comment=comment)
     return {
         "experiment": name,
         "output": str(path),

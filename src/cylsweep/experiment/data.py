@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from cylsweep.experiment import ExperimentError
+from cylsweep.outputs import replacing
 
 REQUIRED = ("time", "u", "s", "p_cap", "p_rod")
 OPTIONAL = ("p_supply",)
@@ -132,6 +133,40 @@ def _check_unit(path: Path, name: str, unit: str, where: str = "") -> None:
         )
 
 
+def _dataset(handle, path: Path, name: str):
+    """The dataset `name` at the root, None if absent; refuses links out of the file, dangling
+    links and anything but a dataset of numbers."""
+    import h5py
+
+    link = handle.get(name, getlink=True)
+    if link is None:
+        return None
+    if isinstance(link, h5py.ExternalLink):
+        raise ExperimentError(
+            f"{path}: dataset {name} is an external link to {link.path} in {link.filename}; "
+            "external links are not followed: copy the data into the file"
+        )
+    node = handle.get(name)
+    if node is None:
+        raise ExperimentError(
+            f"{path}: dataset {name} is a soft link to {link.path}, which does not exist; "
+            "link it to a dataset of the file or write the data there"
+        )
+    if not isinstance(node, h5py.Dataset):
+        raise ExperimentError(f"{path}: {name} is a group, not a dataset; write a 1-D dataset")
+    kind = node.dtype.kind
+    if kind not in "fiu":
+        held = _KINDS.get(kind, f"values of type {node.dtype}")
+        raise ExperimentError(
+            f"{path}: dataset {name} holds {held}, not real numbers; "
+            "write float64 values in SI units"
+        )
+    return node
+
+
+_KINDS = {"S": "strings", "U": "strings", "O": "strings", "V": "records", "c": "complex numbers"}
+
+
 def _read_hdf5(path: Path) -> dict[str, np.ndarray]:
     import h5py
 
@@ -139,22 +174,33 @@ def _read_hdf5(path: Path) -> dict[str, np.ndarray]:
         handle = h5py.File(path, "r")
     except OSError as exc:
         raise ExperimentError(f"{path}: cannot open as HDF5 ({exc})") from None
-    with handle:
-        names = [k for k in handle if isinstance(handle[k], h5py.Dataset)]
-        _check_header(path, names)
-        columns = {}
-        for name in names:
-            if name not in UNITS:
-                continue
-            unit = handle[name].attrs.get("units")
-            unit = unit.decode() if isinstance(unit, bytes) else unit
-            if unit is None:
-                raise ExperimentError(f"{path}: dataset {name} has no units attribute")
-            _check_unit(path, name, str(unit))
-            array = np.asarray(handle[name][()], dtype=float)
-            if array.ndim != 1:
-                raise ExperimentError(f"{path}: dataset {name} must be 1-D, has {array.shape}")
-            columns[name] = array
+    name = ""
+    try:
+        with handle:
+            nodes = {}
+            for name in UNITS:
+                node = _dataset(handle, path, name)
+                if node is not None:
+                    nodes[name] = node
+            name = ""
+            _check_header(path, list(nodes) + [k for k in handle if k not in UNITS])
+            columns = {}
+            for name, node in nodes.items():
+                unit = node.attrs.get("units")
+                unit = unit.decode() if isinstance(unit, bytes) else unit
+                if unit is None:
+                    raise ExperimentError(f"{path}: dataset {name} has no units attribute")
+                _check_unit(path, name, str(unit))
+                array = np.asarray(node[()], dtype=float)
+                if array.ndim != 1:
+                    raise ExperimentError(f"{path}: dataset {name} must be 1-D, has {array.shape}")
+                columns[name] = array
+    except (OSError, KeyError, RuntimeError) as exc:
+        detail = exc.args[0] if exc.args else exc
+        what = f"dataset {name}" if name else "the list of datasets"
+        raise ExperimentError(
+            f"{path}: cannot read {what} ({detail}); the file is damaged"
+        ) from None
     lengths = {len(v) for v in columns.values()}
     if len(lengths) != 1:
         raise ExperimentError(f"{path}: the datasets differ in length ({sorted(lengths)})")
@@ -219,21 +265,36 @@ def write(measurement: Measurement, path: str | Path, comment: str = "") -> Path
     """Write `measurement` as CSV (gzipped, reproducibly, when the name ends in .gz) or HDF5.
 
     Values are written with 12 significant digits. A gzipped file carries no time stamp, so
-    the same data give the same bytes.
+    the same data give the same bytes. The file is written beside `path` and renamed onto it,
+    so `path` is either the old file or the new one, never half of one; an existing file is
+    replaced (the caller decides whether that is allowed).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     columns = measurement.columns
-    if path.suffix in HDF5_SUFFIXES:
-        import h5py
+    with replacing(path) as tmp:
+        if path.suffix in HDF5_SUFFIXES:
+            import h5py
 
-        with h5py.File(path, "w") as handle:
-            for name, array in columns.items():
-                handle.create_dataset(name, data=np.asarray(array, dtype=float))
-                handle[name].attrs["units"] = UNITS[name]
-            if comment:
-                handle.attrs["comment"] = comment
-        return path
+            with h5py.File(tmp, "w") as handle:
+                for name, array in columns.items():
+                    handle.create_dataset(name, data=np.asarray(array, dtype=float))
+                    handle[name].attrs["units"] = UNITS[name]
+                if comment:
+                    handle.attrs["comment"] = comment
+        else:
+            payload = _csv_text(columns, comment).encode()
+            if path.suffix == ".gz":
+                with (
+                    open(tmp, "wb") as raw,
+                    gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as gz,
+                ):
+                    gz.write(payload)
+            else:
+                tmp.write_bytes(payload)
+    return path
+
+
+def _csv_text(columns: dict[str, np.ndarray], comment: str) -> str:
     text = io.StringIO()
     for line in comment.splitlines():
         text.write(f"# {line}\n")
@@ -242,15 +303,4 @@ def write(measurement: Measurement, path: str | Path, comment: str = "") -> Path
     table = np.column_stack([np.asarray(a, dtype=float) for a in columns.values()])
     for row in table:
         text.write(",".join(f"{x:.12g}" for x in row) + "\n")
-    payload = text.getvalue().encode()
-    tmp = path.with_name(path.name + ".tmp")
-    if path.suffix == ".gz":
-        with (
-            open(tmp, "wb") as raw,
-            gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as gz,
-        ):
-            gz.write(payload)
-    else:
-        tmp.write_bytes(payload)
-    tmp.replace(path)
-    return path
+    return text.getvalue()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cylsweep.analysis.figures import new_figure, save
+from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.experiment.validate import Validation
 from cylsweep.models import CHANNELS
 
@@ -39,5 +39,5 @@ def validation_figure(result: Validation, stem: Path) -> list[Path]:
             ax.axvline(result.t_end - result.time[0], color="gray", lw=0.6, label="T_e")
     axes[0].legend(loc="lower right", frameon=True, ncol=3, markerscale=4)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{Path(result.source).name}: experiment (red) vs. models (black)")
+    fig.suptitle(f"{Path(result.source).name}: experiment (red) vs. models (black)", **PLAIN)
     return save(fig, stem)
