@@ -119,13 +119,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     job = with_command_line(job, args.executor, args.cluster, args.scheduler)
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other; choose one")
-    if job.executor.kind == "dask" and not args.dry_run:
+    if job.executor.kind in ("dask", "slurm") and not args.dry_run:
         from cylsweep.dask_executor import prepare_driver
 
         prepare_driver()  # before JAX starts here
     configure_cpu_devices()
     if args.dry_run:
-        estimate = dry_run(plan(job))
+        from cylsweep.executors import work_split
+
+        p = plan(job)
+        estimate = dry_run(p)
+        estimate |= {f"spread_{k}": v for k, v in work_split(p, job.executor).items()}
         if args.json:
             print(json.dumps(estimate, indent=2))
         else:
@@ -402,8 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.add_argument(
         "--executor",
-        choices=["local", "dask"],
-        help="where tiles are solved: this process (default) or a Dask cluster",
+        choices=["local", "dask", "slurm"],
+        help="where tiles are solved: this process (default), a Dask cluster, or Dask workers "
+        "in SLURM jobs (settings: the job file's executor.slurm block, docs/cluster.md)",
     )
     run.add_argument(
         "--cluster",

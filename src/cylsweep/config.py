@@ -559,19 +559,72 @@ class SecuritySpec(_Block):
     require_encryption: bool = True
 
 
+#: A SLURM walltime: [D-]HH:MM:SS.
+WALLTIME = re.compile(r"^(\d+-)?\d{1,3}:[0-5]\d:[0-5]\d$")
+#: Memory per SLURM job as dask-jobqueue reads it: 4GB, 1500MB, 2GiB.
+MEMORY = re.compile(r"^\d+(\.\d+)?\s*[kKMGT]i?B$")
+
+
+class SlurmSpec(_Block):
+    """SLURM worker jobs through dask-jobqueue (`kind: slurm`, docs/cluster.md)."""
+
+    jobs: Integer = Field(default=2, ge=1, description="worker jobs kept running")
+    cores: Integer = Field(default=1, ge=1, description="cores per job")
+    processes: Integer | None = Field(default=None, ge=1, description="default: cores")
+    memory: str = "4GB"
+    walltime: str = "01:00:00"
+    partition: str | None = None
+    account: str | None = None
+    job_extra: list[str] = []
+    python: str | None = None
+    log_directory: str | None = None
+    interface: str | None = None
+    queue_timeout: PositiveNumber = 3600.0
+
+    @field_validator("memory")
+    @classmethod
+    def _memory_form(cls, value: str) -> str:
+        if not MEMORY.match(value):
+            raise ValueError(f"memory per job like 4GB or 1500MB, got {value!r}")
+        return value
+
+    @field_validator("walltime")
+    @classmethod
+    def _walltime_form(cls, value: str) -> str:
+        if not WALLTIME.match(value):
+            raise ValueError(f"walltime as HH:MM:SS or D-HH:MM:SS, got {value!r}")
+        return value
+
+    @field_validator("job_extra")
+    @classmethod
+    def _directives(cls, value: list[str]) -> list[str]:
+        for item in value:
+            if not item.startswith("-") or "\n" in item:
+                raise ValueError(f"an sbatch option like --exclusive or --qos=high, got {item!r}")
+        return value
+
+    @model_validator(mode="after")
+    def _processes_fit(self) -> SlurmSpec:
+        if self.processes is not None and self.processes > self.cores:
+            raise ValueError(f"processes ({self.processes}) exceed cores ({self.cores}) per job")
+        return self
+
+
 class ExecutorSpec(_Block):
-    """Where the tiles are solved: this process (`local`) or a Dask cluster (`dask`).
+    """Where the tiles are solved: this process (`local`), a Dask cluster (`dask`) or Dask
+    workers in SLURM jobs (`slurm`, settings in the `slurm` block).
 
     It is not part of what a result is: the config hash leaves it out, so a file started with
     one executor resumes with another.
     """
 
-    kind: Literal["local", "dask"] = "local"
+    kind: Literal["local", "dask", "slurm"] = "local"
     cluster: str | None = None
     scheduler: str | None = None
     retries: Integer = Field(default=2, ge=0)
     connect_timeout: PositiveNumber = 30.0
     security: SecuritySpec | None = None
+    slurm: SlurmSpec | None = None
 
     @field_validator("cluster")
     @classmethod
@@ -595,8 +648,14 @@ class ExecutorSpec(_Block):
             for key in ("cluster", "scheduler", "security"):
                 if getattr(self, key) is not None:
                     raise ValueError(f"{key} needs kind: dask")
-        if self.security is not None and self.scheduler is None:
-            raise ValueError("security is used with a scheduler address only")
+        if self.kind == "slurm":
+            for key in ("cluster", "scheduler"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"{key} needs kind: dask (kind: slurm starts its own)")
+        elif self.slurm is not None:
+            raise ValueError("slurm needs kind: slurm")
+        if self.security is not None and self.scheduler is None and self.kind != "slurm":
+            raise ValueError("security is used with a scheduler address or kind: slurm only")
         if (self.scheduler or "").startswith("tls://") and self.security is None:
             raise ValueError("a tls:// scheduler needs security: {ca_file, cert, key}")
         return self

@@ -184,6 +184,7 @@ class DaskExecutor:
         self.client: Client | None = None
         #: Seconds from a task's end in its worker to the end of its tile's write, per tile.
         self.handoff_s: list[float] = []
+        self._futures: dict[Any, list[Tile]] = {}
         address = spec.scheduler
         try:
             if address is None:
@@ -232,6 +233,7 @@ class DaskExecutor:
             ): pending
             for w, _, pending in p.pending_windows(todo)
         }
+        self._futures = futures  # for an executor that must cancel them (cylsweep.slurm_executor)
         failures: list[TileFailure] = []
         for future in as_completed(futures, loop=self.client.loop):
             tiles = futures[future]

@@ -11,6 +11,8 @@ solved by `sweep.Engine.solve_window`, so both executors give the same bits; the
 - `dask`: one task per window on a LocalCluster (`cluster: local:N`) or an existing
   scheduler. A window whose task raises is retried `retries` times and then its tiles are
   recorded as failed; the rest of the sweep completes.
+- `slurm`: the `dask` executor on workers in SLURM jobs that it submits through dask-jobqueue
+  (`cylsweep.slurm_executor`), replacing a job that ends (cancelled, walltime, node lost).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import Any, Protocol
 
 from pydantic import ValidationError
 
-from cylsweep.config import ConfigError, ExecutorSpec, JobConfig
+from cylsweep.config import ConfigError, ExecutorSpec, JobConfig, local_cluster_workers
 from cylsweep.devices import describe, sweep_devices
 from cylsweep.grid import Tile
 from cylsweep.sweep import Engine, Plan, TileResult
@@ -99,13 +101,22 @@ def start(spec: ExecutorSpec, **dask_options: Any) -> Executor:
     """The executor `spec` asks for, started (a cluster up, or its scheduler reached)."""
     if spec.kind == "local":
         return LocalExecutor()
+    if spec.kind == "slurm":
+        from cylsweep.slurm_executor import SlurmExecutor
+
+        return SlurmExecutor(spec, **dask_options)
     from cylsweep.dask_executor import DaskExecutor
 
     return DaskExecutor(spec, **dask_options)
 
 
 #: The command-line flag of each key of `ExecutorSpec` it can set.
-FLAGS = {"kind": "--executor", "cluster": "--cluster", "scheduler": "--scheduler"}
+FLAGS = {
+    "kind": "--executor",
+    "cluster": "--cluster",
+    "scheduler": "--scheduler",
+    "slurm": "executor.slurm",
+}
 
 
 def with_command_line(
@@ -114,8 +125,9 @@ def with_command_line(
     """`job` with the executor flags of `cylsweep run` applied.
 
     `--cluster` or `--scheduler` alone imply `--executor dask`, and either replaces the other
-    one given in the job file; `--executor local` ignores the job file's cluster settings.
-    Problems are one-line `ConfigError`s naming the flag.
+    one given in the job file; `--executor local` ignores the job file's cluster settings, and
+    `--executor slurm` its cluster or scheduler (it uses the job file's `slurm` block, or the
+    defaults). Problems are one-line `ConfigError`s naming the flag.
     """
     changes: dict[str, Any] = {}
     if cluster is not None:
@@ -130,11 +142,15 @@ def with_command_line(
         return job
     if cluster is not None and scheduler is not None:
         raise ConfigError("--cluster and --scheduler exclude each other; choose one")
-    if executor == "local":
+    if executor in ("local", "slurm"):
         if cluster is not None or scheduler is not None:
             flag = "--cluster" if cluster is not None else "--scheduler"
             raise ConfigError(f"{flag} needs --executor dask")
-        changes |= {"cluster": None, "scheduler": None, "security": None}
+        changes |= {"cluster": None, "scheduler": None}
+        if executor == "local":
+            changes["security"] = None
+    if changes["kind"] != "slurm":
+        changes["slurm"] = None
     try:
         spec = ExecutorSpec.model_validate(job.executor.model_dump() | changes)
     except ValidationError as exc:
@@ -143,3 +159,39 @@ def with_command_line(
         text = first["msg"].removeprefix("Value error, ")
         raise ConfigError(f"{FLAGS.get(field, 'executor')}: {text}") from None
     return job.model_copy(update={"executor": spec})
+
+
+def planned_workers(spec: ExecutorSpec) -> int | None:
+    """The workers `spec` will solve on, where known before it starts (None: a scheduler's)."""
+    if spec.kind == "local":
+        return 1
+    if spec.kind == "slurm":
+        from cylsweep.config import SlurmSpec
+
+        slurm = spec.slurm or SlurmSpec()
+        return slurm.jobs * (slurm.processes or slurm.cores)
+    if spec.scheduler is not None:
+        return None
+    return local_cluster_workers(spec.cluster) if spec.cluster else default_workers()
+
+
+def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
+    """How the windows of `p` spread over the workers of `spec` (`cylsweep run --dry-run`)."""
+    sizes = [sum(t.size for t in w) for w in p.windows]
+    workers = planned_workers(spec)
+    out: dict[str, Any] = {
+        "executor": spec.kind,
+        "windows": len(sizes),
+        "points_per_window": f"{min(sizes)}..{max(sizes)}",
+        "workers": "those of the scheduler" if workers is None else workers,
+    }
+    if spec.kind == "local" or workers is None:
+        return out
+    out["windows_per_worker"] = f"{len(sizes) / workers:.1f}"
+    if len(sizes) < 2 * workers:
+        target = max(1, p.grid.n_points // (3 * workers))
+        out["note"] = (
+            f"{len(sizes)} windows for {workers} workers: the largest window bounds the run; "
+            f"window_size: {target} gives about 3 per worker"
+        )
+    return out
