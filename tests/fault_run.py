@@ -3,7 +3,8 @@ in a subprocess, since a failed HDF5 write may leave the library unable to exit 
 
     python fault_run.py BALLAST WHEN N [--fake-full] [--no-check] -- ARGS...
 
-fills the filesystem of BALLAST (a file it creates there) to the last byte at the moment WHEN:
+fills the filesystem of BALLAST (a file it creates there) to the last byte at the moment WHEN
+(or, for `kill`, ends the process with SIGKILL after N tiles were written):
 `tile` (after N tiles were written, before the next is solved and written) or `flush` (just
 before the Nth flush of the result file, whose earlier writes sit in HDF5's caches). With
 `--no-check` the free-space check before each tile is disabled, so that the write itself meets
@@ -12,6 +13,7 @@ full from that moment (for machines where no small filesystem can be mounted).
 """
 
 import os
+import signal
 import sys
 
 import h5py
@@ -54,11 +56,13 @@ def main() -> int:
         if not fake:
             fill(ballast)
 
-    if when == "tile":
+    if when in ("tile", "kill"):
         write_tile = store.ResultStore.write_tile
 
         def counted(self, *args, **kwargs):
             if count["tiles"] == n:
+                if when == "kill":
+                    os.kill(os.getpid(), signal.SIGKILL)
                 fill_now()
             write_tile(self, *args, **kwargs)
             count["tiles"] += 1

@@ -13,7 +13,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
@@ -75,7 +74,7 @@ def disk(tmp_path):
         subprocess.run(["umount", "-l", str(mount)], capture_output=True)
 
 
-def _faulted(job, when, n, *, check=True, fake=False):
+def _faulted(job, when, n, *, check=True, fake=False, extra=()):
     """`cylsweep run job` in a subprocess with the disk filled at (`when`, `n`)."""
     ballast = job.parent / "ballast"
     args = [sys.executable, str(HERE / "fault_run.py"), str(ballast), when, str(n)]
@@ -83,9 +82,8 @@ def _faulted(job, when, n, *, check=True, fake=False):
         args.append("--fake-full")
     if not check:
         args.append("--no-check")
-    out = subprocess.run(
-        [*args, "--", "run", str(job), "-q"], capture_output=True, text=True, env=ENV
-    )
+    command = [*args, "--", "run", str(job), "-q", *extra]
+    out = subprocess.run(command, capture_output=True, text=True, env=ENV)
     ballast.unlink(missing_ok=True)  # the space is freed
     return out
 
@@ -145,34 +143,6 @@ def test_a_disk_too_small_for_the_job_is_refused_before_any_file(disk, tmp_path,
     assert sorted(p.name for p in disk.iterdir()) == ["big.yaml"]
 
 
-def _run_until(job, output, predicate, *extra):
-    """Start `cylsweep run job *extra`, SIGKILL it once `predicate()` holds; its exit code."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cylsweep", "run", str(job), "-q", *extra],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 300
-    while proc.poll() is None and time.monotonic() < deadline:
-        if predicate():
-            proc.send_signal(signal.SIGKILL)
-            break
-        time.sleep(0.05)
-    return proc.wait()
-
-
-def _partly_done(path):
-    def check():
-        try:
-            with h5py.File(path, "r", locking=False) as f:
-                return 0 < int(f["done"][...].sum()) < 18
-        except (OSError, KeyError):
-            return False
-
-    return check
-
-
 def test_interrupted_overwrite_leaves_the_old_file_and_resume_finishes_the_new_one(
     reference, tmp_path
 ):
@@ -181,9 +151,10 @@ def test_interrupted_overwrite_leaves_the_old_file_and_resume_finishes_the_new_o
     assert cli.main(["run", str(job), "-q"]) == 0
     before = output.read_bytes()
     partial = output.with_name("kill.h5.partial")
-    code = _run_until(job, output, _partly_done(partial), "--overwrite")
-    assert code == -signal.SIGKILL, "the run ended before it could be interrupted"
+    out = _faulted(job, "kill", BEFORE, extra=["--overwrite"])
+    assert out.returncode == -signal.SIGKILL, out.stderr[-3000:]
     assert output.read_bytes() == before
+    assert _done(partial) == BEFORE
     assert partial.exists()
     assert cli.main(["run", str(job), "-q"]) == 2  # neither --resume nor --overwrite: refused
     assert cli.main(["run", str(job), "-q", "--resume"]) == 0
