@@ -7,7 +7,9 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
+from cylsweep import store
 from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
 from cylsweep.executors import ExecutorError
@@ -110,7 +112,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from cylsweep.config import load_job
     from cylsweep.devices import configure_cpu_devices
     from cylsweep.executors import with_command_line
-    from cylsweep.runner import apply_overrides, dry_run, run
+    from cylsweep.runner import Limits, apply_overrides, dry_run, guard_size, run
+    from cylsweep.sizing import parse_size
     from cylsweep.summary import format_summary
     from cylsweep.sweep import plan
 
@@ -123,8 +126,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from cylsweep.dask_executor import prepare_driver
 
         prepare_driver()  # before JAX starts here
+    limits = Limits(
+        disk=None if args.max_disk is None else parse_size(args.max_disk, "--max-disk"),
+        memory=None if args.max_memory is None else parse_size(args.max_memory, "--max-memory"),
+    )
     configure_cpu_devices()
     if args.dry_run:
+        guard_size(job, Path(job.output), resume=False, limits=limits)
         from cylsweep.executors import work_split
 
         p = plan(job)
@@ -137,7 +145,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(f"{key:24s} {value}")
         return 0
     progress = None if args.quiet else _rich_progress()
-    summary = run(job, resume=args.resume, overwrite=args.overwrite, progress=progress)
+    summary = run(
+        job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
+    )
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
     if summary["failed_tiles"]:
         print(
@@ -398,8 +408,24 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a sweep job and write its HDF5 result file")
     run.add_argument("config", help="YAML job file (see the README)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted result file")
-    run.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing result file once the new run completes (it writes "
+        "NAME.partial meanwhile; the old file stays until then)",
+    )
     run.add_argument("--dry-run", action="store_true", help="print size and time estimate only")
+    run.add_argument(
+        "--max-disk",
+        metavar="SIZE",
+        help="allow a result file up to SIZE (e.g. 50G) although the disk has less free "
+        "(default: refuse a job whose uncompressed file exceeds the free space)",
+    )
+    run.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="allow an estimated memory use up to SIZE (default: the memory available now)",
+    )
     run.add_argument("-o", "--output", help="result file (overrides the job's output)")
     run.add_argument("--tile-size", type=int, help="points per tile (overrides tile_size)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -533,6 +559,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         UsageError,
     ) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
+        if store.ABANDONED:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(2)
         return 2
     except KeyboardInterrupt:
         print(f"cylsweep {args.command}: interrupted", file=sys.stderr)
