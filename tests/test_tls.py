@@ -7,6 +7,8 @@ import datetime
 import ipaddress
 import logging
 import os
+import socket
+import ssl
 
 import h5py
 import jax
@@ -143,32 +145,48 @@ def _refused(address, security):
         Client(address, security=security, timeout=3, set_as_default=False)
 
 
+def _server_answer(address, ca, cert=None, key=None):
+    """What the scheduler's TLS port does to a client presenting `cert` (or none): "refused"
+    (an alert, a reset or a close during or right after the handshake), "answered" (the
+    handshake passed and Dask's first message came) or "waits"."""
+    host, port = address.removeprefix("tls://").rsplit(":", 1)
+    context = ssl.create_default_context(cafile=ca)
+    context.check_hostname = False
+    if cert is not None:
+        context.load_cert_chain(cert, key)
+    with socket.create_connection((host, int(port)), timeout=3) as raw:
+        try:
+            with context.wrap_socket(raw) as tls:
+                return "refused" if tls.recv(1) == b"" else "answered"
+        except TimeoutError:
+            return "waits"
+        except (ssl.SSLError, ConnectionResetError, BrokenPipeError):
+            return "refused"
+
+
 def test_a_client_without_the_certificate_is_refused(pki, tls_cluster, tmp_path):
     address = tls_cluster.scheduler_address
-    _refused(address, Security(tls_ca_file=pki["ca"][0], require_encryption=True))
-    _refused(address.replace("tls://", "tcp://"), None)  # plain TCP to the TLS port
+    ca = pki["ca"][0]
+    assert _server_answer(address, ca) == "refused"  # no client certificate
     other = make_pki(tmp_path, ca_name="another CA", leaves=("client",))
-    _refused(
-        address,
-        Security(
-            tls_ca_file=pki["ca"][0],
-            tls_client_cert=other["client"][0],
-            tls_client_key=other["client"][1],
-            require_encryption=True,
-        ),
+    assert _server_answer(address, ca, *other["client"]) == "refused"  # another CA's
+    assert _server_answer(address, ca, *pki["client"]) == "answered"  # the right one
+    _refused(address.replace("tls://", "tcp://"), None)  # plain TCP to the TLS port
+    foreign = Security(
+        tls_ca_file=ca,
+        tls_client_cert=other["client"][0],
+        tls_client_key=other["client"][1],
+        require_encryption=True,
     )
-    # The certificate the cluster accepts still works, so the refusals above are the TLS's.
-    with Client(
-        address,
-        security=Security(
-            tls_ca_file=pki["ca"][0],
-            tls_client_cert=pki["client"][0],
-            tls_client_key=pki["client"][1],
-            require_encryption=True,
-        ),
-        timeout=10,
-        set_as_default=False,
-    ) as client:
+    _refused(address, foreign)
+    # The certificate the cluster accepts works with Dask too: the refusals are the TLS's.
+    mine = Security(
+        tls_ca_file=ca,
+        tls_client_cert=pki["client"][0],
+        tls_client_key=pki["client"][1],
+        require_encryption=True,
+    )
+    with Client(address, security=mine, timeout=10, set_as_default=False) as client:
         assert client.submit(os.getpid).result() != os.getpid()
 
 
