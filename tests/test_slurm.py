@@ -197,19 +197,37 @@ def _replacement(ex, lost, timeout=30):
         time.sleep(0.1)
 
 
-def test_the_readme_command_runs_a_sweep_on_slurm(slurm, reference, tmp_path):
-    block = {**_slurm_block(), "jobs": 1, "log_directory": str(tmp_path / "logs")}
-    path = write_job(tmp_path, "cli", **JOB, executor={"kind": "slurm", "slurm": block})
-    done = subprocess.run(
-        [sys.executable, "-m", "cylsweep", "run", str(path), "--executor", "slurm", "-q"],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=300,
-    )
+def readme_slurm_block(root: Path) -> dict:
+    """The `executor` block of the README's SLURM section, as a user copies it."""
+    text = (root / "README.md").read_text()
+    section = text[text.index("### On a SLURM cluster") :]
+    block = section[section.index("<<'EOF'\n") + len("<<'EOF'\n") : section.index("\nEOF\n")]
+    return yaml.safe_load(block)["executor"]
+
+
+def test_the_readmes_slurm_section_runs_a_sweep_on_slurm(
+    slurm, reference, tmp_path, repo_root, capsys
+):
+    executor = readme_slurm_block(repo_root)
+    assert executor["kind"] == "slurm"
+    # What a site sets differently: this SLURM's partition, one small job on loopback.
+    site = {"partition": slurm.partition, "jobs": 1, "cores": 1, "memory": "3GB"}
+    executor["slurm"] |= site | {"interface": "lo", "log_directory": str(tmp_path / "logs")}
+    path = write_job(tmp_path, "myjob", **JOB, executor=executor)
+    command = [sys.executable, "-m", "cylsweep", "run", str(path), "--executor", "slurm"]
+    assert cli.main([*command[3:], "--dry-run", "--json"]) == 0  # in this process: warm
+    spread = json.loads(capsys.readouterr().out)
+    assert (spread["spread_executor"], spread["spread_workers"]) == ("slurm", 1)
+    assert spread["spread_windows"] == 6 and spread["spread_windows_per_worker"] == "6.0"
+    assert not list(tmp_path.glob("*.h5")) and slurm.jobs() == {}  # a dry run submits nothing
+
+    done = subprocess.run([*command, "-q"], capture_output=True, text=True, env=ENV, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    _assert_equal_results(_snapshot(tmp_path / "cli.h5"), reference)
+    _assert_equal_results(_snapshot(tmp_path / "myjob.h5"), reference)
+    with h5py.File(tmp_path / "myjob.h5", "r") as f:
+        assert f.attrs["executor"] == "slurm"
     _no_jobs_left(slurm)
+    assert len(list((tmp_path / "logs").glob("*.err"))) == 1  # the worker job's log is there
 
 
 BAD = [
