@@ -12,12 +12,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
-_CACHE = tempfile.mkdtemp(prefix="cylsweep-test-cache-")
-os.environ.setdefault("CYLSWEEP_COMPILATION_CACHE", _CACHE)
-atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+# pytest-xdist's workers inherit the variable from the controlling process, so they share its
+# cache, and only the process that made the directory removes it.
+if "CYLSWEEP_COMPILATION_CACHE" not in os.environ:
+    _CACHE = tempfile.mkdtemp(prefix="cylsweep-test-cache-")
+    os.environ["CYLSWEEP_COMPILATION_CACHE"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
-import jax  # noqa: E402
-import pytest  # noqa: E402
+import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 

@@ -241,3 +241,32 @@ def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "different config" in err[0]
     assert output.read_bytes() == before
+
+
+HANG = """
+import sys, time
+from cylsweep import cli, store
+from cylsweep.analysis import results
+results._read = store._check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("command", ["fitmap", "resume"])
+def test_a_reader_that_never_returns_ends_in_one_line(command, tmp_path, repo_root):
+    if command == "resume":
+        job = write_job(tmp_path, "kill", **KILL_JOB)
+        assert cli.main(["run", str(job), "-q"]) == 0
+        args = ["run", str(job), "-q", "--resume"]
+    else:
+        args = ["fitmap", str(repo_root / "results/reference/coarse.h5"), "-o", str(tmp_path)]
+    out = subprocess.run(
+        [sys.executable, "-c", HANG, *args],
+        capture_output=True,
+        text=True,
+        env={**ENV, "CYLSWEEP_OPEN_TIMEOUT": "3"},
+        timeout=300,
+    )
+    assert out.returncode == 2, out.stderr[-2000:]
+    line = _one_line(out, "did not finish in 3 s", "damaged")
+    assert line.startswith(f"cylsweep {args[0]}: error:")

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cylsweep import store
+from cylsweep import hang_guard, store
 from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
 from cylsweep.executors import ExecutorError
@@ -547,6 +547,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from cylsweep import compilation_cache
 
         compilation_cache.enable()
+    hang_guard.enable(args.command)
     try:
         return args.func(args)
     except (

@@ -27,6 +27,7 @@ import numpy as np
 from cylsweep.disk import MARGIN, Reserve, free_bytes, is_no_space, reserve_path
 from cylsweep.fit import FitReason
 from cylsweep.grid import Grid, Tile
+from cylsweep.hang_guard import deadline
 from cylsweep.models import CHANNELS, MODELS
 from cylsweep.solve import Status
 
@@ -325,7 +326,7 @@ class ResultStore:
     @classmethod
     def open_for_resume(cls, path: Path, expected_hash: str) -> ResultStore:
         """Open a file to continue it: checked read-only first, so a refusal changes no byte."""
-        with _open(path, "r") as f:
+        with deadline(path), _open(path, "r") as f:
             found = f.attrs.get("config_hash")
             if found != expected_hash:
                 raise StoreError(

@@ -20,6 +20,7 @@ import yaml
 
 from cylsweep.config import ConfigError, JobConfig, parse
 from cylsweep.fit import min_over_channels
+from cylsweep.hang_guard import deadline
 from cylsweep.models import CHANNELS, MODELS
 from cylsweep.solve import Status
 
@@ -154,6 +155,11 @@ def load(path: str | Path) -> ResultFile:
         raise AnalysisError(f"{path} is a directory; give the HDF5 result file")
     if not h5py.is_hdf5(path):
         raise AnalysisError(f"{path}: not an HDF5 file; give the result file of `cylsweep run`")
+    with deadline(path):
+        return _load(path)
+
+
+def _load(path: Path) -> ResultFile:
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
