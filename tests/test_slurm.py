@@ -5,7 +5,9 @@ cannot run it: not root, no apt-get, packages not installable).
 One `SlurmExecutor` of two worker jobs serves the fault tests: a worker's job cancelled while it
 solves a window, a job that hits its walltime, the node drained and a job cancelled, a window
 that always fails. Each sweep is compared bit for bit with the local executor on one device.
-The command line is tested as the README gives it, in a process of its own.
+The command line is tested as the README gives it, in a process of its own, and runs before
+the walltime test: SLURM's time limits are whole minutes, checked every 30 s, so that test
+needs a job that has run for a minute, and the command-line sweep fills the wait.
 """
 
 import json
@@ -111,7 +113,7 @@ def executor(slurm, control, tmp_path_factory, reference):
     ex = SlurmExecutor(job.executor, fault=_hook(control))
     yield ex
     ex.close()
-    _no_jobs_left(slurm)
+    _no_jobs_left(slurm)  # none at all: the executor cancels its jobs
 
 
 def _workers(ex):
@@ -197,69 +199,6 @@ def _replacement(ex, lost, timeout=30):
         time.sleep(0.1)
 
 
-def readme_slurm_block(root: Path) -> dict:
-    """The `executor` block of the README's SLURM section, as a user copies it."""
-    text = (root / "README.md").read_text()
-    section = text[text.index("### On a SLURM cluster") :]
-    block = section[section.index("<<'EOF'\n") + len("<<'EOF'\n") : section.index("\nEOF\n")]
-    return yaml.safe_load(block)["executor"]
-
-
-def test_the_readmes_slurm_section_runs_a_sweep_on_slurm(
-    slurm, reference, tmp_path, repo_root, capsys
-):
-    executor = readme_slurm_block(repo_root)
-    assert executor["kind"] == "slurm"
-    # What a site sets differently: this SLURM's partition, one small job on loopback.
-    site = {"partition": slurm.partition, "jobs": 1, "cores": 1, "memory": "3GB"}
-    executor["slurm"] |= site | {"interface": "lo", "log_directory": str(tmp_path / "logs")}
-    path = write_job(tmp_path, "myjob", **JOB, executor=executor)
-    command = [sys.executable, "-m", "cylsweep", "run", str(path), "--executor", "slurm"]
-    assert cli.main([*command[3:], "--dry-run", "--json"]) == 0  # in this process: warm
-    spread = json.loads(capsys.readouterr().out)
-    assert (spread["spread_executor"], spread["spread_workers"]) == ("slurm", 1)
-    assert spread["spread_windows"] == 6 and spread["spread_windows_per_worker"] == "6.0"
-    assert not list(tmp_path.glob("*.h5")) and slurm.jobs() == {}  # a dry run submits nothing
-
-    done = subprocess.run([*command, "-q"], capture_output=True, text=True, env=ENV, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    _assert_equal_results(_snapshot(tmp_path / "myjob.h5"), reference)
-    with h5py.File(tmp_path / "myjob.h5", "r") as f:
-        assert f.attrs["executor"] == "slurm"
-    _no_jobs_left(slurm)
-    assert len(list((tmp_path / "logs").glob("*.err"))) == 1  # the worker job's log is there
-
-
-BAD = [
-    ({"partition": "nope"}, "SLURM refuses the worker job: allocation failure: Invalid partition"),
-    ({"memory": "lots"}, "executor.slurm.memory: memory per job like 4GB"),
-    ({"walltime": "1h"}, "executor.slurm.walltime: walltime as HH:MM:SS"),
-    ({"processes": 4, "cores": 2}, "processes (4) exceed cores (2) per job"),
-    ({"python": "/bin/false"}, "the SLURM worker jobs ended before a worker joined"),
-]
-
-
-@pytest.mark.parametrize("change, message", BAD, ids=[next(iter(c)) for c, _ in BAD])
-def test_bad_slurm_settings_are_one_line_exit_2_and_no_file(
-    slurm, tmp_path, capsys, change, message
-):
-    block = {**_slurm_block(), "jobs": 1, "log_directory": str(tmp_path / "logs"), **change}
-    path = write_job(tmp_path, "bad", **JOB, executor={"kind": "slurm", "slurm": block})
-    assert cli.main(["run", str(path), "-q"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and message in err[0], err
-    assert not list(tmp_path.glob("*.h5"))
-    _no_jobs_left(slurm)
-    assert not list(Path.cwd().glob("slurm-*.out"))
-
-
-def _no_jobs_left(slurm, timeout=15):
-    deadline = time.time() + timeout  # a closed job sits in CG for about a second
-    while slurm.jobs():
-        assert time.time() < deadline, f"jobs left behind: {slurm.jobs()}"
-        time.sleep(0.1)
-
-
 def test_a_sweep_on_slurm_matches_the_local_executor(executor, reference, tmp_path):
     path = write_job(tmp_path, "plain", **JOB)
     job, _ = load_job(path)
@@ -323,6 +262,74 @@ def test_a_failing_window_is_retried_then_recorded(executor, reference, control,
     assert (control / "attempts").read_text().split() == ["5"] * 3
     got = _snapshot(tmp_path / "failing.h5")
     assert int(got["done"].sum()) == 18 - 3
+
+
+def readme_slurm_block(root: Path) -> dict:
+    """The `executor` block of the README's SLURM section, as a user copies it."""
+    text = (root / "README.md").read_text()
+    section = text[text.index("### On a SLURM cluster") :]
+    block = section[section.index("<<'EOF'\n") + len("<<'EOF'\n") : section.index("\nEOF\n")]
+    return yaml.safe_load(block)["executor"]
+
+
+def test_the_readmes_slurm_section_runs_a_sweep_on_slurm(
+    slurm, reference, tmp_path, repo_root, capsys
+):
+    before = slurm.jobs()  # the module's executor's
+    executor = readme_slurm_block(repo_root)
+    assert executor["kind"] == "slurm"
+    # What a site sets differently: this SLURM's partition, one small job on loopback.
+    site = {"partition": slurm.partition, "jobs": 1, "cores": 1, "memory": "3GB"}
+    executor["slurm"] |= site | {"interface": "lo", "log_directory": str(tmp_path / "logs")}
+    path = write_job(tmp_path, "myjob", **JOB, executor=executor)
+    command = [sys.executable, "-m", "cylsweep", "run", str(path), "--executor", "slurm"]
+    assert cli.main([*command[3:], "--dry-run", "--json"]) == 0  # in this process: warm
+    spread = json.loads(capsys.readouterr().out)
+    assert (spread["spread_executor"], spread["spread_workers"]) == ("slurm", 1)
+    assert spread["spread_windows"] == 6 and spread["spread_windows_per_worker"] == "6.0"
+    assert not list(tmp_path.glob("*.h5")) and slurm.jobs() == before  # it submits nothing
+
+    done = subprocess.run([*command, "-q"], capture_output=True, text=True, env=ENV, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    _assert_equal_results(_snapshot(tmp_path / "myjob.h5"), reference)
+    with h5py.File(tmp_path / "myjob.h5", "r") as f:
+        assert f.attrs["executor"] == "slurm"
+    _no_jobs_left(slurm, keep=before)
+    assert len(list((tmp_path / "logs").glob("*.err"))) == 1  # the worker job's log is there
+
+
+BAD = [
+    ({"partition": "nope"}, "SLURM refuses the worker job: allocation failure: Invalid partition"),
+    ({"memory": "lots"}, "executor.slurm.memory: memory per job like 4GB"),
+    ({"walltime": "1h"}, "executor.slurm.walltime: walltime as HH:MM:SS"),
+    ({"processes": 4, "cores": 2}, "processes (4) exceed cores (2) per job"),
+    ({"python": "/bin/false"}, "the SLURM worker jobs ended before a worker joined"),
+]
+
+
+@pytest.mark.parametrize("change, message", BAD, ids=[next(iter(c)) for c, _ in BAD])
+def test_bad_slurm_settings_are_one_line_exit_2_and_no_file(
+    slurm, tmp_path, capsys, change, message
+):
+    before = slurm.jobs()  # the module's executor's
+    block = {**_slurm_block(), "jobs": 1, "log_directory": str(tmp_path / "logs"), **change}
+    path = write_job(tmp_path, "bad", **JOB, executor={"kind": "slurm", "slurm": block})
+    assert cli.main(["run", str(path), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not list(tmp_path.glob("*.h5"))
+    if "python" not in change:  # the failed worker job's output stays, the message says where
+        assert not (tmp_path / "logs").exists()
+    _no_jobs_left(slurm, keep=before)
+    assert not list(Path.cwd().glob("slurm-*.out"))
+
+
+def _no_jobs_left(slurm, keep=(), timeout=15):
+    """Until SLURM lists no job but those of `keep` (a closed job sits in CG for a second)."""
+    deadline = time.time() + timeout
+    while set(slurm.jobs()) - set(keep):
+        assert time.time() < deadline, f"jobs left behind: {slurm.jobs()}"
+        time.sleep(0.1)
 
 
 def test_a_job_that_hits_its_walltime_is_replaced_and_the_file_matches(

@@ -28,6 +28,7 @@ staggered) when the walltime allows, so that a planned end costs a finished wind
 
 from __future__ import annotations
 
+import contextlib
 import getpass
 import logging
 import shlex
@@ -97,8 +98,9 @@ def cluster_options(slurm: SlurmSpec, security: Security | None = None) -> dict[
         "worker_extra_args": extra_args,
         "job_name": "cylsweep-worker",
         "silence_logs": "error",
-        # No dashboard: an HTTP server on the node's network that nobody asked for.
-        "scheduler_options": {"dashboard": False},
+        # No dashboard (an HTTP server on the node's network that nobody asked for); the
+        # scheduler's small HTTP endpoint takes a free port, not 8787.
+        "scheduler_options": {"dashboard": False, "dashboard_address": ":0"},
     }
     if security is not None:
         options |= {"security": security, "protocol": "tls://"}
@@ -168,8 +170,8 @@ class SlurmExecutor(DaskExecutor):
     def __init__(self, spec: ExecutorSpec, *, fault: Fault | None = None):
         SLURMCluster = _import_slurm_cluster()
         self.slurm = spec.slurm or SlurmSpec()
-        if self.slurm.log_directory is not None:
-            Path(self.slurm.log_directory).mkdir(parents=True, exist_ok=True)
+        logs = Path(self.slurm.log_directory) if self.slurm.log_directory else None
+        new_logs = logs is not None and not logs.exists()
         self.slurm_cluster = None
         self.replaced: list[dict[str, Any]] = []  # each lost job: name, job id, state, when
         self.start_failures = 0
@@ -188,6 +190,9 @@ class SlurmExecutor(DaskExecutor):
             self.first_worker_s = time.perf_counter() - t0
         except BaseException as exc:
             self._close_cluster()
+            if new_logs:  # nothing left behind by a start that failed
+                with contextlib.suppress(OSError):
+                    logs.rmdir()
             if isinstance(exc, ExecutorError):
                 raise
             if isinstance(exc, (OSError, RuntimeError, ValueError, TimeoutError)):
@@ -214,9 +219,13 @@ class SlurmExecutor(DaskExecutor):
     def _wait_for_a_worker(self) -> None:
         cluster = self.slurm_cluster
         deadline = time.monotonic() + self.slurm.queue_timeout
+        asked = time.monotonic()
         while not cluster.scheduler_info.get("workers"):
             ids = self._job_ids()
-            if ids:
+            # squeue each second for a minute, then every 10 s while the jobs queue.
+            wait = 1.0 if time.monotonic() - deadline + self.slurm.queue_timeout < 60 else 10.0
+            if ids and time.monotonic() - asked >= wait:
+                asked = time.monotonic()
                 states = squeue_states(ids)
                 if states is not None and not any(s in ALIVE for s in states.values()):
                     raise ExecutorError(
