@@ -383,3 +383,45 @@ def test_executor_flags_and_the_slurm_block(tmp_path):
     assert options["processes"] == 1 and options["job_extra_directives"] == ["--exclusive"]
     assert options["worker_extra_args"][:2] == ["--lifetime", f"{7200 - 300}s"]
     assert yaml.safe_load(path.read_text())["executor"]["kind"] == "dask"
+
+
+def test_jobs_that_never_start_a_worker_stop_the_replacing(monkeypatch):
+    """The policy without SLURM: jobs that end before their worker joined are replaced until
+    `MAX_START_FAILURES`, then the pending windows are cancelled with the reason."""
+    from types import SimpleNamespace
+
+    from cylsweep import slurm_executor
+
+    submitted = []
+
+    class Cluster:
+        def __init__(self):
+            self.worker_spec, self.workers, self._i = {}, {}, 0
+            self.scale(jobs=2)
+
+        def scale(self, jobs):
+            while len(self.worker_spec) < jobs:
+                name = f"job-{self._i}"
+                self._i += 1
+                submitted.append(name)
+                self.worker_spec[name] = {}
+                self.workers[name] = SimpleNamespace(job_id=str(len(submitted)))
+
+    cancelled = []
+    ex = object.__new__(SlurmExecutor)
+    ex.slurm_cluster, ex.slurm = Cluster(), SimpleNamespace(jobs=2)
+    ex.client = SimpleNamespace(cancel=cancelled.extend)
+    ex._futures = {"window-future": []}
+    ex.replaced, ex.start_failures, ex.gave_up, ex._issued = [], 0, None, 2
+    ex._lock, ex._joined = threading.Lock(), {"1"}  # job 1's worker joined, then was lost
+    monkeypatch.setattr(slurm_executor, "squeue_states", lambda ids: {})  # all of them ended
+    rounds = 0
+    while ex.gave_up is None:
+        assert ex.replace_lost_jobs(), "a lost job was not seen"
+        rounds += 1
+        assert rounds < 10
+    assert ex.start_failures >= slurm_executor.MAX_START_FAILURES
+    assert "ended before their worker joined" in ex.gave_up
+    assert cancelled == ["window-future"]
+    assert len(set(submitted)) == len(submitted)  # fresh names: none reused
+    assert ex.replace_lost_jobs() == []  # and no more submitted
