@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cylsweep import hang_guard, store
+from cylsweep import hang_guard, stderr_filter, store
 from cylsweep.analysis.results import AnalysisError
 from cylsweep.config import ConfigError
 from cylsweep.executors import ExecutorError
@@ -561,9 +561,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ) as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         if store.ABANDONED:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(2)
+            stderr_filter.exit_now(2)
         return 2
     except KeyboardInterrupt:
         print(f"cylsweep {args.command}: interrupted", file=sys.stderr)

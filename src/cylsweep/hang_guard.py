@@ -14,6 +14,8 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from cylsweep import stderr_filter
+
 #: Seconds a file's metadata and per-point arrays may take to read (`CYLSWEEP_OPEN_TIMEOUT`).
 DEFAULT_SECONDS = 120.0
 
@@ -50,10 +52,10 @@ def deadline(path: object) -> Iterator[None]:
 
 
 def _give_up(command: str, path: object, seconds: float) -> None:
-    sys.stderr.write(
+    line = (
         f"cylsweep {command}: error: {path}: reading it did not finish in {seconds:.0f} s "
         "(HDF5 can loop on a damaged file); the file is damaged: rerun the sweep, or set "
         "CYLSWEEP_OPEN_TIMEOUT=SECONDS if it is only slow\n"
     )
-    sys.stderr.flush()
-    os._exit(2)
+    sys.stderr.write(line)
+    stderr_filter.exit_now(2)

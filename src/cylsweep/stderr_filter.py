@@ -95,4 +95,16 @@ def install() -> None:
         os.dup2(real, 2)  # closes the pipe's write end held at fd 2: the pump sees EOF
         thread.join(timeout=2.0)
 
+    _state["restore"] = restore
     atexit.register(restore)
+
+
+def exit_now(code: int) -> None:
+    """End the process at once (`os._exit`, no atexit handlers), after what was written to
+    stdout and stderr has gone out through the filter."""
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    if "restore" in _state:
+        _state["restore"]()
+    os._exit(code)
