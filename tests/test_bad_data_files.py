@@ -19,24 +19,13 @@ import matplotlib.figure
 import numpy as np
 import pytest
 
+from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis import certificate, fitmap
 from cylsweep.analysis.figures import save
 from cylsweep.analysis.results import load
-from cylsweep.cli import main
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
 from cylsweep.solve import Status
-
-SYNTH = "configs/synth.yaml"
-COARSE = "results/reference/coarse.h5"
-CROSSVAL = "results/experiment/crossval.csv.gz"
-
-
-def cli(capsys, *args):
-    capsys.readouterr()
-    rc = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def one_line_refusal(capsys, directory: Path, *args) -> str:

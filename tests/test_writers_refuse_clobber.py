@@ -21,22 +21,11 @@ import h5py
 import numpy as np
 import pytest
 
+from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.report import REPORT_MARKERS
-from cylsweep.cli import main
 from cylsweep.experiment import ExperimentError, commands, data
 from cylsweep.outputs import foreign_reason, replacing, writing_into
-
-SYNTH = "configs/synth.yaml"
-COARSE = "results/reference/coarse.h5"
-CROSSVAL = "results/experiment/crossval.csv.gz"
-
-
-def cli(capsys, *args):
-    capsys.readouterr()
-    rc = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def snapshot(directory: Path) -> dict[str, bytes | None]:
