@@ -91,3 +91,37 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
         )
         assert a.stats["fallback_points"] == b.stats["fallback_points"]
         assert abs(a.stats["max_steps"] - b.stats["max_steps"]) <= 0.01 * a.stats["max_steps"]
+
+
+def _job(**changes):
+    from cylsweep.config import JobConfig, parse
+    from sweep_helpers import BASE
+
+    return parse(JobConfig, {**BASE, "output": "x.h5", **changes}, "job")
+
+
+@pytest.mark.parametrize("workers", [2, 3, 8])
+def test_a_cluster_run_gets_about_three_windows_per_worker(workers):
+    from cylsweep.executors import WINDOWS_PER_WORKER, window_size_for
+
+    grid = {
+        "D": {"logspace": [-2, 0], "num": 12},
+        "A": {"linspace": [0.1, 1.0], "num": 12},
+        "P": {"logspace": [-3, -1], "num": 12},
+    }
+    job = _job(grid=grid, tile_size=16)
+    assert len(plan(job).windows) == 1  # 1728 points fit the default window of 2048
+    sized = window_size_for(job, workers)
+    windows = plan(sized).windows
+    assert len(windows) >= WINDOWS_PER_WORKER * workers
+    assert len(windows) <= WINDOWS_PER_WORKER * workers + 2  # whole tiles round it up
+    assert [t for w in windows for t in w] == list(plan(job).tiles)
+
+
+def test_a_window_size_the_job_sets_and_one_worker_keep_their_windows():
+    from cylsweep.executors import window_size_for
+
+    job = _job(window_size=5)
+    assert window_size_for(job, 8) is job
+    plain = _job()
+    assert window_size_for(plain, 1) is plain and window_size_for(plain, None) is plain

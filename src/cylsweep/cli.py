@@ -133,9 +133,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     configure_cpu_devices()
     if args.dry_run:
         guard_size(job, Path(job.output), resume=False, limits=limits)
-        from cylsweep.executors import work_split
+        from cylsweep.executors import planned_workers, window_size_for, work_split
 
-        p = plan(job)
+        p = plan(window_size_for(job, planned_workers(job.executor)))
         estimate = dry_run(p)
         estimate |= {f"spread_{k}": v for k, v in work_split(p, job.executor).items()}
         if args.json:

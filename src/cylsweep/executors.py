@@ -175,6 +175,44 @@ def planned_workers(spec: ExecutorSpec) -> int | None:
     return local_cluster_workers(spec.cluster) if spec.cluster else default_workers()
 
 
+#: Windows per worker that the default `window_size` of a cluster run aims at: with one window
+#: a worker, the heaviest window bounds the run; three let the scheduler even the load out.
+WINDOWS_PER_WORKER = 3
+
+
+def window_size_for(job: JobConfig, workers: int | None) -> JobConfig:
+    """`job` with a `window_size` that gives each of `workers` about `WINDOWS_PER_WORKER`
+    windows, unless the job sets `window_size` itself (or there is one worker, or unknown).
+
+    `window_size` is a scheduling key (`store.SCHEDULING_KEYS`): it changes how the points are
+    grouped, not what is computed, so a file resumes under another worker count.
+    """
+    if workers is None or workers < 2 or "window_size" in job.model_fields_set:
+        return job
+    points = len(job.inputs) * sizing_points(job)
+    size = -(-points // (WINDOWS_PER_WORKER * workers))
+    size = min(job.window_size, max(size, job.tile_size))
+    return job.model_copy(update={"window_size": size})
+
+
+def executor_workers(executor: Executor, job: JobConfig) -> int | None:
+    """The workers a started executor solves on: a Dask cluster's at start, the planned SLURM
+    workers (they join over time); None for the local executor, whose windows stay as set."""
+    if executor.kind == "local":
+        return None
+    if executor.kind == "slurm":
+        return planned_workers(job.executor)
+    return len(getattr(executor, "devices", {})) or None
+
+
+def sizing_points(job: JobConfig) -> int:
+    """Points of one input's grid, from the config's numbers."""
+    from cylsweep.sizing import axis_length
+
+    g = job.grid
+    return axis_length(g.D) * axis_length(g.A) * axis_length(g.P)
+
+
 def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
     """How the windows of `p` spread over the workers of `spec` (`cylsweep run --dry-run`)."""
     sizes = [sum(t.size for t in w) for w in p.windows]
@@ -188,10 +226,10 @@ def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
     if spec.kind == "local" or workers is None:
         return out
     out["windows_per_worker"] = f"{len(sizes) / workers:.1f}"
+    out["window_size"] = p.job.window_size
     if len(sizes) < 2 * workers:
-        target = max(1, p.grid.n_points // (3 * workers))
         out["note"] = (
             f"{len(sizes)} windows for {workers} workers: the largest window bounds the run; "
-            f"window_size: {target} gives about 3 per worker"
+            "a smaller window_size (or none in the job, to let the cluster size it) spreads it"
         )
     return out

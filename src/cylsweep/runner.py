@@ -12,7 +12,7 @@ from typing import Any
 from cylsweep import provenance, sizing
 from cylsweep.config import JobConfig
 from cylsweep.devices import describe, sweep_devices
-from cylsweep.executors import Executor, TileFailure, start
+from cylsweep.executors import Executor, TileFailure, executor_workers, start, window_size_for
 from cylsweep.result_file import open_store
 from cylsweep.store import ResultStore, StoreError, check_writable
 from cylsweep.summary import summarize
@@ -113,10 +113,10 @@ def run(
     output = Path(job.output)
     check_writable(output)
     guard_size(job, output, resume=resume, limits=limits)
-    p = plan(job)
     owned = executor is None
     executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
     try:
+        p = plan(window_size_for(job, executor_workers(executor, job)))
         where = executor.provenance()
         store, replacement = open_store(
             output,
