@@ -181,6 +181,25 @@ def test_killed_driver_resumes_with_and_without_the_cluster(
         ]
 
 
+def test_a_job_without_window_size_gets_three_windows_a_worker_and_the_same_bits(
+    cluster, reference, tmp_path
+):
+    job = {k: v for k, v in JOB.items() if k != "window_size"}
+    path = write_job(tmp_path, "sized", **job)
+    executor = _dask(cluster)
+    try:
+        run(_job(path), resume=False, overwrite=False, executor=executor)
+    finally:
+        executor.close()
+    got = _snapshot(tmp_path / "sized.h5")
+    assert got["done"].all()
+    _assert_equal_results(got, reference)
+    with h5py.File(tmp_path / "sized.h5", "r") as f:
+        stored = f.attrs["config_yaml"]
+    # 18 points on the module's 2 workers: 3 windows a worker, of 3 points
+    assert "window_size: 3" in stored
+
+
 # Last of the cluster's tests: the worker that replaces the killed one compiles from scratch.
 def test_worker_killed_mid_sweep_the_sweep_finishes_with_local_results(
     cluster, reference, tmp_path
