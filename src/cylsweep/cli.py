@@ -572,6 +572,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # command ended by SIGPIPE.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + 13
+    finally:
+        hang_guard.disable()
 
 
 if __name__ == "__main__":

@@ -28,6 +28,12 @@ def enable(command: str) -> None:
     _command = command
 
 
+def disable() -> None:
+    """Disarm `deadline` again (the command is over; the process may go on, as in tests)."""
+    global _command
+    _command = None
+
+
 def _seconds() -> float:
     try:
         return float(os.environ.get("CYLSWEEP_OPEN_TIMEOUT", DEFAULT_SECONDS))
