@@ -148,3 +148,10 @@ def test_output_paths_that_cannot_be_created_are_one_line(kind, message, tmp_pat
     assert len(err) == 1 and message in err[0], err
     assert sorted(os.listdir(tmp_path)) == before
     assert (tmp_path / "existing_file.h5").read_bytes() == b"not a directory"
+
+
+def test_a_dry_run_into_a_missing_directory_is_one_line(tmp_path, capsys):
+    path = _bad_output(tmp_path, str(tmp_path / "missing" / "x.h5"))
+    assert cli.main(["run", str(path), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not exist" in err[0], err

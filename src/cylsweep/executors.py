@@ -189,8 +189,9 @@ def window_size_for(job: JobConfig, workers: int | None) -> JobConfig:
     """
     if workers is None or workers < 2 or "window_size" in job.model_fields_set:
         return job
-    points = len(job.inputs) * sizing_points(job)
-    size = -(-points // (WINDOWS_PER_WORKER * workers))
+    from cylsweep.sizing import footprint
+
+    size = -(-footprint(job).points // (WINDOWS_PER_WORKER * workers))
     size = min(job.window_size, max(size, job.tile_size))
     return job.model_copy(update={"window_size": size})
 
@@ -203,14 +204,6 @@ def executor_workers(executor: Executor, job: JobConfig) -> int | None:
     if executor.kind == "slurm":
         return planned_workers(job.executor)
     return len(getattr(executor, "devices", {})) or None
-
-
-def sizing_points(job: JobConfig) -> int:
-    """Points of one input's grid, from the config's numbers."""
-    from cylsweep.sizing import axis_length
-
-    g = job.grid
-    return axis_length(g.D) * axis_length(g.A) * axis_length(g.P)
 
 
 def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:

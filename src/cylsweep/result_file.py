@@ -13,7 +13,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from cylsweep.store import Layout, ResultStore, StoreError, check_writable, held_elsewhere
+from cylsweep.store import Layout, ResultStore, StoreError, held_elsewhere
 
 
 def partial_path(output: Path) -> Path:
@@ -72,8 +72,8 @@ def open_store(
     """Open or create the file a run writes, refusing what would lose or mix results.
 
     Returns the store and, when the run replaces an old file, the `Replacement` to commit.
+    The caller has checked that `output` can be created (`runner.guard_size`).
     """
-    check_writable(output)
     partial = partial_path(output)
     if resume:
         if partial.exists():

@@ -111,7 +111,6 @@ def run(
     """
     progress = progress or Progress()
     output = Path(job.output)
-    check_writable(output)
     guard_size(job, output, resume=resume, limits=limits)
     owned = executor is None
     executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
@@ -151,7 +150,9 @@ class Limits:
 
 
 def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
-    """Refuse a job too big for the disk or the memory (`cylsweep.sizing`), before any work."""
+    """Refuse an output path that cannot be created, or a job too big for the disk or the
+    memory (`cylsweep.sizing`), before any work."""
+    check_writable(output)  # first: the free space is read from the output's directory
     limits = limits or Limits()
     existing = output.stat().st_size if resume and output.is_file() else 0
     sizing.guard(
