@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cylsweep.devices import configure_cpu_devices
+from cylsweep.engine.devices import configure_cpu_devices
 
 
 def _noop_tile(nbytes: int, started: float) -> tuple[float, object]:
@@ -45,11 +45,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from cylsweep.config import ExecutorSpec, load_job
-    from cylsweep.dask_executor import DaskExecutor
-    from cylsweep.executors import LocalExecutor
-    from cylsweep.runner import apply_overrides, run
-    from cylsweep.sweep import plan
+    from cylsweep.config.job import ExecutorSpec, load_job
+    from cylsweep.engine.engine import plan
+    from cylsweep.run.executors.choice import LocalExecutor
+    from cylsweep.run.executors.dask import DaskExecutor
+    from cylsweep.run.runner import apply_overrides, run
 
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -142,7 +142,7 @@ def _cpu_seconds() -> float:
 
 
 def _cpu() -> str:
-    from cylsweep import provenance
+    from cylsweep.store import provenance
 
     return provenance.cpu()
 

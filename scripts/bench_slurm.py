@@ -35,9 +35,9 @@ def _noop() -> int:
 
 
 def one_run(job_path: str, tasks: int) -> dict[str, float]:
-    from cylsweep.config import load_job
-    from cylsweep.runner import Progress, apply_overrides, run
-    from cylsweep.slurm_executor import SlurmExecutor
+    from cylsweep.config.job import load_job
+    from cylsweep.run.executors.slurm import SlurmExecutor
+    from cylsweep.run.runner import Progress, apply_overrides, run
 
     job, _ = load_job(job_path)
     out_dir = Path(tempfile.mkdtemp(prefix="cylsweep-bench-slurm-"))
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tasks", type=int, default=50, help="empty tasks for the overhead")
     args = parser.parse_args(argv)
     os.environ.setdefault("PYTHONWARNINGS", "ignore")
-    from cylsweep.dask_executor import prepare_driver
+    from cylsweep.run.executors.dask import prepare_driver
 
     prepare_driver()
     runs = []

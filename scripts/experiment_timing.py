@@ -20,12 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.config import load_info_config
+from cylsweep.config.job import load_info_config
 from cylsweep.experiment import identify as ident
 from cylsweep.experiment.data import load
 from cylsweep.experiment.drive import EXPERIMENT_SETTINGS, simulate_on_times
 from cylsweep.experiment.validate import measured_initial_state, measured_input
-from cylsweep.models import formulation
+from cylsweep.model.equations import formulation
 
 ROOT = Path(__file__).resolve().parent.parent
 

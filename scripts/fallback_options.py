@@ -7,7 +7,7 @@ Takes the points that the sweep re-solved with its stiff fallback (`solver_pass 
 input, and solves them all in one `Engine.solve_points` call with the given implicit method as
 the primary solver and the given batch size per device, after a warm-up call that compiles.
 With `--newton dense` the implicit stages use diffrax's default dense LU instead of the pair's
-block solver (`cylsweep.pair_newton`). Prints the wall time, the step counts, the largest FIT
+block solver (`cylsweep.solve.pair_newton`). Prints the wall time, the step counts, the largest FIT
 change against the sweep's own values and how many end-of-existence labels differ. This is how
 the table "The stiff fallback: measured options" in docs/performance.md was made (on results
 of configs/quick.yaml).
@@ -42,16 +42,16 @@ def main(argv: list[str] | None = None) -> int:
     methods = args.method or ["kvaerno5", "kvaerno4"]
     sizes = args.per_device or [4, 16]
 
-    from cylsweep.devices import configure_cpu_devices
+    from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
     import diffrax
     import numpy as np
 
-    import cylsweep.solve as solve
-    import cylsweep.tile as tile
     from cylsweep.analysis.results import load
-    from cylsweep.sweep import Engine, plan
+    from cylsweep.engine import kernels as tile
+    from cylsweep.engine.engine import Engine, plan
+    from cylsweep.solve import single as solve
 
     # Lower-order implicit methods are not among the sweep's choices; register them here.
     solve.SOLVERS.setdefault("kvaerno3", diffrax.Kvaerno3)

@@ -18,12 +18,12 @@ CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
 
 
 def main() -> int:
-    from cylsweep.config import load_job
-    from cylsweep.devices import configure_cpu_devices
+    from cylsweep.config.job import load_job
+    from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    from cylsweep.runner import apply_overrides, run
-    from cylsweep.summary import format_summary
+    from cylsweep.analysis.summary import format_summary
+    from cylsweep.run.runner import apply_overrides, run
 
     job, _ = load_job(CONFIG)
     job = apply_overrides(job, str(ROOT / job.output), None)

@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", default=None)
     args = parser.parse_args(argv)
 
-    from cylsweep.devices import configure_cpu_devices
+    from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
     from cylsweep.analysis import responses
@@ -37,10 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
     from cylsweep.analysis.figures import save
     from cylsweep.analysis.results import AnalysisError, load
-    from cylsweep.fit import fit_ratio
-    from cylsweep.models import CHANNELS, MODELS
-    from cylsweep.params import EXPERIMENT_THETA
-    from cylsweep.solve import Status
+    from cylsweep.model.equations import CHANNELS, MODELS
+    from cylsweep.model.params import EXPERIMENT_THETA
+    from cylsweep.solve.fit import fit_ratio
+    from cylsweep.solve.single import Status
 
     try:
         rf = load(args.results)

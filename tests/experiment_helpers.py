@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cylsweep.config import SynthConfig, parse, read_yaml
+from cylsweep.config.job import SynthConfig, parse, read_yaml
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.synth import generate
 

@@ -18,7 +18,8 @@ import sys
 
 import h5py
 
-from cylsweep import cli, store
+from cylsweep import cli
+from cylsweep.store import writer as store
 
 
 def fill(path: str) -> None:

@@ -25,9 +25,9 @@ from browser import chromium_path, is_blank, render
 from cylsweep.analysis.evaluate import PointEvaluator
 from cylsweep.analysis.results import load
 from cylsweep.cli import main
-from cylsweep.fit import fit_ratio
-from cylsweep.models import CHANNELS, MODELS
-from cylsweep.solve import Status
+from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.solve.fit import fit_ratio
+from cylsweep.solve.single import Status
 
 NAME = "<script>alert(1)</script>"
 ESCAPED_NAME = "&lt;script&gt;alert(1)&lt;/script&gt;"

@@ -17,7 +17,7 @@ from cylsweep.bench.command import machine
 from cylsweep.bench.measure import measure_steady
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_POINTS, draw_points, solve_steady
 from cylsweep.cli import main
-from cylsweep.tile import DeviceSplit, lane_steps
+from cylsweep.engine.kernels import DeviceSplit, lane_steps
 from scipy_reference import reference_solve
 
 # At the workload's own tolerances (rtol 1e-8, atol 1e-10) atol dominates (the states are

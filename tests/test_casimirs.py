@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import cumulative_simpson
 
 import cylsweep as cs
-from cylsweep.models import FORMULATIONS
+from cylsweep.model.equations import FORMULATIONS
 
 POINT = cs.ThetaStar(0.3, 0.6, 0.05)
 

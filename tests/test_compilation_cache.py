@@ -10,7 +10,8 @@ import sys
 import jax
 import pytest
 
-from cylsweep import compilation_cache, kernel_store, stderr_filter
+from cylsweep.engine import compilation_cache, kernel_store
+from cylsweep.runtime import stderr_filter
 
 
 @pytest.fixture

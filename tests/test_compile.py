@@ -1,7 +1,7 @@
 """(f) One compile per (model, solver, shape): new parameter values reuse the compiled solve."""
 
 import cylsweep as cs
-from cylsweep.solve import TRACE_COUNTS
+from cylsweep.solve.single import TRACE_COUNTS
 
 
 def _traces():

@@ -21,12 +21,12 @@ import psutil
 import pytest
 
 from cylsweep import cli
-from cylsweep.config import ExecutorSpec, SecuritySpec, load_job
-from cylsweep.dask_executor import DaskExecutor, start_local_cluster, tls
-from cylsweep.executors import LocalExecutor, with_command_line
-from cylsweep.runner import Progress, apply_overrides, run
-from cylsweep.summary import format_summary
-from cylsweep.sweep import plan
+from cylsweep.analysis.summary import format_summary
+from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
+from cylsweep.engine.engine import plan
+from cylsweep.run.executors.choice import LocalExecutor, with_command_line
+from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
+from cylsweep.run.runner import Progress, apply_overrides, run
 from sweep_helpers import KILL_JOB, kill_when_partly_done, write_job
 
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
@@ -113,7 +113,9 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
                 log.write("5\n")
             raise RuntimeError("injected failure of tile 5")
 
-    monkeypatch.setattr("cylsweep.runner.start", lambda spec: DaskExecutor(spec, fault=fail_tile_5))
+    monkeypatch.setattr(
+        "cylsweep.run.runner.start", lambda spec: DaskExecutor(spec, fault=fail_tile_5)
+    )
     path = write_job(tmp_path, "failing", **JOB)
     code = cli.main(["run", str(path), "-q", "--scheduler", cluster.scheduler_address])
     out, err = capsys.readouterr()

@@ -245,7 +245,8 @@ def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
 
 HANG = """
 import sys, time
-from cylsweep import cli, store
+from cylsweep import cli
+from cylsweep.store import writer as store
 from cylsweep.analysis import results
 results._read = store._check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5
 sys.exit(cli.main(sys.argv[1:]))

@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import cumulative_simpson
 
 import cylsweep as cs
-from cylsweep import models
+from cylsweep.model import equations as models
 
 
 def _balance_error(model, point, initial):

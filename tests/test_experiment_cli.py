@@ -7,8 +7,8 @@ import json
 import pytest
 
 from cylsweep.cli import main
-from cylsweep.config import load_info_config
-from cylsweep.models import CHANNELS
+from cylsweep.config.job import load_info_config
+from cylsweep.model.equations import CHANNELS
 
 SHIPPED = ("identification", "crossval")
 

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import ROOT
 from cylsweep.cli import main
-from cylsweep.config import ConfigError, load_synth_config
+from cylsweep.config.job import ConfigError, load_synth_config
 from cylsweep.experiment import ExperimentError
 from cylsweep.experiment.data import UNITS, Measurement, load, write
 

@@ -15,10 +15,10 @@ from cylsweep.experiment.drive import simulate_on_times
 from cylsweep.experiment.synth import quantisation_step, quantise
 from cylsweep.experiment.truth import Friction, truth_form
 from cylsweep.experiment.velocity import HALF_WIDTH, differentiate, gain
-from cylsweep.inputs import MultiSine, Sine, schroeder_phases
-from cylsweep.models import CHANNELS, formulation
-from cylsweep.params import EXPERIMENT_THETA, scales
-from cylsweep.solve import initial_state
+from cylsweep.model.equations import CHANNELS, formulation
+from cylsweep.model.inputs import MultiSine, Sine, schroeder_phases
+from cylsweep.model.params import EXPERIMENT_THETA, scales
+from cylsweep.solve.single import initial_state
 
 # --- velocity filter --------------------------------------------------------------------------
 
@@ -63,7 +63,7 @@ def test_quantisation_step_is_range_over_65535():
 
 
 def test_tabulated_input_interpolates_linearly_between_samples():
-    from cylsweep.inputs import Tabulated
+    from cylsweep.model.inputs import Tabulated
 
     t = np.arange(5) * 1e-3
     u = np.array([0.0, 2e-5, -1e-5, 3e-5, 3e-5])

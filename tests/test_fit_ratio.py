@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from cylsweep.fit import FitReason, fit_from_integrals, fit_ratio
+from cylsweep.solve.fit import FitReason, fit_from_integrals, fit_ratio
 
 jax.config.update("jax_enable_x64", True)
 

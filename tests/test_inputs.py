@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import cylsweep as cs
-from cylsweep import models
+from cylsweep.model import equations as models
 
 RNG_SEED = 20261213
 EXPERIMENT = cs.EXPERIMENT_THETA

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cylsweep import kernel_store
-from cylsweep.kernel_store import StoredKernel
+from cylsweep.engine import kernel_store
+from cylsweep.engine.kernel_store import StoredKernel
 
 TRACES = {"n": 0}
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import cylsweep as cs
-from cylsweep.fit import fit_ratio
+from cylsweep.solve.fit import fit_ratio
 
 
 @pytest.mark.parametrize("initial", ["paper", "balanced"])

@@ -40,12 +40,12 @@ JOB = {
 # The N-device sweep first: the one-device sweep then reuses device 0's compiled kernels.
 SCRIPT = """
 import sys
-from cylsweep.devices import configure_cpu_devices
+from cylsweep.engine.devices import configure_cpu_devices
 configure_cpu_devices({devices})
 import jax
-from cylsweep.config import load_job
-from cylsweep.executors import LocalExecutor
-from cylsweep.runner import run
+from cylsweep.config.job import load_job
+from cylsweep.run.executors.choice import LocalExecutor
+from cylsweep.run.runner import run
 assert len(jax.local_devices()) == {devices}
 for path, count in ((sys.argv[1], {devices}), (sys.argv[2], 1)):
     job, _ = load_job(path)

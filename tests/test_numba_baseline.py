@@ -20,9 +20,9 @@ from conftest import ROOT
 from cylsweep.bench import numba_baseline as nb
 from cylsweep.bench import report
 from cylsweep.bench.workloads import STEADY, draw_points
-from cylsweep.inputs import Sine
-from cylsweep.params import ThetaStar
-from cylsweep.solve import SolverSettings, Status
+from cylsweep.model.inputs import Sine
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.single import SolverSettings, Status
 from scipy_reference import reference_solve
 from test_bench import _synthetic
 

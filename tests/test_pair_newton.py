@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from jax.flatten_util import ravel_pytree
 
-from cylsweep.models import State, formulation, outputs
-from cylsweep.pair_newton import PairBlockSolver, pair_solver
-from cylsweep.params import ThetaStar
+from cylsweep.model.equations import State, formulation, outputs
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.pair_newton import PairBlockSolver, pair_solver
 
 # Both coordinate choices of a sweep, and either model as the reference.
 PAIRS = [("conventional", "proposed", c) for c in ("pressure", "casimir")] + [

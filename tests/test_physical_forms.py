@@ -35,8 +35,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cylsweep as cs
-from cylsweep import models
-from cylsweep import physical_forms as pf
+from cylsweep.model import equations as models
+from cylsweep.model import physical_forms as pf
 
 RTOL = 1e-12
 KINDS = ("star", "experiment")

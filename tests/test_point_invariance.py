@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cylsweep.config import JobConfig
-from cylsweep.sweep import Engine, plan
+from cylsweep.config.job import JobConfig
+from cylsweep.engine.engine import Engine, plan
 
 JOB = {
     "name": "invariance",

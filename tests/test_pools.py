@@ -1,4 +1,4 @@
-"""Lane refill (cylsweep.pools): chunked solves equal uninterrupted ones to the tolerance, the
+"""Lane refill (cylsweep.engine.pools): chunked solves equal uninterrupted ones to the tolerance, the
 host bookkeeping of chunks and segments, the sample times diffrax sees, and the device queue
 that runs the calls."""
 
@@ -10,18 +10,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cylsweep.config import load_job
-from cylsweep.pair import ENDED_COMPLETED, ENDED_EVENT, ENDED_MAX_STEPS, N_CHANNELS
-from cylsweep.pools import PairPool, PilotPool, run_rounds
-from cylsweep.solve import (
+from cylsweep.config.job import load_job
+from cylsweep.engine.engine import Engine, plan
+from cylsweep.engine.kernels import DeviceQueue
+from cylsweep.engine.pools import PairPool, PilotPool, run_rounds
+from cylsweep.solve.pair import ENDED_COMPLETED, ENDED_EVENT, ENDED_MAX_STEPS, N_CHANNELS
+from cylsweep.solve.single import (
     Controls,
     SolverSettings,
     Status,
     _end_of_stopped_solve,
     _sample_times,
 )
-from cylsweep.sweep import Engine, plan
-from cylsweep.tile import DeviceQueue
 from sweep_helpers import BASE, write_job
 
 S = 6  # samples of the fabricated chunks

@@ -13,9 +13,9 @@ import h5py
 import numpy as np
 import pytest
 
-from cylsweep.config import load_job
-from cylsweep.runner import apply_overrides, run
-from cylsweep.solve import Status
+from cylsweep.config.job import load_job
+from cylsweep.run.runner import apply_overrides, run
+from cylsweep.solve.single import Status
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
@@ -57,7 +57,7 @@ def test_reference_file_is_complete_and_from_this_config():
         assert f["done"][...].all()
         assert "trajectories" not in f
         stored = f.attrs["config_hash"]
-    from cylsweep.sweep import plan
+    from cylsweep.engine.engine import plan
 
     job, _ = load_job(CONFIG)
     assert stored == plan(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import cylsweep as cs
-from cylsweep.params import EXPERIMENT_THETA, from_star
+from cylsweep.model.params import EXPERIMENT_THETA, from_star
 
 
 @pytest.mark.parametrize("model", cs.MODELS)

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from cylsweep import cli, sizing
-from cylsweep.config import load_job
-from cylsweep.grid import Grid, Tiles, block_shape
+from cylsweep import cli
+from cylsweep.config.job import load_job
+from cylsweep.job import sizing
+from cylsweep.job.grid import Grid, Tiles, block_shape
 from sweep_helpers import write_job
 
 HUGE = {

@@ -25,10 +25,10 @@ import pytest
 import yaml
 
 from cylsweep import cli
-from cylsweep.config import load_job
-from cylsweep.executors import LocalExecutor
-from cylsweep.runner import run
-from cylsweep.slurm_executor import SlurmExecutor, cluster_options, walltime_s
+from cylsweep.config.job import load_job
+from cylsweep.run.executors.choice import LocalExecutor
+from cylsweep.run.executors.slurm import SlurmExecutor, cluster_options, walltime_s
+from cylsweep.run.runner import run
 from slurm_cluster import LocalSlurm, SlurmUnavailableError
 from sweep_helpers import KILL_JOB, write_job
 
@@ -361,7 +361,7 @@ def test_a_job_that_hits_its_walltime_is_replaced_and_the_file_matches(
 def test_executor_flags_and_the_slurm_block(tmp_path):
     path = write_job(tmp_path, "f", **JOB, executor={"kind": "dask", "cluster": "local:2"})
     job, _ = load_job(path)
-    from cylsweep.executors import with_command_line
+    from cylsweep.run.executors.choice import with_command_line
 
     spec = with_command_line(job, "slurm", None, None).executor
     assert (spec.kind, spec.cluster, spec.slurm) == ("slurm", None, None)
@@ -390,7 +390,7 @@ def test_jobs_that_never_start_a_worker_stop_the_replacing(monkeypatch):
     `MAX_START_FAILURES`, then the pending windows are cancelled with the reason."""
     from types import SimpleNamespace
 
-    from cylsweep import slurm_executor
+    from cylsweep.run.executors import slurm as slurm_executor
 
     submitted = []
 

@@ -9,12 +9,12 @@ import pytest
 import xarray as xr
 
 import cylsweep as cs
-from cylsweep import kernel_store
-from cylsweep.config import load_job
-from cylsweep.fit import fit_ratio
-from cylsweep.runner import run
-from cylsweep.solve import TRACE_COUNTS
-from cylsweep.tile import pair_kernel
+from cylsweep.config.job import load_job
+from cylsweep.engine import kernel_store
+from cylsweep.engine.kernels import pair_kernel
+from cylsweep.run.runner import run
+from cylsweep.solve.fit import fit_ratio
+from cylsweep.solve.single import TRACE_COUNTS
 from sweep_helpers import write_job
 
 

@@ -21,10 +21,10 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from distributed import Client, LocalCluster, Security
 
 from cylsweep import cli
-from cylsweep.config import load_job
-from cylsweep.dask_executor import worker_environment
-from cylsweep.executors import LocalExecutor
-from cylsweep.runner import run
+from cylsweep.config.job import load_job
+from cylsweep.run.executors.choice import LocalExecutor
+from cylsweep.run.executors.dask import worker_environment
+from cylsweep.run.runner import run
 from sweep_helpers import KILL_JOB, write_job
 
 JOB = {**KILL_JOB, "window_size": 3}

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import cylsweep.fit
+import cylsweep.solve.fit
 from cylsweep.experiment import ExperimentError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.validate import measured_outputs, validate
 from cylsweep.experiment.velocity import differentiate
-from cylsweep.fit import fit_from_integrals, fit_ratio
-from cylsweep.models import CHANNELS
+from cylsweep.model.equations import CHANNELS
+from cylsweep.solve.fit import fit_from_integrals, fit_ratio
 from experiment_helpers import experiment, synth_config
 
 CONFIG = synth_config(duration=1.0)
@@ -25,13 +25,13 @@ def richer_data() -> Measurement:
 
 def test_fit_against_data_is_the_maps_fit_function(richer_data, monkeypatch):
     calls = []
-    original = cylsweep.fit.fit_ratio
+    original = cylsweep.solve.fit.fit_ratio
 
     def spy(reference, candidate, mask=None):
         calls.append((np.asarray(reference), np.asarray(candidate), np.asarray(mask)))
         return original(reference, candidate, mask)
 
-    monkeypatch.setattr(cylsweep.fit, "fit_ratio", spy)
+    monkeypatch.setattr(cylsweep.solve.fit, "fit_ratio", spy)
     result = validate(THETA, richer_data)
     assert len(calls) == 2  # one per model, nothing else computes a FIT
     for (reference, candidate, mask), (model, run) in zip(calls, result.runs.items(), strict=True):

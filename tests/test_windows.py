@@ -5,10 +5,10 @@ import itertools
 import numpy as np
 import pytest
 
-from cylsweep.config import load_job
-from cylsweep.grid import Grid, cost_batches, padded, tiles, windows
-from cylsweep.solve import Status
-from cylsweep.sweep import Engine, plan
+from cylsweep.config.job import load_job
+from cylsweep.engine.engine import Engine, plan
+from cylsweep.job.grid import Grid, cost_batches, padded, tiles, windows
+from cylsweep.solve.single import Status
 from sweep_helpers import write_job
 
 
@@ -94,7 +94,7 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
 
 
 def _job(**changes):
-    from cylsweep.config import JobConfig, parse
+    from cylsweep.config.job import JobConfig, parse
     from sweep_helpers import BASE
 
     return parse(JobConfig, {**BASE, "output": "x.h5", **changes}, "job")
@@ -102,7 +102,7 @@ def _job(**changes):
 
 @pytest.mark.parametrize("workers", [2, 3, 8])
 def test_a_cluster_run_gets_about_three_windows_per_worker(workers):
-    from cylsweep.executors import WINDOWS_PER_WORKER, window_size_for
+    from cylsweep.run.executors.choice import WINDOWS_PER_WORKER, window_size_for
 
     grid = {
         "D": {"logspace": [-2, 0], "num": 12},
@@ -119,7 +119,7 @@ def test_a_cluster_run_gets_about_three_windows_per_worker(workers):
 
 
 def test_a_window_size_the_job_sets_and_one_worker_keep_their_windows():
-    from cylsweep.executors import window_size_for
+    from cylsweep.run.executors.choice import window_size_for
 
     job = _job(window_size=5)
     assert window_size_for(job, 8) is job

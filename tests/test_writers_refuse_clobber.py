@@ -25,7 +25,7 @@ from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.report import REPORT_MARKERS
 from cylsweep.experiment import ExperimentError, commands, data
-from cylsweep.outputs import foreign_reason, replacing, writing_into
+from cylsweep.runtime.outputs import foreign_reason, replacing, writing_into
 
 
 def snapshot(directory: Path) -> dict[str, bytes | None]:

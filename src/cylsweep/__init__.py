@@ -2,11 +2,11 @@
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
 which single precision cannot resolve. It first sets the XLA and equinox options its kernels
-need (`cylsweep.xla_setup`): equinox's runtime checks return NaN instead of raising through a
+need (`cylsweep.runtime.xla_setup`): equinox's runtime checks return NaN instead of raising through a
 host callback, and XLA:CPU hoists a solver's whole loop into one function.
 """
 
-from cylsweep import xla_setup
+from cylsweep.runtime import xla_setup
 
 xla_setup.configure()  # before JAX starts and equinox is first imported
 
@@ -14,9 +14,9 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from cylsweep.inputs import Chirp, Sine, Step, Tabulated  # noqa: E402
-from cylsweep.models import CHANNELS, MODELS, State  # noqa: E402
-from cylsweep.params import (  # noqa: E402
+from cylsweep.model.equations import CHANNELS, MODELS, State  # noqa: E402
+from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated  # noqa: E402
+from cylsweep.model.params import (  # noqa: E402
     EXPERIMENT_THETA,
     ParameterError,
     Scales,
@@ -25,7 +25,7 @@ from cylsweep.params import (  # noqa: E402
     scales,
     to_star,
 )
-from cylsweep.solve import Simulation, SolverSettings, Status, simulate  # noqa: E402
+from cylsweep.solve.single import Simulation, SolverSettings, Status, simulate  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -22,9 +22,9 @@ import numpy as np
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, Tolerances, tighter
 from cylsweep.analysis.results import ResultFile
 from cylsweep.analysis.worst import grid_worst
-from cylsweep.fit import min_over_channels
-from cylsweep.models import CHANNELS
-from cylsweep.solve import Status
+from cylsweep.model.equations import CHANNELS
+from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.single import Status
 
 DEFAULT_SAMPLE = 64
 DEFAULT_SEED = 0

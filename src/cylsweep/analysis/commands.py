@@ -21,8 +21,8 @@ from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
 from cylsweep.analysis.figures import VECTOR_FORMAT, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, AnalysisError, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
-from cylsweep.outputs import refuse_foreign, replacing, writing_into
-from cylsweep.params import EXPERIMENT_THETA, Theta, scales, to_star
+from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
+from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
 
 #: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).
 CACHE_KEYS = ("key", "value")

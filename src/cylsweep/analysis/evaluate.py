@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep.config import JobConfig
-from cylsweep.devices import sweep_devices
-from cylsweep.fit import min_over_channels
-from cylsweep.sweep import Engine, plan
+from cylsweep.config.job import JobConfig
+from cylsweep.engine.devices import sweep_devices
+from cylsweep.engine.engine import Engine, plan
+from cylsweep.solve.fit import min_over_channels
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ class PointEvaluator:
     """Solves the pair at arbitrary (D*, A*, P*) for one job, at chosen tolerances.
 
     One evaluator holds one engine per (tolerances, samples) it was asked for; the kernels
-    behind them are compiled once per process (`cylsweep.tile`).
+    behind them are compiled once per process (`cylsweep.engine.kernels`).
     """
 
     def __init__(self, job: JobConfig, devices: list[Any] | None = None):

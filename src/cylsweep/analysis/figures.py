@@ -12,7 +12,7 @@ matplotlib.use("Agg")  # no display anywhere this runs; must precede pyplot
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
-from cylsweep.outputs import replacing
+from cylsweep.runtime.outputs import replacing
 
 STYLE = {
     "font.size": 9,

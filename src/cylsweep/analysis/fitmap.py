@@ -18,7 +18,7 @@ from matplotlib.colors import TwoSlopeNorm
 
 from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
-from cylsweep.summary import THRESHOLD, fit_statistics
+from cylsweep.analysis.summary import THRESHOLD, fit_statistics
 
 MAX_PANELS = 8
 CHANNEL_TITLES = {

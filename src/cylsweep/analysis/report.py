@@ -20,9 +20,9 @@ from cylsweep.analysis.commands import Session
 from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.results import AXES, CHANNEL_CHOICES, AnalysisError
-from cylsweep.models import MODELS
-from cylsweep.params import Theta
-from cylsweep.solve import Status
+from cylsweep.model.equations import MODELS
+from cylsweep.model.params import Theta
+from cylsweep.solve.single import Status
 
 
 def _status_table(session: Session) -> tuple[list[str], list[list[Any]]]:

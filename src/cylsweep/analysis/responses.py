@@ -16,8 +16,8 @@ import numpy as np
 
 from cylsweep.analysis.evaluate import Evaluation
 from cylsweep.analysis.figures import PLAIN, new_figure
-from cylsweep.models import CHANNELS, MODELS
-from cylsweep.params import Theta, scales
+from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.model.params import Theta, scales
 
 #: Samples per trajectory for the figure and the displacement error (over the test period).
 DENSE_SAMPLES = 6000

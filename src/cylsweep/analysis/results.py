@@ -18,11 +18,11 @@ import h5py
 import numpy as np
 import yaml
 
-from cylsweep.config import ConfigError, JobConfig, parse
-from cylsweep.fit import min_over_channels
-from cylsweep.hang_guard import deadline
-from cylsweep.models import CHANNELS, MODELS
-from cylsweep.solve import Status
+from cylsweep.config.job import ConfigError, JobConfig, parse
+from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.runtime.hang_guard import deadline
+from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.single import Status
 
 #: The channel names an analysis accepts: the five outputs, and their minimum.
 CHANNEL_CHOICES = (*CHANNELS, "min")

@@ -16,8 +16,8 @@ import numpy as np
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
 from cylsweep.analysis.results import AXES, AnalysisError, ResultFile
 from cylsweep.analysis.search import SearchResult, compass_search
-from cylsweep.models import CHANNELS, MODELS
-from cylsweep.solve import Status
+from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.solve.single import Status
 
 #: The search stops when each step is below this fraction of the grid spacing.
 MIN_STEP_FRACTION = 1 / 64

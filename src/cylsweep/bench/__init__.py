@@ -7,7 +7,7 @@ one process, so that ratios survive a shared and noisy machine. The modules, one
 - `measure`: timing a kernel pass at one batch size and device split; lockstep; peak RSS;
 - `baselines`: scipy LSODA / DOP853 and a plain `jit(vmap(diffeqsolve))`;
 - `accuracy`: errors against a tight scipy reference, and the gate on them;
-- `sweep_workload`: a shipped job end to end through `cylsweep.runner.run`, twice;
+- `sweep_workload`: a shipped job end to end through `cylsweep.run.runner.run`, twice;
 - `report`: bench.json, bench.md, bench.png/.svg;
 - `command`: `run_bench`, which runs all of it in order.
 
@@ -20,7 +20,7 @@ bench.json (one object; times in seconds, rates per second of wall time):
 
 - `schema`, `mode` ("full" or "quick"), `created`, `total_wall_s`.
 - `machine`: `cpu`, `cores`, `platform`, `devices`, `device_count`, `versions` (python and
-  packages, `cylsweep.provenance` plus scipy and matplotlib), `git_commit`.
+  packages, `cylsweep.store.provenance` plus scipy and matplotlib), `git_commit`.
 - `steady`: `problem` (model, input, tolerances, `duration`), `points` (`count`, `seed`, `box`,
   `draw`), `status` (counts per `Status` label over the unique points), `all_completed`,
   `runs` (one per batch size and device split: `batch`, `devices`, `calls_per_pass`,

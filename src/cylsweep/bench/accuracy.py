@@ -26,7 +26,7 @@ import numpy as np
 
 from cylsweep.bench.baselines import scipy_solve
 from cylsweep.bench.workloads import STEADY, Steady
-from cylsweep.models import CHANNELS
+from cylsweep.model.equations import CHANNELS
 
 #: Largest accepted error, in non-dimensional units.
 GATE = 1e-6

@@ -12,7 +12,7 @@ same input and tolerances, and samples the same 200 times:
 - **plain vmap**: `jax.jit(jax.vmap(diffrax.diffeqsolve))` with the state as one (4,) array,
   Tsit5 + `PIDController(rtol, atol)`, `SaveAt(ts=...)`, otherwise diffrax's defaults (its
   default adjoint included), no events, no stall floor, one device. The vector field is
-  `cylsweep.models.state_rates`, so the two JAX solvers evaluate the same arithmetic and the
+  `cylsweep.model.equations.state_rates`, so the two JAX solvers evaluate the same arithmetic and the
   comparison is one of solver machinery (scalar-tuple state, event, device split), not of
   right-hand sides.
 """
@@ -32,9 +32,9 @@ import numpy as np
 
 from cylsweep.bench.measure import median_rate
 from cylsweep.bench.workloads import STEADY, Steady
-from cylsweep.models import State, state_rates
-from cylsweep.params import ThetaStar
-from cylsweep.solve import initial_state
+from cylsweep.model.equations import State, state_rates
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.single import initial_state
 
 SCIPY_METHODS = ("LSODA", "DOP853")
 

@@ -4,7 +4,7 @@ Everything is measured in one process, one after the other, so that ratios compa
 like on a machine that other work shares: steady kernel runs, then the baselines (the numba
 one where numba is installed), then the accuracy check, then the sweep, then the numba
 baseline on the sweep's job. Without numba the run says so in one line and skips only that
-baseline; its entries are null. Call `cylsweep.devices.configure_cpu_devices()` before JAX
+baseline; its entries are null. Call `cylsweep.engine.devices.configure_cpu_devices()` before JAX
 starts (the command line does), or only one host device exists to split over.
 """
 
@@ -23,14 +23,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from cylsweep import provenance
 from cylsweep.bench import accuracy, baselines, numba_baseline, report
 from cylsweep.bench.measure import measure_steady, peak_rss_mb
 from cylsweep.bench.sweep_workload import measure_sweep
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_SEED, draw_points
-from cylsweep.devices import describe, sweep_devices
-from cylsweep.store import StoreError
-from cylsweep.tile import DeviceSplit
+from cylsweep.engine.devices import describe, sweep_devices
+from cylsweep.engine.kernels import DeviceSplit
+from cylsweep.store import provenance
+from cylsweep.store.writer import StoreError
 
 #: Where the files go without -o.
 DEFAULT_OUTPUT = Path("results/bench")

@@ -13,7 +13,7 @@ Lockstep efficiency: under vmap every lane of a device's slice steps until the s
 of that slice is done, so a slice of m lanes pays m * max(steps) lane-steps for sum(steps)
 useful ones. The reported efficiency is sum(useful) / sum(paid) over all slices of a pass,
 that is the slice efficiencies averaged with their paid cost as weights. Steps are accepted
-plus rejected steps. Under map batching (CPU devices, `cylsweep.batching`) there is no
+plus rejected steps. Under map batching (CPU devices, `cylsweep.engine.batching`) there is no
 lockstep and the efficiency is 1.
 """
 
@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep import batching
 from cylsweep.bench.workloads import STEADY, KernelOutput, Steady, steady_kernel, steady_tail
-from cylsweep.solve import Status
-from cylsweep.tile import DeviceSplit, lane_steps
+from cylsweep.engine import batching
+from cylsweep.engine.kernels import DeviceSplit, lane_steps
+from cylsweep.solve.single import Status
 
 
 def peak_rss_mb() -> float:

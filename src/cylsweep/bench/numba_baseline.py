@@ -18,8 +18,8 @@ Two workloads, each timed as the median of repeats after a first (compiling or l
   point of the steady box reaches the boundary, so the event costs six comparisons per step.
   Reported in trajectories per second beside cylsweep's.
 - **grid**: a shipped job (configs/quick.yaml in the full benchmark, the smoke job under
-  `--quick`, the same job as the sweep workload), read through `cylsweep.config.load_job` and
-  `cylsweep.sweep.plan`: both models at every grid point and input, the job's initial state,
+  `--quick`, the same job as the sweep workload), read through `cylsweep.config.job.load_job` and
+  `cylsweep.engine.engine.plan`: both models at every grid point and input, the job's initial state,
   samples, tolerances, stall floor and step budget, with the domain event. Reported in wall
   seconds beside the compiled sweep's. The sweep does more than solve (FIT, HDF5 writes, the
   stiff fallback solver), so the ratio is that of the whole job against bare solves.
@@ -44,11 +44,11 @@ import numpy as np
 
 from cylsweep.bench.measure import median_rate, status_counts
 from cylsweep.bench.workloads import STEADY, Steady
-from cylsweep.config import JobConfig, load_job
-from cylsweep.models import MODELS
-from cylsweep.params import ThetaStar
-from cylsweep.solve import initial_state
-from cylsweep.sweep import plan
+from cylsweep.config.job import JobConfig, load_job
+from cylsweep.engine.engine import plan
+from cylsweep.model.equations import MODELS
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.single import initial_state
 
 #: Trajectories per chunk of the parallel loop's dynamic schedule.
 CHUNK = 4
@@ -85,7 +85,7 @@ class NumbaSolution:
     """What a batch of numba solves returns, one row per trajectory.
 
     `states` has shape (n, samples, 4): (s, v, p_cap, p_rod) at the sample times, NaN after
-    t_e. `status` is in `cylsweep.solve.Status` numbering; `last_dt` is the size of the last
+    t_e. `status` is in `cylsweep.solve.single.Status` numbering; `last_dt` is the size of the last
     kept step (NaN if none was kept).
     """
 
@@ -306,7 +306,7 @@ class _Points(NamedTuple):
 
 
 def _initial_states(kind: Any, D: np.ndarray, A: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """x*(0) (n, 4) at the points θ* = (D, A, P), by `cylsweep.solve.initial_state`."""
+    """x*(0) (n, 4) at the points θ* = (D, A, P), by `cylsweep.solve.single.initial_state`."""
     D, A, P = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (D, A, P))
     if isinstance(kind, str):  # "paper" and "balanced" are formulas in θ: one vectorised call
         state = initial_state(kind, _Points(np.ones_like(A), A, P))  # type: ignore[arg-type]

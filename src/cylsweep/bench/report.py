@@ -213,7 +213,7 @@ def markdown(result: dict[str, Any]) -> str:
         "",
         "## Sweep workload",
         "",
-        f"`{sw['config']}` end to end through `cylsweep.runner.run`, twice in one process.",
+        f"`{sw['config']}` end to end through `cylsweep.run.runner.run`, twice in one process.",
         "",
     ]
     out += _table(

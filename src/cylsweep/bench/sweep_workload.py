@@ -1,6 +1,6 @@
 """The sweep workload: a shipped job, end to end, run twice in one process.
 
-`cylsweep.runner.run` does everything a `cylsweep run` does (pilot, batches, stiff fallback,
+`cylsweep.run.runner.run` does everything a `cylsweep run` does (pilot, batches, stiff fallback,
 existence events, FIT, HDF5 writes) into a temporary file. The first run pays the compiles;
 the second, in the same process, finds the kernels compiled. Compile time is their
 difference. Throughput and step rates are those of the second run.
@@ -30,10 +30,10 @@ import h5py
 import numpy as np
 
 from cylsweep.bench.measure import peak_rss_mb
-from cylsweep.config import load_job
-from cylsweep.grid import Tile
-from cylsweep.runner import run
-from cylsweep.sweep import plan
+from cylsweep.config.job import load_job
+from cylsweep.engine.engine import plan
+from cylsweep.job.grid import Tile
+from cylsweep.run.runner import run
 
 
 def file_metrics(path: Path, tiles: list[Tile]) -> dict[str, Any]:

@@ -21,12 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.batching import batch_kernel, resolve
-from cylsweep.inputs import Sine, as_arrays
-from cylsweep.kernel_store import StoredKernel
-from cylsweep.models import formulation
-from cylsweep.params import ThetaStar
-from cylsweep.solve import SOLVERS, Controls, SolverSettings, initial_state, solve_core
+from cylsweep.engine.batching import batch_kernel, resolve
+from cylsweep.engine.kernel_store import StoredKernel
+from cylsweep.model.equations import formulation
+from cylsweep.model.inputs import Sine, as_arrays
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.single import SOLVERS, Controls, SolverSettings, initial_state, solve_core
 
 #: Number of points of the steady draw, and its seed.
 STEADY_POINTS = 4096
@@ -121,13 +121,13 @@ def steady_kernel(
 ) -> Any:
     """`kernel(signal, D, A, P, t1, ts, controls) -> KernelOutput`, batched over D, A, P.
 
-    The sweep's single-model core (`cylsweep.solve.solve_core`: domain event, stall floor,
-    `SaveAt(ts)`), batched over points like the sweep's kernels (`cylsweep.batching`; `auto`:
+    The sweep's single-model core (`cylsweep.solve.single.solve_core`: domain event, stall floor,
+    `SaveAt(ts)`), batched over points like the sweep's kernels (`cylsweep.engine.batching`; `auto`:
     `map` on a CPU backend, `vmap` on an accelerator). The initial
     state is built inside from the point, as the sweep builds it. Coordinate scales are 1:
     in the special representation (M = L = A_cap = b = 1) every scale of θ* is 1.
     `coordinates` picks the state the solver integrates (pressure, casimir, volume; see
-    `cylsweep.models.formulation`); the outputs are the same channels in every case.
+    `cylsweep.model.equations.formulation`); the outputs are the same channels in every case.
     """
     form = formulation(model, coordinates)
     solver = SOLVERS[method]()

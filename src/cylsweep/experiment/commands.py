@@ -9,14 +9,14 @@ import yaml
 
 from cylsweep.analysis.cache import write_json
 from cylsweep.analysis.figures import VECTOR_FORMAT
-from cylsweep.config import load_info_config, load_synth_config
+from cylsweep.config.job import load_info_config, load_synth_config
 from cylsweep.experiment import ExperimentError, data
 from cylsweep.experiment.figures import validation_figure
 from cylsweep.experiment.identify import identify, parse_free
 from cylsweep.experiment.synth import generate
 from cylsweep.experiment.validate import validate
-from cylsweep.outputs import refuse_existing, refuse_foreign, replacing, writing_into
-from cylsweep.params import THETA_FIELDS, THETA_UNITS, Theta
+from cylsweep.model.params import THETA_FIELDS, THETA_UNITS, Theta
+from cylsweep.runtime.outputs import refuse_existing, refuse_foreign, replacing, writing_into
 
 FIGURE_FORMATS = ("png", VECTOR_FORMAT)
 #: Top-level keys of validation.json: what tells an earlier output of `validate` apart.

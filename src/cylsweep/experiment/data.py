@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from cylsweep.experiment import ExperimentError
-from cylsweep.outputs import replacing
+from cylsweep.runtime.outputs import replacing
 
 REQUIRED = ("time", "u", "s", "p_cap", "p_rod")
 OPTIONAL = ("p_supply",)

@@ -2,7 +2,7 @@
 
 Validation, identification and the synthetic truth all need one solve from an initial state
 x0 at the first sample time to the last, sampled at the experiment's own times (which are
-near-uniform, not exactly `linspace`). This is `cylsweep.solve.solve_core` with those times;
+near-uniform, not exactly `linspace`). This is `cylsweep.solve.single.solve_core` with those times;
 nothing here re-states an equation.
 
 A measured input is `inputs.Tabulated` (linear interpolation), with no jump times. Its slope
@@ -22,10 +22,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from cylsweep.inputs import Signal, as_arrays
-from cylsweep.models import Formulation, State
-from cylsweep.params import Theta, scales
-from cylsweep.solve import SOLVERS, Controls, RawSolution, SolverSettings, solve_core
+from cylsweep.model.equations import Formulation, State
+from cylsweep.model.inputs import Signal, as_arrays
+from cylsweep.model.params import Theta, scales
+from cylsweep.solve.single import SOLVERS, Controls, RawSolution, SolverSettings, solve_core
 
 #: Experiment solves: data noise is far above these tolerances (atol in units of each
 #: coordinate's scale, see `SolverSettings`).

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.experiment.validate import Validation
-from cylsweep.models import CHANNELS
+from cylsweep.model.equations import CHANNELS
 
 #: (label, unit, factor from SI) of each channel in the figure.
 DISPLAY = {

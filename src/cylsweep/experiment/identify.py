@@ -46,9 +46,9 @@ from cylsweep.experiment.validate import (
     measured_input,
     measured_outputs,
 )
-from cylsweep.models import CHANNELS, MODELS, State, formulation
-from cylsweep.params import THETA_FIELDS, Theta
-from cylsweep.solve import SolverSettings
+from cylsweep.model.equations import CHANNELS, MODELS, State, formulation
+from cylsweep.model.params import THETA_FIELDS, Theta
+from cylsweep.solve.single import SolverSettings
 
 RESIDUAL_CHANNELS = ("s", "p_cap", "p_rod")
 OUTSIDE_RESIDUAL = 10.0

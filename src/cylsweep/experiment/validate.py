@@ -9,7 +9,7 @@ parabola's slope for s (a one-sided difference at the first sample would carry t
 displacement noise divided by 1 ms). Measured channels are s, v (`velocity`), p_cap,
 p_rod and f = A_cap p_cap - A_rod p_rod (`models.driving_force`, θ's areas).
 
-FIT is `cylsweep.fit.fit_ratio`, the function of every sampled model-to-model comparison, with
+FIT is `cylsweep.solve.fit.fit_ratio`, the function of every sampled model-to-model comparison, with
 the measurement as reference, over the samples in [t_0, T_e]: T_e is the end of the record where
 both models exist over it, else the earlier t_e (physics.md §1).
 """
@@ -21,15 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep import fit as fit_metric
 from cylsweep.experiment import ExperimentError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import simulate_on_times
 from cylsweep.experiment.velocity import HALF_WIDTH, differentiate
-from cylsweep.inputs import Tabulated
-from cylsweep.models import CHANNELS, MODELS, State, driving_force, formulation
-from cylsweep.params import ParameterError, Theta
-from cylsweep.solve import Status, initial_state
+from cylsweep.model.equations import CHANNELS, MODELS, State, driving_force, formulation
+from cylsweep.model.inputs import Tabulated
+from cylsweep.model.params import ParameterError, Theta
+from cylsweep.solve import fit as fit_metric
+from cylsweep.solve.single import Status, initial_state
 
 #: Samples of the straight-line fit that gives the initial state.
 INITIAL_WINDOW = 21

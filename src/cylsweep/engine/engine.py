@@ -1,0 +1,475 @@
+"""Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
+
+One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
+pool of points), batched as the devices say (`cylsweep.engine.batching`: `map` on CPU devices, one
+trajectory per loop, where step 1's ranking and the chunks of `cylsweep.engine.pools` buy nothing and
+are skipped; `vmap` on accelerators):
+
+1. under `vmap`, a pilot (a capped, loose-tolerance solve of the reference model) ranks the
+   tile's points by cost, and flags as stiff those that run out of its cap;
+2. the primary solver (the job's `solver.method`) solves the other points in batches of
+   similar cost, with the step budget `solver.fallback.after_steps` when a fallback is set;
+3. stiff points, and points that ran out of that budget, are solved from the start by the
+   fallback solver (an implicit one: pressures near zero make the valve's square root stiff,
+   physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
+4. each tile of the window is written and flushed, then marked done.
+
+Each batch is split across the local devices (one host device per core on a CPU, see
+`devices.py`) by the kernels of `tile.py`; the driver is the only writer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+
+from cylsweep.config.job import JobConfig
+from cylsweep.engine import batching
+from cylsweep.engine.kernels import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
+from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
+from cylsweep.job.grid import Grid, Tile, block_shape, padded, tiles, windows
+from cylsweep.model.equations import MODELS, Formulation, State, formulation, outputs
+from cylsweep.model.inputs import Signal, as_arrays
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.fit import fit_from_integrals
+from cylsweep.solve.single import Controls, SolverSettings, Status, initial_state
+from cylsweep.store.writer import Layout, ResultStore, config_hash
+
+FIT_METHOD = (
+    "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
+    "time-integrated squared deviation of the reference from its mean over [0, T_e]; both "
+    "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), so the "
+    "FIT does not depend on the sample count"
+)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A job turned into what the engine needs."""
+
+    job: JobConfig
+    resolved: dict[str, Any]
+    hash: str
+    grid: Grid
+    tiles: Sequence[Tile]
+    block: tuple[int, int, int]
+    signals: list[Signal]
+    durations: list[float]
+    times: np.ndarray
+    forms: tuple[Formulation, Formulation]  # (reference, candidate)
+    settings: SolverSettings
+    fallback: SolverSettings | None
+    fallback_after: int | None
+    chunk_steps: int
+    survivor_probe: int
+    batching: str  # auto | map | vmap, resolved per device kind by the engine
+
+    @property
+    def windows(self) -> list[list[Tile]]:
+        """The units of work: consecutive tiles of one input, up to `window_size` points."""
+        return list(windows(self.tiles, self.job.window_size))
+
+    def pending_windows(self, todo: Sequence[Tile]) -> list[tuple[int, list[Tile], list[Tile]]]:
+        """(index, window, its tiles in `todo`) for each window that holds a tile of `todo`.
+
+        A window is always solved whole, tiles already done included: the same pool gives the
+        same batches, so a resumed sweep writes what an uninterrupted one would have, bit for
+        bit, whichever executor solves it.
+        """
+        pending = {t.index for t in todo}
+        out = []
+        for index, window in enumerate(self.windows):
+            mine = [t for t in window if t.index in pending]
+            if mine:
+                out.append((index, window, mine))
+        return out
+
+    @property
+    def model_order(self) -> list[int]:
+        """Index into (reference, candidate) for each model of `MODELS`."""
+        names = [f.model for f in self.forms]
+        return [names.index(m) for m in MODELS]
+
+    def layout(self) -> Layout:
+        job = self.job
+        return Layout(
+            grid=self.grid,
+            tiles=self.tiles,
+            block=self.block,
+            samples=job.samples,
+            times=self.times,
+            input_specs=[spec.model_dump() for spec in job.inputs],
+            axis_spacing={k: getattr(job.grid, k).kind for k in ("D", "A", "P")},
+            trajectories=job.store.trajectories,
+            dtype=job.store.dtype,
+            compression=None if job.store.compression == "none" else job.store.compression,
+        )
+
+
+def plan(job: JobConfig) -> Plan:
+    """Resolve a validated job into grid, tiles, signals and solver settings."""
+    grid = Grid(
+        D=np.asarray(job.grid.D.points()),
+        A=np.asarray(job.grid.A.points()),
+        P=np.asarray(job.grid.P.points()),
+        n_inputs=len(job.inputs),
+    )
+    durations = job.durations()
+    times = np.stack([np.linspace(0.0, t_u, job.samples) for t_u in durations])
+    candidate = "proposed" if job.reference == "conventional" else "conventional"
+    forms = (
+        formulation(job.reference, job.coordinates),
+        formulation(candidate, job.coordinates),
+    )
+    s = job.solver
+    settings = SolverSettings(
+        method=s.method, rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, stall_step=s.stall_step
+    )
+    fallback = None
+    if s.fallback is not None:
+        fallback = SolverSettings(
+            method=s.fallback.method,
+            rtol=s.rtol,
+            atol=s.atol,
+            max_steps=s.max_steps,
+            stall_step=s.stall_step,
+        )
+    resolved = job.model_dump(mode="json")
+    block = block_shape(grid, job.tile_size)
+    return Plan(
+        job=job,
+        resolved=resolved,
+        hash=config_hash(resolved),
+        grid=grid,
+        tiles=tiles(grid, job.tile_size),
+        block=block,
+        signals=[as_arrays(spec.to_signal()) for spec in job.inputs],
+        durations=durations,
+        times=times,
+        forms=forms,
+        settings=settings,
+        fallback=fallback,
+        fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
+        chunk_steps=s.chunk_steps,
+        survivor_probe=s.survivor_probe,
+        batching=s.batching,
+    )
+
+
+def _initial(job: JobConfig) -> str | tuple[float, ...]:
+    return job.initial_state if isinstance(job.initial_state, str) else tuple(job.initial_state)
+
+
+#: The first step of every sweep solve, as a fraction of the test period. The controller grows
+#: it tenfold per step at most, so it costs a few steps; later chunks start with the last
+#: accepted step of the chunk before.
+FIRST_STEP = 1e-6
+
+#: The pilot: a loose-tolerance, capped solve of the reference model that ranks points by cost.
+PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=8000)
+
+
+@dataclass
+class PointResults:
+    """What `Engine.solve_points` returns: flat per-point arrays (see there)."""
+
+    data: dict[str, np.ndarray]
+    solver_pass: np.ndarray  # 0 primary, 1 stiff fallback
+    lockstep_efficiency: float
+
+    def by_model(self, key: str, order: list[int]) -> np.ndarray:
+        """A per-model array (n, 2, ...) with its model axis in `MODELS` order."""
+        return self.data[key][:, order]
+
+
+@dataclass
+class TileResult:
+    tile: Tile
+    data: dict[str, np.ndarray]
+    stats: dict[str, Any]
+
+
+class _Lockstep:
+    """Useful vs paid point-steps of the calls of a window (efficiency = useful / paid)."""
+
+    def __init__(self) -> None:
+        self.useful = 0.0
+        self.paid = 0.0
+
+    def add(self, steps: np.ndarray, real: np.ndarray, *, together: bool = True) -> None:
+        """Count one call; `together`: its lanes step in lockstep (`vmap`), else each lane
+        pays its own steps only (`map`)."""
+        useful, paid = lane_steps(steps, 1, real)
+        if not together:
+            paid = float(np.asarray(steps, dtype=float).sum())
+        self.useful += useful
+        self.paid += paid
+
+    @property
+    def efficiency(self) -> float:
+        return self.useful / self.paid if self.paid > 0 else 1.0
+
+
+class Engine:
+    """Solves the tiles of a plan on the local devices.
+
+    Within a tile the points are ranked by a pilot solve and solved in batches of similar
+    cost; points the pilot finds stiff (they ran out of its step cap) go straight to the
+    fallback solver, and so do points that exhaust the primary solver's budget.
+    """
+
+    FALLBACK_PER_DEVICE = 4
+
+    def __init__(self, p: Plan, devices: list[Any] | None = None):
+        self.plan = p
+        self.devices = tuple(devices or jax.local_devices())
+        self.queue = DeviceQueue(self.devices)
+        self.batching = batching.resolve(p.batching, self.devices)
+        self.call_size = p.job.batch_size
+        # Few points go to the fallback: small calls share them out over the devices.
+        self.fallback_size = self.FALLBACK_PER_DEVICE
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether a batch's lanes step together (`vmap`): only then do chunks, probes and the
+        pilot's ranking pay (`cylsweep.engine.pools`). Under `map` every segment is one chunk."""
+        return self.batching == "vmap"
+
+    def _chunk(self, budget: int) -> int:
+        return min(self.plan.chunk_steps, budget) if self.lockstep else budget
+
+    def _primary_budget(self) -> int:
+        p = self.plan
+        return p.fallback_after if p.fallback_after is not None else p.settings.max_steps
+
+    def pilot(self, input_index: int, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, status) of the pilot at each point: a loose-tolerance solve of the reference
+        model, in chunks (`pools.PilotPool`), capped at `PILOT.max_steps` steps in all."""
+        p = self.plan
+        kernel = pilot_kernel(p.forms[0], self._chunk(PILOT.max_steps), self.batching)
+        t_u = p.durations[input_index]
+        controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
+        pool = PilotPool(x0[:, 0], t_u, PILOT.max_steps, FIRST_STEP * t_u)
+        advance = self._chunk_calls(
+            kernel, input_index, (controls,), self.call_size, (D, A, P), pool, lockstep=None
+        )
+        run_rounds(pool, advance, self.call_size, np.zeros(len(D)))
+        return pool.steps, pool.status
+
+    def _chunk_calls(
+        self,
+        kernel: Any,
+        input_index: int,
+        tail: tuple,
+        size: int,
+        points: tuple,
+        pool: PilotPool | PairPool,
+        lockstep: _Lockstep | None,
+    ) -> Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]]:
+        """`advance(groups)` for `run_rounds`: one chunk of `kernel` for the pool's points in
+        each group, in calls of `size` lanes padded in front, run on the free devices; the
+        real lanes' outputs of each call."""
+        D, A, P = points
+        shared = (self.plan.signals[input_index],)
+
+        def advance(groups: list[np.ndarray]) -> list[dict[str, np.ndarray]]:
+            calls, masks = [], []
+            for group in groups:
+                idx = padded(group, size, front=True)
+                real = np.arange(size) >= size - len(group)
+                masks.append(real)
+                # Under `map` a padding lane costs a whole solve unless it has nothing to do;
+                # under `vmap` it runs beside the others anyway, and is left as it was.
+                idle = None if self.lockstep else ~real
+                calls.append((D[idx], A[idx], P[idx], *pool.lanes(idx, idle=idle)))
+            out = []
+            for raw, real in zip(self.queue.map(kernel, shared, calls, tail), masks, strict=True):
+                chunk = lane_arrays(raw)
+                if lockstep is not None:
+                    lockstep.add(chunk["num_steps"], real, together=self.lockstep)
+                out.append({k: v[real] for k, v in chunk.items()})
+            return out
+
+        return advance
+
+    def _solve_pool(
+        self,
+        input_index: int,
+        rows: np.ndarray,
+        settings: SolverSettings,
+        size: int,
+        points: tuple,
+        x0: np.ndarray,
+        guess: np.ndarray,
+        out: dict,
+        lockstep: _Lockstep | None,
+    ) -> int:
+        """Solve the points `rows` with `settings` in rounds of chunks (`cylsweep.engine.pools`),
+        in calls of `size` lanes padded in front, ranked first by the pilot's step counts
+        `guess`; returns the number of rounds."""
+        p = self.plan
+        if not len(rows):
+            return 0
+        D, A, P = (axis[rows] for axis in points)
+        t_u = p.durations[input_index]
+        ts = p.times[input_index]
+        budget = self._primary_budget() if settings is p.settings else settings.max_steps
+        kernel = pair_kernel(p.forms, settings.method, self._chunk(budget), self.batching)
+        theta = _theta_of(D, A, P)
+        shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
+        pool = PairPool(
+            x0[rows],
+            shift,
+            ts,
+            t_u,
+            budget,
+            FIRST_STEP * t_u,
+            survivor_probe=p.survivor_probe if self.lockstep else 0,
+        )
+        tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
+        advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
+        rounds = run_rounds(pool, advance, size, guess[rows])
+        res = pool.result()
+        fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
+        out["fit"][rows] = np.asarray(fit)
+        out["fit_reason"][rows] = np.asarray(reason)
+        for key in ("t_fit", "status", "t_e", "num_steps", "samples"):
+            out[key][rows] = res[key]
+        return rounds
+
+    def solve_points(
+        self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
+    ) -> PointResults:
+        """Solve the pair at arbitrary points (D*, A*, P*) for one input of the plan.
+
+        Arrays are flat (n,), per-model arrays (n, 2, ...) in (reference, candidate) order;
+        `by_model` reorders them to `MODELS`.
+        """
+        p = self.plan
+        D, A, P = (np.asarray(x, dtype=float).ravel() for x in (D, A, P))
+        points = (D, A, P)
+        n = len(D)
+        theta = _theta_of(*points)
+        x_init = np.stack(
+            [
+                np.asarray(c, dtype=float) * np.ones(n)
+                for c in initial_state(_initial(p.job), theta)
+            ],
+            -1,
+        )
+        x0 = np.repeat(x_init[:, None, :], 2, axis=1)
+        out = {
+            "fit": np.full((n, 5), np.nan),
+            "fit_reason": np.zeros((n, 5), dtype=np.uint8),
+            "t_fit": np.full(n, np.nan),
+            "status": np.zeros((n, 2), dtype=np.uint8),
+            "t_e": np.full((n, 2), np.nan),
+            "num_steps": np.zeros((n, 2), dtype=np.int64),
+            "samples": np.full((n, 2, p.job.samples, 5), np.nan),
+        }
+        # Without lockstep, ranking buys nothing, and a stiff point costs only its primary
+        # budget before its fallback: the pilot would cost more than it saves (measured,
+        # docs/performance.md).
+        cost = np.zeros(n)
+        stiff = np.zeros(n, dtype=bool)
+        if self.lockstep:
+            cost, pilot_status = self.pilot(input_index, *points, x0)
+            if p.fallback is not None:
+                stiff = pilot_status == int(Status.MAX_STEPS)
+        lockstep = _Lockstep()
+        primary = np.flatnonzero(~stiff)
+        self._solve_pool(
+            input_index, primary, p.settings, self.call_size, points, x0, cost, out, lockstep
+        )
+        solver_pass = np.zeros(n, dtype=np.uint8)
+        if p.fallback is not None:
+            exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
+            redo = np.flatnonzero(stiff | exhausted)
+            self._solve_pool(
+                input_index, redo, p.fallback, self.fallback_size, points, x0, cost, out, None
+            )
+            solver_pass[redo] = 1
+        return PointResults(
+            data=out, solver_pass=solver_pass, lockstep_efficiency=lockstep.efficiency
+        )
+
+    def solve(self, tile: Tile) -> TileResult:
+        """Solve one tile on its own (a window of one)."""
+        return self.solve_window([tile])[0]
+
+    def solve_window(self, window: Sequence[Tile]) -> list[TileResult]:
+        """Solve tiles of one input as one pool of points; one result per tile, in order."""
+        if len({t.input for t in window}) != 1:
+            raise ValueError("a window holds tiles of one input")
+        started = time.perf_counter()
+        grid = self.plan.grid
+        D, A, P = (
+            np.concatenate(axis) for axis in zip(*(t.points(grid) for t in window), strict=True)
+        )
+        res = self.solve_points(window[0].input, D, A, P)
+        wall = time.perf_counter() - started
+        total = sum(t.size for t in window)
+        out, start = [], 0
+        for tile in window:
+            rows = slice(start, start + tile.size)
+            start += tile.size
+            data = {k: v[rows] for k, v in res.data.items()}
+            stats = {
+                "lockstep_efficiency": res.lockstep_efficiency,
+                "wall_s": wall * tile.size / total,
+                "max_steps": int(data["num_steps"].max()),
+                "fallback_points": int(res.solver_pass[rows].sum()),
+            }
+            out.append(TileResult(tile, self._shape(tile, data, res.solver_pass[rows]), stats))
+        return out
+
+    def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
+        """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
+        p = self.plan
+        shape = tile.shape
+        order = p.model_order
+        dtype = np.dtype(p.job.store.dtype)
+
+        def per_model(x):  # (n, 2, ...) -> (2, bD, bA, bP, ...)
+            x = np.moveaxis(x, 1, 0)[order]
+            return x.reshape((2, *shape, *x.shape[2:]))
+
+        return {
+            "fit": data["fit"].reshape((*shape, -1)),
+            "fit_reason": data["fit_reason"].reshape((*shape, -1)),
+            "t_fit": data["t_fit"].reshape(shape),
+            "solver_pass": solver_pass.reshape(shape),
+            "t_e": per_model(data["t_e"]),
+            "status": per_model(data["status"]).astype(np.uint8),
+            "num_steps": per_model(data["num_steps"]).astype(np.int64),
+            "trajectories": per_model(data["samples"]).astype(dtype),
+        }
+
+    def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
+        """Solve the windows that hold a tile of `todo` (`Plan.pending_windows`), calling
+        `write` for each such tile."""
+        for _, window, pending in self.plan.pending_windows(todo):
+            wanted = {t.index for t in pending}
+            for result in self.solve_window(window):
+                if result.tile.index in wanted:
+                    write(result)
+
+
+def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
+    return ThetaStar(jnp.asarray(D), jnp.asarray(A), jnp.asarray(P)).as_theta()
+
+
+def resolved_yaml(p: Plan) -> str:
+    return yaml.safe_dump(p.resolved, sort_keys=False)
+
+
+def pending_tiles(p: Plan, store: ResultStore) -> list[Tile]:
+    done = store.done_mask()
+    return [t for t in p.tiles if not done[t.region].all()]

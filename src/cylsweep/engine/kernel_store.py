@@ -1,0 +1,168 @@
+"""Traced kernels kept on disk, so that a later process skips tracing as well as compiling.
+
+JAX's persistent compilation cache (`cylsweep.engine.compilation_cache`) saves XLA's compilation,
+but every process still traces its kernels in Python first, and tracing diffrax is slow: the
+Kvaerno5 pair kernel takes longer to trace than to compile (docs/performance.md). A
+`StoredKernel` therefore keeps each kernel it traces as a serialized `jax.export` module
+(StableHLO) in `<cache>/kernels`, one file per (kernel, argument shapes and types, versions),
+and a later process deserializes it instead of tracing. Compiling the deserialized module
+then hits the compilation cache, since it is the same program every time.
+
+The key of a file holds everything that decides the traced program: the kernel's name and
+build arguments, the argument structure, shapes and dtypes, the versions of jax, jaxlib,
+diffrax, equinox, optimistix and lineax, whether float64 is on, the platform, and a hash of
+cylsweep's own source files, so that an edited engine never runs a stale kernel. A file that
+cannot be read or deserialized is traced again and replaced (written to a temporary name and
+renamed, so that concurrent processes see a whole file or none).
+
+The arguments and results cross the serialized boundary as flat lists of arrays; the results
+are rebuilt on the host side into the kernel's own output class (an equinox module of arrays).
+Without a store directory (cache off), a `StoredKernel` is its jitted function.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.metadata
+import os
+import tempfile
+import threading
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import jax
+
+_DIRECTORY: list[Path | None] = [None]
+_PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "optimistix", "lineax")
+
+
+def set_directory(directory: Path | None) -> None:
+    """Where kernels are stored from now on (None: nowhere, trace in every process)."""
+    if directory is not None:
+        directory.mkdir(parents=True, exist_ok=True, mode=0o700)
+    _DIRECTORY[0] = directory
+
+
+def directory() -> Path | None:
+    return _DIRECTORY[0]
+
+
+@lru_cache(maxsize=1)
+def source_hash() -> str:
+    """sha256 of cylsweep's source files (names and contents)."""
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _versions() -> str:
+    out = []
+    for name in _PACKAGES:
+        try:
+            out.append(f"{name}={importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            out.append(f"{name}=?")
+    return ",".join(out)
+
+
+class StoredKernel:
+    """`kernel(*args)`: `jitted(*args)`, traced at most once per machine for each argument
+    signature, with its result rebuilt as `output(**fields)`.
+
+    `name` and `key` identify the kernel (its builder and the builder's arguments); `jitted`
+    must return an instance of `output`, whose fields are arrays.
+    """
+
+    def __init__(self, name: str, key: tuple, jitted: Callable[..., Any], output: type):
+        self.name = name
+        self.key = key
+        self.jitted = jitted
+        self.output = output
+        self._calls: dict[tuple, Callable[..., Any]] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, *args: Any) -> Any:
+        store = directory()
+        if store is None:
+            return self.jitted(*args)
+        leaves, treedef = jax.tree.flatten(args)
+        signature = (str(treedef), tuple((jax.numpy.shape(x), _dtype(x)) for x in leaves))
+        call = self._calls.get(signature)
+        if call is None:
+            with self._lock:
+                call = self._calls.get(signature)
+                if call is None:
+                    call = self._load_or_export(store, signature, leaves, treedef)
+                    self._calls[signature] = call
+        return self.output(**call(*leaves))
+
+    def file_name(self, signature: tuple) -> str:
+        text = repr(
+            (
+                self.name,
+                self.key,
+                signature,
+                _versions(),
+                source_hash(),
+                bool(jax.config.jax_enable_x64),
+                jax.default_backend(),
+            )
+        )
+        return f"{self.name}-{hashlib.sha256(text.encode()).hexdigest()[:32]}.jaxexport"
+
+    def _load_or_export(
+        self, store: Path, signature: tuple, leaves: list, treedef: Any
+    ) -> Callable[..., Any]:
+        path = store / self.file_name(signature)
+        exported = _read(path)
+        if exported is None:
+            exported = self._export(leaves, treedef)
+            _write(path, exported.serialize())
+        return jax.jit(exported.call)
+
+    def _export(self, leaves: list, treedef: Any) -> Any:
+        jitted, output = self.jitted, self.output
+
+        def flat(*flat_args: Any) -> dict[str, Any]:
+            out = jitted(*jax.tree.unflatten(treedef, flat_args))
+            if not isinstance(out, output):
+                raise TypeError(f"{self.name} returned {type(out).__name__}, not {output}")
+            return dict(vars(out))
+
+        specs = [jax.ShapeDtypeStruct(jax.numpy.shape(x), _dtype(x)) for x in leaves]
+        return jax.export.export(jax.jit(flat))(*specs)
+
+
+def _dtype(x: Any) -> Any:
+    return jax.numpy.result_type(x)
+
+
+def _read(path: Path) -> Any:
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    try:
+        return jax.export.deserialize(bytearray(data))
+    except Exception:  # a truncated or foreign file: trace again and replace it
+        return None
+
+
+def _write(path: Path, data: bytes | bytearray) -> None:
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError:  # a full or read-only disk: the kernel still runs, it is just not kept
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)

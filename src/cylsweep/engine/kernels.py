@@ -1,0 +1,203 @@
+"""The compiled batch kernels of a sweep, and their split across the local devices.
+
+Each kernel is a point function batched by `cylsweep.engine.batching` (`map`: one trajectory per
+hoisted loop, for CPU devices; `vmap`: lanes, for accelerators), built once per (formulations,
+solver, step budget, batching) and compiled once per (input kind, batch shape, device);
+parameters, states, times and tolerances are traced arguments. A sweep runs its calls
+through `DeviceQueue`, which gives each call whole to the next free device; `DeviceSplit`
+(the benchmark's steady workload) cuts one batch into a slice per device. Either way each
+device has its own thread, so the devices step independently, and their first compiles
+overlap.
+
+`jax.shard_map` would compile once for all devices, but equinox's closure conversion, which
+the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
+(diffrax issue 765, equinox pull request 1261, open as of this writing).
+
+- `pair_kernel`: one chunk of a segment of the pair solve (see `cylsweep.solve.pair`).
+- `pilot_kernel`: a chunk of the pilot, a cheap, capped solve of the reference model that
+  predicts each point's cost.
+"""
+
+from __future__ import annotations
+
+import queue
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cylsweep.engine.batching import Batching, batch_kernel
+from cylsweep.engine.kernel_store import StoredKernel
+from cylsweep.model.equations import Formulation, State
+from cylsweep.model.params import ThetaStar
+from cylsweep.solve.pair import PairSolution, pair_core
+from cylsweep.solve.pair_newton import pair_solver
+from cylsweep.solve.single import SOLVERS, solve_core
+
+
+def _theta(D: Any, A: Any, P: Any) -> Any:
+    return ThetaStar(D, A, P).as_theta()
+
+
+@lru_cache(maxsize=32)
+def pair_kernel(
+    forms: tuple[Formulation, Formulation],
+    method: str,
+    max_steps: int,
+    batching: Batching = "vmap",
+) -> Any:
+    """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls)`, a
+    `PairSolution` of one chunk of at most `max_steps` steps per lane.
+
+    Batched arguments: D, A, P, fit_weight, t0, dt0, t1 (N,), x0 (N, 2, 4), alive (N, 2),
+    shift (N, 5). Under `vmap` every accepted step is recorded, so that a lane stopped by its
+    step limit ends at its last accepted step whatever its batch did (`solve.integrate`);
+    under `map` a point is solved on its own, diffrax's end is already that, and `last_dt`
+    is NaN (a continuation starts with the pool's first step).
+    """
+    solver = pair_solver(method)
+    track = batching == "vmap"
+
+    def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls):
+        return pair_core(
+            forms,
+            solver,
+            max_steps,
+            signal,
+            _theta(d, a, p),
+            x0,
+            alive,
+            fit_weight,
+            shift,
+            t0,
+            dt0,
+            t1,
+            ts,
+            controls,
+            track_last_step=track,
+        )
+
+    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None)
+    key = (forms, method, max_steps, batching)
+    return StoredKernel("pair", key, batch_kernel(point, batched, batching), PairSolution)
+
+
+class PilotChunk(eqx.Module):
+    """One chunk of a pilot solve, per lane."""
+
+    num_steps: Any
+    status: Any
+    t_end: Any
+    final: Any  # (4,) pressure state at t_end
+    last_dt: Any  # the last accepted step, the next chunk's first
+
+
+@lru_cache(maxsize=32)
+def pilot_kernel(form: Formulation, max_steps: int, batching: Batching = "vmap") -> Any:
+    """`kernel(signal, D, A, P, x0, t0, dt0, t1, controls) -> PilotChunk`: a chunk of at most
+    `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,),
+    first step dt0 (N,), to t1 (N,)."""
+    solver = SOLVERS["tsit5"]()
+    unit = (1.0, 1.0, 1.0, 1.0)
+
+    def point(signal, d, a, p, x0, t0, dt0, t1, controls):
+        out = solve_core(
+            form,
+            solver,
+            max_steps,
+            signal,
+            _theta(d, a, p),
+            State(*x0),
+            t0,
+            t1,
+            jnp.stack([t0, t1]),
+            controls,
+            unit,
+            dt0=dt0,
+            track_last_step=True,
+        )
+        final = jnp.stack(tuple(out.final))
+        return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
+
+    jitted = batch_kernel(point, (None, 0, 0, 0, 0, 0, 0, 0, None), batching)
+    return StoredKernel("pilot", (form, max_steps, batching), jitted, PilotChunk)
+
+
+def lane_steps(
+    steps: np.ndarray, slices: int, real: int | np.ndarray | None = None
+) -> tuple[float, float]:
+    """(useful, paid) lane-steps of one `DeviceSplit` call of a batch cut into `slices` slices.
+
+    Each slice steps until its slowest lane is done, so it pays max × lanes; padding lanes do
+    no useful work. `real` is the number of leading real lanes, or a mask of the real lanes
+    (default: all). Lockstep efficiency is useful / paid.
+    """
+    steps = np.asarray(steps, dtype=float)
+    if real is None:
+        real = len(steps)
+    mask = np.arange(len(steps)) < real if np.ndim(real) == 0 else np.asarray(real, dtype=bool)
+    paid = sum(float(chunk.max(initial=0.0)) * len(chunk) for chunk in np.split(steps, slices))
+    return float(steps[mask].sum()), paid
+
+
+class DeviceSplit:
+    """Runs a kernel on equal slices of a batch, one slice per device, one thread per slice."""
+
+    def __init__(self, devices: tuple[Any, ...]):
+        self.devices = devices
+        self.pool = ThreadPoolExecutor(max_workers=len(devices))
+
+    def __call__(self, kernel: Any, shared: tuple, batched: tuple, tail: tuple) -> Any:
+        """kernel(*shared, *batched, *tail) with `batched` arrays cut along their first axis.
+
+        Returns the outputs as host numpy arrays, concatenated in batch order.
+        """
+        n = len(self.devices)
+        size = len(batched[0])
+        if size % n:
+            raise ValueError(f"batch of {size} does not split over {n} devices")
+        step = size // n
+
+        def run(k: int) -> Any:
+            device = self.devices[k]
+            part = tuple(np.asarray(b)[k * step : (k + 1) * step] for b in batched)
+            args = jax.device_put((shared, part, tail), device)
+            out = kernel(*args[0], *args[1], *args[2])
+            return jax.tree.map(np.asarray, out)
+
+        parts = list(self.pool.map(run, range(n)))
+        return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *parts)
+
+
+class DeviceQueue:
+    """Runs calls of a kernel on whichever local device is free, one thread per device.
+
+    A sweep's round of chunks is a list of independent calls of one shape; each goes whole to
+    one device, so a device that finishes a short call takes the next at once, and no call is
+    padded beyond its own size. Results do not depend on the device or the number of devices:
+    every device runs the same compiled kernel on the same lanes.
+    """
+
+    def __init__(self, devices: tuple[Any, ...]):
+        self.pool = ThreadPoolExecutor(max_workers=len(devices))
+        self.free: queue.SimpleQueue = queue.SimpleQueue()
+        for device in devices:
+            self.free.put(device)
+
+    def map(self, kernel: Any, shared: tuple, calls: list[tuple], tail: tuple) -> list[Any]:
+        """[kernel(*shared, *batched, *tail) for batched in calls] as host numpy arrays."""
+
+        def run(batched: tuple) -> Any:
+            device = self.free.get()
+            try:
+                args = jax.device_put((shared, batched, tail), device)
+                out = kernel(*args[0], *args[1], *args[2])
+                return jax.tree.map(np.asarray, out)
+            finally:
+                self.free.put(device)
+
+        return list(self.pool.map(run, calls))

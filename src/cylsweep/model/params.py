@@ -1,0 +1,243 @@
+"""Parameters of the cylinder, and the scales of the special non-dimensional representation.
+
+The dimensional parameters are θ = (M, D, L, A_cap, A_rod, b, C, P) in SI units. The special
+non-dimensional representation (Proposition 7 of the seed) keeps three of them,
+θ* = (D*, A*, P*), and sets M = L = A_cap = b = C = 1. Every model in `cylsweep.model.equations` takes a
+`Theta`; the non-dimensional model is the same equations evaluated at `ThetaStar.as_theta()`.
+
+Scales (physics.md §2):
+
+    T_s = sqrt(M L / (b A_cap))          time
+    L                                    displacement
+    L / T_s                              velocity
+    b                                    pressure
+    b A_cap                              force
+    A_cap L                              volume
+    A_cap L / T_s                        flow
+    U_s = A_cap L / (C sqrt(b) T_s)      spool displacement (input)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """A parameter value that the models do not accept."""
+
+
+def _is_concrete(value: Any) -> bool:
+    return not isinstance(value, jax.core.Tracer)
+
+
+def _require(condition: Any, message: str) -> None:
+    if not bool(np.all(np.asarray(condition))):
+        raise ParameterError(message)
+
+
+def _check_positive(name: str, value: Any) -> None:
+    if _is_concrete(value):
+        array = np.asarray(value, dtype=float)
+        _require(np.isfinite(array), f"{name} must be finite, got {value!r}")
+        _require(array > 0, f"{name} must be positive, got {value!r}")
+
+
+THETA_FIELDS = ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")
+THETA_UNITS = {
+    "M": "kg",
+    "D": "N s/m",
+    "L": "m",
+    "A_cap": "m^2",
+    "A_rod": "m^2",
+    "b": "Pa",
+    "C": "m^(5/2)/kg^(1/2)",
+    "P": "Pa",
+}
+THETA_LONG_NAMES = {
+    "M": "moving mass",
+    "D": "viscous damping coefficient",
+    "L": "stroke",
+    "A_cap": "cap-side piston area",
+    "A_rod": "rod-side piston area",
+    "b": "bulk modulus",
+    "C": "valve flow gain",
+    "P": "supply pressure",
+}
+
+
+class Theta(eqx.Module):
+    """Dimensional parameters θ of the cylinder, SI units.
+
+    Fields may be scalars or arrays of one shape (a batch of parameter points). Concrete
+    values are validated on construction: all positive and finite, and A_rod <= A_cap.
+    """
+
+    M: Any
+    D: Any
+    L: Any
+    A_cap: Any
+    A_rod: Any
+    b: Any
+    C: Any
+    P: Any
+
+    def __check_init__(self) -> None:
+        for name in THETA_FIELDS:
+            _check_positive(name, getattr(self, name))
+        if _is_concrete(self.A_rod) and _is_concrete(self.A_cap):
+            _require(
+                np.asarray(self.A_rod, dtype=float) <= np.asarray(self.A_cap, dtype=float),
+                f"A_rod must not exceed A_cap (A_rod={self.A_rod!r}, A_cap={self.A_cap!r});"
+                " the cap side is the larger side",
+            )
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> Theta:
+        """Build θ from a mapping with exactly the keys M, D, L, A_cap, A_rod, b, C, P."""
+        missing = [k for k in THETA_FIELDS if k not in values]
+        unknown = [k for k in values if k not in THETA_FIELDS]
+        if missing:
+            raise ParameterError(f"theta is missing {', '.join(missing)}")
+        if unknown:
+            raise ParameterError(
+                f"theta has unknown keys {', '.join(unknown)}; expected {', '.join(THETA_FIELDS)}"
+            )
+        return cls(**{k: float(values[k]) for k in THETA_FIELDS})
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in THETA_FIELDS}
+
+
+class ThetaStar(eqx.Module):
+    """Non-dimensional parameters θ* = (D*, A*, P*) of the special representation.
+
+    D* = D sqrt(L / (M b A_cap)) > 0, A* = A_rod / A_cap in (0, 1], P* = P / b > 0.
+    """
+
+    D: Any
+    A: Any
+    P: Any
+
+    def __check_init__(self) -> None:
+        _check_positive("D*", self.D)
+        _check_positive("P*", self.P)
+        if _is_concrete(self.A):
+            array = np.asarray(self.A, dtype=float)
+            _require(
+                np.isfinite(array) & (array > 0) & (array <= 1),
+                f"A* must lie in (0, 1], got {self.A!r}",
+            )
+
+    def as_theta(self) -> Theta:
+        """θ of the special representation.
+
+        (M, D, L, A_cap, A_rod, b, C, P) = (1, D*, 1, 1, A*, 1, 1, P*).
+        """
+        one = jnp.ones_like(jnp.asarray(self.D, dtype=float))
+        return Theta(M=one, D=self.D, L=one, A_cap=one, A_rod=self.A, b=one, C=one, P=self.P)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"D_star": float(self.D), "A_star": float(self.A), "P_star": float(self.P)}
+
+
+class Scales(eqx.Module):
+    """Characteristic scales that turn dimensional quantities into non-dimensional ones.
+
+    A dimensional quantity equals its non-dimensional value times its scale.
+    """
+
+    time: Any
+    length: Any
+    velocity: Any
+    pressure: Any
+    force: Any
+    volume: Any
+    flow: Any
+    input: Any
+
+    def state_to_star(self, state: tuple) -> tuple:
+        """(s, v, p_cap, p_rod) in SI units to non-dimensional units."""
+        s, v, p_cap, p_rod = state
+        return (s / self.length, v / self.velocity, p_cap / self.pressure, p_rod / self.pressure)
+
+    def state_from_star(self, state: tuple) -> tuple:
+        """(s*, v*, p_cap*, p_rod*) to SI units."""
+        s, v, p_cap, p_rod = state
+        return (s * self.length, v * self.velocity, p_cap * self.pressure, p_rod * self.pressure)
+
+    def output_scales(self) -> tuple:
+        """Scales of the output channels (s, v, p_cap, p_rod, f)."""
+        return (self.length, self.velocity, self.pressure, self.pressure, self.force)
+
+    def outputs_to_star(self, outputs: Any) -> Any:
+        """Outputs with the channel as last axis, SI units to non-dimensional units."""
+        return np.asarray(outputs) / np.asarray([float(x) for x in self.output_scales()])
+
+    def outputs_from_star(self, outputs: Any) -> Any:
+        """Outputs with the channel as last axis, non-dimensional units to SI units."""
+        return np.asarray(outputs) * np.asarray([float(x) for x in self.output_scales()])
+
+    def time_to_star(self, t: Any) -> Any:
+        return t / self.time
+
+    def time_from_star(self, t_star: Any) -> Any:
+        return t_star * self.time
+
+    def frequency_to_star(self, f: Any) -> Any:
+        return f * self.time
+
+    def frequency_from_star(self, f_star: Any) -> Any:
+        return f_star / self.time
+
+    def input_to_star(self, u: Any) -> Any:
+        return u / self.input
+
+    def input_from_star(self, u_star: Any) -> Any:
+        return u_star * self.input
+
+
+def scales(theta: Theta) -> Scales:
+    """The scales of Proposition 7 for dimensional parameters θ."""
+    time = jnp.sqrt(theta.M * theta.L / (theta.b * theta.A_cap))
+    return Scales(
+        time=time,
+        length=theta.L,
+        velocity=theta.L / time,
+        pressure=theta.b,
+        force=theta.b * theta.A_cap,
+        volume=theta.A_cap * theta.L,
+        flow=theta.A_cap * theta.L / time,
+        input=theta.A_cap * theta.L / (theta.C * jnp.sqrt(theta.b) * time),
+    )
+
+
+def to_star(theta: Theta) -> ThetaStar:
+    """θ* = (D*, A*, P*) of dimensional θ."""
+    return ThetaStar(
+        D=theta.D * jnp.sqrt(theta.L / (theta.M * theta.b * theta.A_cap)),
+        A=theta.A_rod / theta.A_cap,
+        P=theta.P / theta.b,
+    )
+
+
+def from_star(
+    theta_star: ThetaStar, *, M: float, L: float, A_cap: float, b: float, C: float
+) -> Theta:
+    """Dimensional θ with the given M, L, A_cap, b, C whose non-dimensional image is θ*."""
+    D = theta_star.D * math.sqrt(M * b * A_cap / L)
+    return Theta(
+        M=M, D=D, L=L, A_cap=A_cap, A_rod=theta_star.A * A_cap, b=b, C=C, P=theta_star.P * b
+    )
+
+
+#: θ identified on the seed's experimental set-up (physics.md §2), SI units.
+EXPERIMENT_THETA = Theta(
+    M=14.0, D=3200.0, L=0.075, A_cap=7.0e-4, A_rod=5.4e-4, b=5.3e8, C=1.6e-4, P=7.0e6
+)

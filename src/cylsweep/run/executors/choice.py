@@ -1,0 +1,228 @@
+"""Where the tiles of a sweep are solved: in this process, or on a Dask cluster.
+
+An executor takes the plan and the pending tiles and hands each finished `TileResult` to the
+runner's `write`, in this process, so the driver stays the only writer of the result file
+whatever the executor. Either way the plan's windows (consecutive tiles of one input) are
+solved by `sweep.Engine.solve_window`, so both executors give the same bits; the Dask executor
+(`cylsweep.run.executors.dask`) runs them in worker processes.
+
+- `local`: `Engine(plan, devices)` in this process, on all local devices (one host device per
+  core on a CPU, the GPUs otherwise). An exception in a tile stops the run; the file resumes.
+- `dask`: one task per window on a LocalCluster (`cluster: local:N`) or an existing
+  scheduler. A window whose task raises is retried `retries` times and then its tiles are
+  recorded as failed; the rest of the sweep completes.
+- `slurm`: the `dask` executor on workers in SLURM jobs that it submits through dask-jobqueue
+  (`cylsweep.run.executors.slurm`), replacing a job that ends (cancelled, walltime, node lost).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pydantic import ValidationError
+
+from cylsweep.config.job import ConfigError, ExecutorSpec, JobConfig, local_cluster_workers
+from cylsweep.engine.devices import describe, sweep_devices
+from cylsweep.engine.engine import Engine, Plan, TileResult
+from cylsweep.job.grid import Tile
+
+
+class ExecutorError(ValueError):
+    """An executor that cannot start (bad cluster, unreachable scheduler); one line."""
+
+
+@dataclass(frozen=True)
+class TileFailure:
+    """A tile given up on after its attempts; its points stay not done."""
+
+    tile: int
+    input: int
+    attempts: int
+    error: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "tile": self.tile,
+            "input": self.input,
+            "attempts": self.attempts,
+            "error": self.error,
+        }
+
+
+Write = Callable[[TileResult], None]
+
+
+class Executor(Protocol):
+    """What the runner needs from an executor."""
+
+    kind: str
+
+    def provenance(self) -> dict[str, str]:
+        """`executor`, `cluster` and `devices`, as the result file records them."""
+        ...
+
+    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        """Solve `todo`, calling `write` in this thread as each tile finishes."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class LocalExecutor:
+    """All local devices, in this process."""
+
+    kind = "local"
+
+    def __init__(self, devices: list[Any] | None = None):
+        self.devices = devices or sweep_devices()
+
+    def provenance(self) -> dict[str, str]:
+        return {"executor": "local", "cluster": "", "devices": describe(self.devices)}
+
+    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        Engine(p, self.devices).run(todo, write)
+        return []
+
+    def close(self) -> None:
+        pass
+
+
+def default_workers() -> int:
+    """One worker process per usable core."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def start(spec: ExecutorSpec, **dask_options: Any) -> Executor:
+    """The executor `spec` asks for, started (a cluster up, or its scheduler reached)."""
+    if spec.kind == "local":
+        return LocalExecutor()
+    if spec.kind == "slurm":
+        from cylsweep.run.executors.slurm import SlurmExecutor
+
+        return SlurmExecutor(spec, **dask_options)
+    from cylsweep.run.executors.dask import DaskExecutor
+
+    return DaskExecutor(spec, **dask_options)
+
+
+#: The command-line flag of each key of `ExecutorSpec` it can set.
+FLAGS = {
+    "kind": "--executor",
+    "cluster": "--cluster",
+    "scheduler": "--scheduler",
+    "slurm": "executor.slurm",
+}
+
+
+def with_command_line(
+    job: JobConfig, executor: str | None, cluster: str | None, scheduler: str | None
+) -> JobConfig:
+    """`job` with the executor flags of `cylsweep run` applied.
+
+    `--cluster` or `--scheduler` alone imply `--executor dask`, and either replaces the other
+    one given in the job file; `--executor local` ignores the job file's cluster settings, and
+    `--executor slurm` its cluster or scheduler (it uses the job file's `slurm` block, or the
+    defaults). Problems are one-line `ConfigError`s naming the flag.
+    """
+    changes: dict[str, Any] = {}
+    if cluster is not None:
+        changes |= {"cluster": cluster, "scheduler": None, "security": None}
+    if scheduler is not None:
+        changes |= {"scheduler": scheduler, "cluster": None}
+    if executor is not None:
+        changes["kind"] = executor
+    elif changes:
+        changes["kind"] = "dask"
+    if not changes:
+        return job
+    if cluster is not None and scheduler is not None:
+        raise ConfigError("--cluster and --scheduler exclude each other; choose one")
+    if executor in ("local", "slurm"):
+        if cluster is not None or scheduler is not None:
+            flag = "--cluster" if cluster is not None else "--scheduler"
+            raise ConfigError(f"{flag} needs --executor dask")
+        changes |= {"cluster": None, "scheduler": None}
+        if executor == "local":
+            changes["security"] = None
+    if changes["kind"] != "slurm":
+        changes["slurm"] = None
+    try:
+        spec = ExecutorSpec.model_validate(job.executor.model_dump() | changes)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        field = str(first["loc"][0]) if first["loc"] else ""
+        text = first["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"{FLAGS.get(field, 'executor')}: {text}") from None
+    return job.model_copy(update={"executor": spec})
+
+
+def planned_workers(spec: ExecutorSpec) -> int | None:
+    """The workers `spec` will solve on, where known before it starts (None: a scheduler's)."""
+    if spec.kind == "local":
+        return 1
+    if spec.kind == "slurm":
+        from cylsweep.config.job import SlurmSpec
+
+        slurm = spec.slurm or SlurmSpec()
+        return slurm.jobs * (slurm.processes or slurm.cores)
+    if spec.scheduler is not None:
+        return None
+    return local_cluster_workers(spec.cluster) if spec.cluster else default_workers()
+
+
+#: Windows per worker that the default `window_size` of a cluster run aims at: with one window
+#: a worker, the heaviest window bounds the run; three let the scheduler even the load out.
+WINDOWS_PER_WORKER = 3
+
+
+def window_size_for(job: JobConfig, workers: int | None) -> JobConfig:
+    """`job` with a `window_size` that gives each of `workers` about `WINDOWS_PER_WORKER`
+    windows, unless the job sets `window_size` itself (or there is one worker, or unknown).
+
+    `window_size` is a scheduling key (`store.SCHEDULING_KEYS`): it changes how the points are
+    grouped, not what is computed, so a file resumes under another worker count.
+    """
+    if workers is None or workers < 2 or "window_size" in job.model_fields_set:
+        return job
+    from cylsweep.job.sizing import footprint
+
+    size = -(-footprint(job).points // (WINDOWS_PER_WORKER * workers))
+    size = min(job.window_size, max(size, job.tile_size))
+    return job.model_copy(update={"window_size": size})
+
+
+def executor_workers(executor: Executor, job: JobConfig) -> int | None:
+    """The workers a started executor solves on: a Dask cluster's at start, the planned SLURM
+    workers (they join over time); None for the local executor, whose windows stay as set."""
+    if executor.kind == "local":
+        return None
+    if executor.kind == "slurm":
+        return planned_workers(job.executor)
+    return len(getattr(executor, "devices", {})) or None
+
+
+def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
+    """How the windows of `p` spread over the workers of `spec` (`cylsweep run --dry-run`)."""
+    sizes = [sum(t.size for t in w) for w in p.windows]
+    workers = planned_workers(spec)
+    out: dict[str, Any] = {
+        "executor": spec.kind,
+        "windows": len(sizes),
+        "points_per_window": f"{min(sizes)}..{max(sizes)}",
+        "workers": "those of the scheduler" if workers is None else workers,
+    }
+    if spec.kind == "local" or workers is None:
+        return out
+    out["windows_per_worker"] = f"{len(sizes) / workers:.1f}"
+    out["window_size"] = p.job.window_size
+    if len(sizes) < 2 * workers:
+        out["note"] = (
+            f"{len(sizes)} windows for {workers} workers: the largest window bounds the run; "
+            "a smaller window_size (or none in the job, to let the cluster size it) spreads it"
+        )
+    return out

@@ -1,0 +1,266 @@
+"""The Dask executor: one task per window, solved by `Engine.solve_window` in a worker process.
+
+The unit of work is the plan's window (consecutive tiles of one input, `sweep.Plan.windows`),
+as in the local executor, so both give the same batches and the same bits. What travels: the
+driver sends each task the resolved job as YAML text and a window index; the worker re-plans
+from that text (once per job: `_engine` keeps one `Engine` per plan hash, so a worker compiles
+each kernel once, not once per window) and sends back the tiles' numpy arrays. No JAX object
+crosses a process boundary, and the driver alone writes the result file, each window's
+pending tiles as the window completes (`distributed.as_completed`).
+
+Workers are configured before JAX starts its backend in them (`prepare_worker`, run by a
+worker plugin when the worker joins and again at the top of every task): float64, XLA's
+Eigen thread pool off and `CYLSWEEP_WORKER_DEVICES` host devices (default 1), so that
+workers × threads does not exceed the cores, and no GPU memory preallocation, so that
+several workers can share a GPU. A LocalCluster gets the same environment before its
+processes spawn.
+
+Faults: a worker that dies is replaced by its nanny and the scheduler reruns its tasks
+elsewhere; a task that raises is retried `executor.retries` times (Dask's `retries=`) and
+then reported back to the runner as a `TileFailure` for each of its pending tiles, while the
+other windows complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import uuid
+from asyncio import CancelledError
+from collections.abc import Callable
+from typing import Any
+
+import yaml
+from distributed import Client, LocalCluster, Security, as_completed
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers, parse
+from cylsweep.engine import compilation_cache
+from cylsweep.engine.devices import _backend_started, configure_cpu_devices, describe, sweep_devices
+from cylsweep.engine.engine import Engine, Plan, TileResult, plan, resolved_yaml
+from cylsweep.job.grid import Tile
+from cylsweep.run.executors.choice import ExecutorError, TileFailure, Write, default_workers
+
+#: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
+WORKER_DEVICES_ENV = "CYLSWEEP_WORKER_DEVICES"
+
+#: XLA's Eigen thread pool would give each worker as many threads as the node has cores.
+XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
+
+#: Loopback only: a LocalCluster never listens on another interface.
+LOOPBACK = "127.0.0.1"
+
+#: A test-only hook: called in the worker with each tile index of a window before it is solved.
+Fault = Callable[[int], None]
+
+
+def worker_environment(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment a worker process needs before JAX starts in it."""
+    base = dict(os.environ if base is None else base)
+    flags = base.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        flags = f"{flags} {XLA_SINGLE_THREAD}".strip()
+    return {
+        "XLA_FLAGS": flags,
+        "XLA_PYTHON_CLIENT_PREALLOCATE": base.get("XLA_PYTHON_CLIENT_PREALLOCATE", "false"),
+        "OMP_NUM_THREADS": base.get("OMP_NUM_THREADS", "1"),
+        "OPENBLAS_NUM_THREADS": base.get("OPENBLAS_NUM_THREADS", "1"),
+        "MKL_NUM_THREADS": base.get("MKL_NUM_THREADS", "1"),
+    }
+
+
+def prepare_worker() -> None:
+    """Configure JAX in this process, if its backend has not started yet; idempotent."""
+    if not _backend_started():
+        os.environ.update(worker_environment())
+        configure_cpu_devices(int(os.environ.get(WORKER_DEVICES_ENV, "1")))
+        compilation_cache.enable()  # as in the CLI: on unless CYLSWEEP_COMPILATION_CACHE=off
+
+
+def prepare_driver() -> None:
+    """The driver solves nothing: keep its JAX off the GPU memory that workers on the same
+    node need (no effect once JAX's backend has started)."""
+    if not _backend_started():
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+
+class WorkerSetup(WorkerPlugin):
+    """Runs `prepare_worker` in every worker as it joins, before any task."""
+
+    name = "cylsweep-worker-setup"
+
+    def setup(self, worker: Any) -> None:
+        prepare_worker()
+
+
+_PLANS: dict[str, Plan] = {}
+_ENGINES: dict[str, Engine] = {}
+
+
+def _engine(config_yaml: str) -> tuple[Plan, Engine]:
+    """The plan of a job and this worker's one `Engine` for it (compiled once per process)."""
+    if config_yaml not in _PLANS:
+        job = parse(JobConfig, yaml.safe_load(config_yaml), "the job sent by the driver")
+        _PLANS[config_yaml] = plan(job)
+    p = _PLANS[config_yaml]
+    if p.hash not in _ENGINES:
+        _ENGINES[p.hash] = Engine(p, sweep_devices())
+    return p, _ENGINES[p.hash]
+
+
+def solve_window(
+    config_yaml: str, window_index: int, fault: Fault | None = None
+) -> list[dict[str, Any]]:
+    """The task: solve one window of the plan; numpy arrays and plain numbers back, per tile."""
+    prepare_worker()
+    p, engine = _engine(config_yaml)
+    window = p.windows[window_index]
+    if fault is not None:
+        for tile in window:
+            fault(tile.index)
+    results = engine.solve_window(window)
+    finished = time.time()
+    return [
+        {"tile": r.tile.index, "data": r.data, "stats": r.stats, "finished": finished}
+        for r in results
+    ]
+
+
+def worker_description() -> str:
+    """The devices of this worker (runs `prepare_worker` first)."""
+    prepare_worker()
+    return describe(sweep_devices())
+
+
+def start_local_cluster(workers: int) -> LocalCluster:
+    """A LocalCluster of `workers` processes, one thread each, on loopback, no dashboard."""
+    return LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host=LOOPBACK,
+        protocol="tcp",
+        dashboard_address=None,
+        worker_dashboard_address=None,
+        env=worker_environment(),
+        silence_logs=logging.ERROR,
+    )
+
+
+def tls(spec: SecuritySpec | None) -> Security | None:
+    """`distributed.Security` from the job's `executor.security` block."""
+    if spec is None:
+        return None
+    return Security(
+        tls_ca_file=spec.ca_file,
+        tls_client_cert=spec.cert,
+        tls_client_key=spec.key,
+        require_encryption=spec.require_encryption,
+    )
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}"[:500]
+
+
+class DaskExecutor:
+    """Windows of tiles as Dask tasks. `security` overrides `spec.security` (e.g. a dask-jobqueue
+    cluster's own); `fault` is a test hook (see `solve_window`)."""
+
+    kind = "dask"
+
+    def __init__(
+        self,
+        spec: ExecutorSpec,
+        *,
+        security: Security | None = None,
+        fault: Fault | None = None,
+    ):
+        self.spec = spec
+        self.fault = fault
+        self.cluster: LocalCluster | None = None
+        self.client: Client | None = None
+        #: Seconds from a task's end in its worker to the end of its tile's write, per tile.
+        self.handoff_s: list[float] = []
+        self._futures: dict[Any, list[Tile]] = {}
+        address = spec.scheduler
+        try:
+            if address is None:
+                workers = local_cluster_workers(spec.cluster) if spec.cluster else default_workers()
+                self.cluster = start_local_cluster(workers)
+                address = self.cluster.scheduler_address
+            self.client = Client(
+                address,
+                timeout=spec.connect_timeout,
+                security=security or tls(spec.security),
+                set_as_default=False,
+            )
+            self.client.register_plugin(WorkerSetup())
+            devices = self.client.run(worker_description)
+        except (OSError, TimeoutError, ValueError) as exc:
+            self.close()
+            raise ExecutorError(
+                f"cannot use the Dask scheduler at {address}: {_one_line(exc)}"
+            ) from None
+        self.address = address
+        self.devices = devices
+
+    def provenance(self) -> dict[str, str]:
+        if self.cluster is not None:
+            n = len(self.cluster.workers)
+            cluster = f"LocalCluster, {n} worker processes x 1 thread on {LOOPBACK}"
+        else:
+            cluster = f"scheduler {self.address}, {len(self.devices)} workers at start"
+        kinds = sorted(set(self.devices.values()))
+        devices = f"{len(self.devices)} workers: " + "; ".join(f"{k} each" for k in kinds)
+        return {"executor": "dask", "cluster": cluster, "devices": devices}
+
+    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        assert self.client is not None
+        text = resolved_yaml(p)
+        run_id = uuid.uuid4().hex[:8]
+        futures = {
+            self.client.submit(
+                solve_window,
+                text,
+                w,
+                self.fault,
+                key=f"cylsweep-window-{w}-{run_id}",
+                retries=self.spec.retries,
+                pure=False,
+            ): pending
+            for w, _, pending in p.pending_windows(todo)
+        }
+        self._futures = (
+            futures  # for an executor that must cancel them (cylsweep.run.executors.slurm)
+        )
+        failures: list[TileFailure] = []
+        for future in as_completed(futures, loop=self.client.loop):
+            tiles = futures[future]
+            # `result()`, not `status`: a window whose worker dies after it finished but before
+            # its result is fetched is recomputed elsewhere, and `result()` waits for that.
+            try:
+                outputs = future.result()
+            except (Exception, CancelledError) as exc:
+                attempts = self.spec.retries + 1
+                error = _one_line(exc)
+                failures += [TileFailure(t.index, t.input, attempts, error) for t in tiles]
+            else:
+                results = {out["tile"]: out for out in outputs}
+                for tile in tiles:
+                    out = results[tile.index]
+                    write(TileResult(tile=tile, data=out["data"], stats=out["stats"]))
+                    self.handoff_s.append(time.time() - out["finished"])
+            finally:
+                future.release()
+        return failures
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None

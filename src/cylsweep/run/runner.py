@@ -1,0 +1,215 @@
+"""`cylsweep run`: from a job file to a finished (or resumed) result file, with progress."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cylsweep.analysis.summary import summarize
+from cylsweep.config.job import JobConfig
+from cylsweep.engine.devices import describe, sweep_devices
+from cylsweep.engine.engine import FIT_METHOD, Engine, Plan, TileResult, pending_tiles, plan
+from cylsweep.engine.engine import resolved_yaml as _resolved_yaml
+from cylsweep.job import sizing
+from cylsweep.run.executors.choice import (
+    Executor,
+    TileFailure,
+    executor_workers,
+    start,
+    window_size_for,
+)
+from cylsweep.store import provenance
+from cylsweep.store.choose import open_store
+from cylsweep.store.writer import ResultStore, StoreError, check_writable
+
+
+@dataclass
+class Progress:
+    """Callbacks the command line wires to a progress bar; all optional."""
+
+    start: Callable[..., None] = lambda total, done, tiles_total=0, tiles_done=0: None
+    advance: Callable[[int], None] = lambda points: None
+    stop: Callable[[], None] = lambda: None
+
+
+def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -> JobConfig:
+    changes: dict[str, Any] = {}
+    if output is not None:
+        changes["output"] = output
+    if tile_size is not None:
+        if tile_size < 1:
+            raise StoreError(f"--tile-size must be >= 1, got {tile_size}")
+        changes["tile_size"] = tile_size
+    return job.model_copy(update=changes) if changes else job
+
+
+def _provenance_attrs(p: Plan, where: dict[str, str]) -> dict[str, Any]:
+    return {
+        "title": f"cylsweep sweep {p.job.name}",
+        "config_yaml": _resolved_yaml(p),
+        "config_hash": p.hash,
+        "versions": json.dumps(provenance.versions(), sort_keys=True),
+        "git_commit": provenance.git_commit(),
+        "cpu": provenance.cpu(),
+        "devices": where["devices"],
+        "executor": where["executor"],
+        "cluster": where["cluster"],
+        "created": provenance.now(),
+        "fit_method": FIT_METHOD,
+        "fit_reference": p.forms[0].model,
+        "fit_candidate": p.forms[1].model,
+        "tile_block": json.dumps(list(p.block)),
+        "Conventions": "CF-1.8",
+    }
+
+
+def dry_run(p: Plan) -> dict[str, Any]:
+    """Size and a rough time estimate from one pilot tile per input; writes nothing."""
+    devices = sweep_devices()
+    engine = Engine(p, devices)
+    per_input = []
+    for i in range(p.grid.n_inputs):
+        tiles = p.tiles.of_input(i)
+        pilot = tiles[len(tiles) // 2]
+        t0 = time.perf_counter()
+        engine.solve(pilot)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        engine.solve(pilot)
+        per_input.append((len(tiles), time.perf_counter() - t0, first))
+    run_s = sum(n * t for n, t, _ in per_input)
+    compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
+    need = sizing.footprint(p.job)
+    return {
+        "grid": list(p.grid.shape),
+        "points": need.points,
+        "trajectories": 2 * need.points,
+        "tiles": need.tiles,
+        "tile_block": list(p.block),
+        "devices": describe(devices),
+        "file_bytes_uncompressed": need.file_bytes,
+        "memory_bytes": need.memory_bytes,
+        "estimated_run_s": run_s,
+        "estimated_compile_s": compile_s,
+        "note": "estimate from one tile per input, run twice; the cost varies across the grid",
+    }
+
+
+def run(
+    job: JobConfig,
+    *,
+    resume: bool,
+    overwrite: bool,
+    progress: Progress | None = None,
+    executor: Executor | None = None,
+    limits: Limits | None = None,
+) -> dict[str, Any]:
+    """Run or resume `job` on `executor` (default: the one `job.executor` asks for, started
+    here and closed at the end); returns the summary of the finished file.
+
+    Tiles that fail on every attempt (Dask executor) are listed in the `failed_tiles`
+    attribute and the summary; their points stay not done, so `--resume` retries them.
+    With `overwrite`, an existing file is replaced only once the new one is complete
+    (`cylsweep.store.choose`); the summary is then of the file written so far.
+    """
+    progress = progress or Progress()
+    output = Path(job.output)
+    guard_size(job, output, resume=resume, limits=limits)
+    owned = executor is None
+    executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
+    try:
+        p = plan(window_size_for(job, executor_workers(executor, job)))
+        where = executor.provenance()
+        store, replacement = open_store(
+            output,
+            config_hash=p.hash,
+            layout=p.layout(),
+            resume=resume,
+            overwrite=overwrite,
+            attrs=_provenance_attrs(p, where),
+        )
+        written = store.path
+        try:
+            _run_tiles(p, store, executor, where, resume=resume, progress=progress)
+            if replacement is not None and store.done_mask().all():
+                replacement.commit(store)
+                written = output
+        finally:
+            store.close()
+            if replacement is not None:
+                replacement.release()
+    finally:
+        if owned:
+            executor.close()
+    return summarize(written)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """`--max-disk` and `--max-memory` in bytes; None: what the machine has free now."""
+
+    disk: int | None = None
+    memory: int | None = None
+
+
+def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
+    """Refuse an output path that cannot be created, or a job too big for the disk or the
+    memory (`cylsweep.job.sizing`), before any work."""
+    check_writable(output)  # first: the free space is read from the output's directory
+    limits = limits or Limits()
+    existing = output.stat().st_size if resume and output.is_file() else 0
+    sizing.guard(
+        job, output, max_disk=limits.disk, max_memory=limits.memory, existing_bytes=existing
+    )
+
+
+def _run_tiles(
+    p: Plan,
+    store: ResultStore,
+    executor: Executor,
+    where: dict[str, str],
+    *,
+    resume: bool,
+    progress: Progress,
+) -> list[TileFailure]:
+    todo = pending_tiles(p, store)
+    done_points = p.grid.n_points - sum(t.size for t in todo)
+    progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
+    t0 = time.perf_counter()
+
+    def write(result: TileResult) -> None:
+        store.write_tile(result.tile, result.data, result.stats)
+        progress.advance(result.tile.size)
+
+    failures = executor.run(p, todo, write)
+    wall = time.perf_counter() - t0
+    progress.stop()
+    history = json.loads(store.file.attrs.get("run_history", "[]"))
+    history.append(
+        {
+            "finished": provenance.now(),
+            "tiles": len(todo),
+            "points": sum(t.size for t in todo),
+            "wall_s": wall,
+            "devices": where["devices"],
+            "executor": where["executor"],
+            "cluster": where["cluster"],
+            "failed_tiles": len(failures),
+            "resumed": bool(resume and done_points > 0),
+        }
+    )
+    total_wall = sum(h["wall_s"] for h in history)
+    store.set_attrs(
+        {
+            "run_history": json.dumps(history),
+            "wall_time_s": total_wall,
+            "trajectories_per_s": 2 * p.grid.n_points / total_wall if total_wall else 0.0,
+            "complete": int(store.done_mask().all()),
+            "failed_tiles": json.dumps([f.as_dict() for f in failures]),
+        }
+    )
+    return failures

@@ -1,0 +1,116 @@
+"""The FIT ratio of the seed (section IV.B, physics.md §4).
+
+    FIT(y_i) = 100 * (1 - ||ŷ_i - y_i||_2 / ||y_i - mean(y_i)||_2)
+
+per channel i, over the samples in [0, T_e]. y is the reference (experiment, or the reference
+model), ŷ the candidate. FIT is 100 for a perfect match and can be negative. It is undefined
+(NaN) when the reference is constant over the window, and when the window holds fewer than
+two samples. The same function serves model-to-model maps and comparisons with measured data.
+
+`fit_from_integrals` is the same ratio in continuous time: the squared 2-norms become time
+integrals, the limit of the sampled ratio as the sampling is refined. The sweep uses it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from enum import IntEnum
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+#: A reference whose spread is below this fraction of its magnitude counts as constant.
+CONSTANT_TOLERANCE = 1e-12
+
+
+class FitReason(IntEnum):
+    """Why a FIT value is what it is. Stored beside the FIT in result files."""
+
+    OK = 0
+    CONSTANT_REFERENCE = 1
+    EMPTY_WINDOW = 2  # fewer than two samples, or T_e = 0
+    # The error integral is negative or not finite: an explicit Runge-Kutta quadrature with a
+    # negative weight (Dopri5 has one) over steps far too long for the integrand (seen at loose
+    # tolerances), or a solve that failed. The FIT is then unresolved, not 100.
+    UNRESOLVED_INTEGRAL = 3
+
+
+def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, Any]:
+    """FIT per channel of `candidate` against `reference`, over the samples where `mask` holds.
+
+    **Arguments:**
+
+    - `reference`, `candidate`: arrays of shape (..., samples, channels).
+    - `mask`: boolean array of shape (..., samples), True for samples inside [0, T_e]; by
+      default the samples where both signals are finite.
+
+    **Returns:** `(fit, reason)`, each of shape (..., channels): FIT in percent (NaN where
+    undefined) and a `FitReason` code.
+    """
+    reference = jnp.asarray(reference)
+    candidate = jnp.asarray(candidate)
+    if mask is None:
+        mask = jnp.all(jnp.isfinite(reference) & jnp.isfinite(candidate), axis=-1)
+    weight = jnp.asarray(mask, dtype=reference.dtype)[..., None]
+    count = jnp.sum(weight, axis=-2)
+    ref = jnp.where(weight > 0, reference, 0.0)
+    cand = jnp.where(weight > 0, candidate, 0.0)
+    mean = jnp.sum(ref, axis=-2) / jnp.maximum(count, 1.0)
+    spread = jnp.sqrt(jnp.sum(weight * (ref - mean[..., None, :]) ** 2, axis=-2))
+    error = jnp.sqrt(jnp.sum(weight * (cand - ref) ** 2, axis=-2))
+    magnitude = jnp.sqrt(jnp.sum(weight * ref**2, axis=-2))
+    constant = spread <= CONSTANT_TOLERANCE * magnitude
+    few = count < 2
+    reason = jnp.where(
+        few,
+        int(FitReason.EMPTY_WINDOW),
+        jnp.where(constant, int(FitReason.CONSTANT_REFERENCE), int(FitReason.OK)),
+    )
+    fit = 100.0 * (1.0 - error / jnp.where(constant | few, 1.0, spread))
+    return jnp.where(reason == int(FitReason.OK), fit, jnp.nan), reason.astype(jnp.uint8)
+
+
+def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -> tuple[Any, Any]:
+    """FIT in continuous time over [0, T_e] from time integrals (see `cylsweep.solve.pair`).
+
+    **Arguments:**
+
+    - `s1`, `s2`: ∫ (y - c) dt and ∫ (y - c)^2 dt of the reference, for a constant shift c.
+    - `err`: ∫ (ŷ - y)^2 dt.
+    - `offset`: the shift c (only used to judge whether the reference is constant).
+    - `duration`: T_e.
+
+    All arrays share a shape (..., channels). **Returns:** `(fit, reason)` as `fit_ratio`, as
+    numpy arrays: this runs on the host, on what the sweep's kernels returned (eager JAX ops
+    would compile a small program for every new pool size).
+    """
+    s1, s2, err, offset = (np.asarray(x, dtype=float) for x in (s1, s2, err, offset))
+    duration = np.asarray(duration)[..., None]
+    empty = duration <= 0
+    safe_t = np.where(empty, 1.0, duration)
+    mean_dev = s1 / safe_t
+    spread2 = np.maximum(s2 - s1 * mean_dev, 0.0)
+    magnitude2 = s2 + 2 * offset * s1 + offset**2 * safe_t
+    constant = spread2 <= CONSTANT_TOLERANCE**2 * magnitude2
+    reason = np.where(
+        empty,
+        int(FitReason.EMPTY_WINDOW),
+        np.where(
+            constant,
+            int(FitReason.CONSTANT_REFERENCE),
+            np.where(err >= 0, int(FitReason.OK), int(FitReason.UNRESOLVED_INTEGRAL)),
+        ),
+    )
+    ok = reason == int(FitReason.OK)
+    with np.errstate(invalid="ignore"):
+        fit = 100.0 * (1.0 - np.sqrt(np.where(ok, err, 0.0) / np.where(ok, spread2, 1.0)))
+    return np.where(ok, fit, np.nan), reason.astype(np.uint8)
+
+
+def min_over_channels(fit: Any) -> np.ndarray:
+    """The lowest FIT over the last (channel) axis, ignoring undefined channels; NaN where
+    every channel is undefined. The "min" channel of every map, summary and search."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
+        return np.nanmin(np.asarray(fit, dtype=float), axis=-1)

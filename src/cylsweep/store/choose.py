@@ -1,0 +1,113 @@
+"""Which file a run writes: a new one, the one it resumes, or one beside the file it replaces.
+
+`--overwrite` never deletes the old result before the new one is whole. The new run writes
+`NAME.partial` beside it, holds an exclusive lock on the old file meanwhile (so no other run
+resumes it under the new one), and renames the partial file over the old one when every point
+is done. Interrupted, it leaves the old file as it was; `--resume` then continues the partial
+file, and `--overwrite` starts it again.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+
+from cylsweep.store.writer import Layout, ResultStore, StoreError, held_elsewhere
+
+
+def partial_path(output: Path) -> Path:
+    return output.with_name(f"{output.name}.partial")
+
+
+class FileLock:
+    """An exclusive `flock` on an existing file (HDF5 locks its files with `flock` too)."""
+
+    def __init__(self, path: Path):
+        self.fd = os.open(path, os.O_RDONLY)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self.fd)
+            raise StoreError(held_elsewhere(path)) from None
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+class Replacement:
+    """A run writing `partial` to take the place of `output` when it is complete."""
+
+    def __init__(self, output: Path, lock: FileLock | None):
+        self.output = output
+        self.lock = lock
+
+    def commit(self, store: ResultStore) -> None:
+        """Close the finished partial file and rename it over the old one."""
+        store.close()
+        os.replace(store.path, self.output)
+        self.release()
+
+    def release(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+
+
+def _remove_stale_partial(partial: Path) -> None:
+    FileLock(partial).release()  # refuses while another run writes it
+    partial.unlink()
+
+
+def open_store(
+    output: Path,
+    *,
+    config_hash: str,
+    layout: Layout,
+    resume: bool,
+    overwrite: bool,
+    attrs: dict,
+) -> tuple[ResultStore, Replacement | None]:
+    """Open or create the file a run writes, refusing what would lose or mix results.
+
+    Returns the store and, when the run replaces an old file, the `Replacement` to commit.
+    The caller has checked that `output` can be created (`runner.guard_size`).
+    """
+    partial = partial_path(output)
+    if resume:
+        if partial.exists():
+            store = ResultStore.open_for_resume(partial, config_hash)
+            try:
+                lock = FileLock(output) if output.exists() else None
+            except StoreError:
+                store.close()
+                raise
+            return store, Replacement(output, lock)
+        if output.exists():
+            return ResultStore.open_for_resume(output, config_hash), None
+        return ResultStore.create(output, layout, attrs), None
+    if not overwrite:
+        if output.exists():
+            raise StoreError(
+                f"{output} exists; use --resume to continue it, --overwrite to replace it when "
+                "the new run completes, or -o for another file"
+            )
+        if partial.exists():
+            raise StoreError(
+                f"{partial} holds an interrupted --overwrite of {output.name}; use --resume "
+                "to continue it or --overwrite to start it again"
+            )
+        return ResultStore.create(output, layout, attrs), None
+    if not output.exists():
+        if partial.exists():
+            _remove_stale_partial(partial)
+        return ResultStore.create(output, layout, attrs), None
+    lock = FileLock(output)
+    try:
+        if partial.exists():
+            _remove_stale_partial(partial)
+        return ResultStore.create(partial, layout, attrs), Replacement(output, lock)
+    except BaseException:
+        lock.release()
+        raise
