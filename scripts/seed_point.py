@@ -36,11 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
     from cylsweep.analysis.figures import save
-    from cylsweep.analysis.results import AnalysisError, load
+    from cylsweep.analysis.results import load
+    from cylsweep.errors import AnalysisError
     from cylsweep.model.equations import CHANNELS, MODELS
     from cylsweep.model.params import EXPERIMENT_THETA
     from cylsweep.solve.fit import fit_ratio
-    from cylsweep.solve.single import Status
+    from cylsweep.solve.status import Status
 
     try:
         rf = load(args.results)

@@ -1,14 +1,18 @@
-"""Small jobs for the sweep tests, written to a temporary directory."""
+"""Small jobs for the sweep tests, written to a temporary directory, and their result files
+read back and compared."""
 
-import os
+import json
 import signal
 import subprocess
-import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import h5py
+import numpy as np
 import yaml
+
+from cli_helpers import CYLSWEEP, ENV
 
 BASE = {
     "name": "test",
@@ -39,10 +43,47 @@ KILL_JOB = {
 
 
 def write_job(directory: Path, name: str = "job", **changes) -> Path:
+    """`BASE` with `changes`, as `directory`/`name`.yaml whose output is `name`.h5 beside it."""
     job = {**BASE, **changes, "output": str(directory / f"{name}.h5")}
     path = directory / f"{name}.yaml"
     path.write_text(yaml.safe_dump(job, sort_keys=False))
     return path
+
+
+#: The per-point results of a sweep: a rerun of its job, resumed or elsewhere, reproduces them
+#: bit for bit.
+POINT_KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
+#: Those and the `done` marks: what `read_arrays` reads unless told otherwise.
+RESULT_ARRAYS = (*POINT_KEYS, "done")
+#: The datasets with a leading model axis, ahead of (input, D, A, P).
+PER_MODEL = ("status", "t_e", "num_steps", "trajectories")
+
+
+def read_arrays(path: Path, keys: Iterable[str] = RESULT_ARRAYS) -> dict[str, np.ndarray]:
+    """The datasets `keys` of a result file, each read whole, by name."""
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in keys}
+
+
+def read_attrs(path: Path, *names: str) -> dict:
+    """The file attributes `names` of a result file, by name."""
+    with h5py.File(path, "r") as f:
+        return {k: f.attrs[k] for k in names}
+
+
+def run_history(path: Path) -> list[dict]:
+    """The `run_history` attribute of a result file: one dict a finished run."""
+    return json.loads(read_attrs(path, "run_history")["run_history"])
+
+
+def assert_same_results(got: dict, expected: dict, keys=POINT_KEYS, where=None) -> None:
+    """Bit-for-bit equality of the arrays `keys` of two `read_arrays` dicts, at the points of
+    the boolean (input, D, A, P) mask `where` when given; a failure names the key."""
+    for key in keys:
+        a, b = got[key], expected[key]
+        if where is not None:
+            a, b = (a[:, where], b[:, where]) if key in PER_MODEL else (a[where], b[where])
+        np.testing.assert_array_equal(a, b, err_msg=key)
 
 
 def done_count(path: Path) -> int:
@@ -56,12 +97,11 @@ def done_count(path: Path) -> int:
 
 def kill_when_partly_done(args: list[str], output: Path, low: int, total: int) -> int:
     """Run `cylsweep *args`, SIGKILL it once `low` <= done < `total`; the done count then."""
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cylsweep", *map(str, args)],
+        [*CYLSWEEP, *map(str, args)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        env=env,
+        env=ENV,
     )
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:

@@ -22,12 +22,14 @@ import yaml
 
 import cylsweep as cs
 from browser import chromium_path, is_blank, render
+from cli_helpers import cli
 from cylsweep.analysis.evaluate import PointEvaluator
 from cylsweep.analysis.results import load
 from cylsweep.cli import main
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import fit_ratio
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
+from sweep_helpers import read_arrays, read_attrs
 
 NAME = "<script>alert(1)</script>"
 ESCAPED_NAME = "&lt;script&gt;alert(1)&lt;/script&gt;"
@@ -69,20 +71,11 @@ def sweep(tmp_path_factory):
     job = directory / "tiny.yaml"
     job.write_text(yaml.safe_dump({**JOB, "output": str(h5)}, sort_keys=False))
     assert main(["run", str(job), "-q"]) == 0
-    with h5py.File(h5, "r") as f:
-        data = {k: f[k][...] for k in ("fit", "status", "t_e", "t_fit", "done", "D", "A", "P")}
-        attrs = {k: f.attrs[k] for k in ("fit_reference", "fit_candidate")}
+    data = read_arrays(h5, ("fit", "status", "t_e", "t_fit", "done", "D", "A", "P"))
+    attrs = read_attrs(h5, "fit_reference", "fit_candidate")
     assert data["done"].all()
     data["fit"] = np.where(data["done"][..., None].astype(bool), data["fit"], np.nan)
     return SimpleNamespace(dir=directory, h5=h5, out=directory / "out", attrs=attrs, **data)
-
-
-def cli(capsys, *args):
-    """Run the command in-process; (exit code, stdout, stderr)."""
-    capsys.readouterr()
-    rc = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def own_values(sweep, channel):

@@ -25,7 +25,7 @@ from cylsweep.analysis.figures import save
 from cylsweep.analysis.results import load
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 
 def one_line_refusal(capsys, directory: Path, *args) -> str:

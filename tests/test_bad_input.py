@@ -2,12 +2,12 @@
 
 import os
 import subprocess
-import sys
 
 import pytest
 
 import cylsweep as cs
-from cylsweep import ParameterError
+from cli_helpers import CYLSWEEP, cli_process
+from cylsweep.errors import ParameterError
 
 THETA = cs.ThetaStar(0.5, 0.8, 0.01)
 SIGNAL = cs.Sine(0.01, 0.15)
@@ -75,25 +75,19 @@ GOOD_THETA = (
 def test_info_reports_bad_config_on_one_line(tmp_path, text, message):
     path = tmp_path / "bad.yaml"
     path.write_text(text)
-    proc = subprocess.run(
-        [sys.executable, "-m", "cylsweep", "info", str(path)], capture_output=True, text=True
-    )
-    assert proc.returncode == 2
-    assert proc.stdout == ""
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr
+    proc = cli_process("info", path, env=None)  # Python's warnings as this process has them
+    assert proc.rc == 2
+    assert proc.out == ""
+    lines = proc.err.strip().splitlines()
+    assert len(lines) == 1, proc.err
+    assert "Traceback" not in proc.err
     assert message in lines[0]
 
 
 def test_info_missing_file(tmp_path):
-    proc = subprocess.run(
-        [sys.executable, "-m", "cylsweep", "info", str(tmp_path / "nope.yaml")],
-        capture_output=True,
-        text=True,
-    )
-    assert proc.returncode == 2
-    assert "no such file" in proc.stderr
+    proc = cli_process("info", tmp_path / "nope.yaml", env=None)
+    assert proc.rc == 2
+    assert "no such file" in proc.err
 
 
 def test_a_reader_that_stops_early_ends_the_command_without_a_traceback(repo_root):
@@ -101,7 +95,7 @@ def test_a_reader_that_stops_early_ends_the_command_without_a_traceback(repo_roo
     os.close(read)  # like `| head` that has already exited
     try:
         proc = subprocess.run(
-            [sys.executable, "-m", "cylsweep", "run", "configs/quick.yaml", "--dry-run"],
+            [*CYLSWEEP, "run", "configs/quick.yaml", "--dry-run"],
             stdout=write,
             stderr=subprocess.PIPE,
             text=True,

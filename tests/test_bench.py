@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from cylsweep.bench import accuracy, baselines, report
-from cylsweep.bench.accuracy import AccuracyError, channel_errors, gate
+from cylsweep.bench.accuracy import channel_errors, gate
 from cylsweep.bench.command import machine
 from cylsweep.bench.measure import measure_steady
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_POINTS, draw_points, solve_steady
 from cylsweep.cli import main
 from cylsweep.engine.kernels import DeviceSplit, lane_steps
+from cylsweep.errors import AccuracyError
 from scipy_reference import reference_solve
 
 # At the workload's own tolerances (rtol 1e-8, atol 1e-10) atol dominates (the states are

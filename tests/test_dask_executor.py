@@ -11,53 +11,37 @@ import os
 import shutil
 import signal
 import socket
-import subprocess
-import sys
 
-import h5py
 import jax
 import numpy as np
 import psutil
 import pytest
 
-from cylsweep import cli
+from cli_helpers import cli, cli_process
 from cylsweep.analysis.summary import format_summary
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
 from cylsweep.engine.engine import plan
 from cylsweep.run.executors.choice import LocalExecutor, with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
 from cylsweep.run.runner import Progress, apply_overrides, run
-from sweep_helpers import KILL_JOB, kill_when_partly_done, write_job
-
-ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
-CYLSWEEP = [sys.executable, "-m", "cylsweep"]
+from sweep_helpers import (
+    KILL_JOB,
+    assert_same_results,
+    kill_when_partly_done,
+    read_arrays,
+    read_attrs,
+    run_history,
+    write_job,
+)
 
 #: The kill-and-resume job of the local mode (18 one-point tiles), in 6 windows of 3.
 JOB = {**KILL_JOB, "window_size": 3}
 TILES = 18
-KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
-
-
-def _snapshot(path):
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in (*KEYS, "done")}
 
 
 def _job(path, output=None):
     job, _ = load_job(path)
     return apply_overrides(job, None if output is None else str(output), None)
-
-
-PER_MODEL = ("status", "t_e", "num_steps")
-
-
-def _assert_equal_results(got, expected, where=None):
-    """Bitwise equality, at the points of `where` (input, D, A, P) when given."""
-    for key in KEYS:
-        a, b = got[key], expected[key]
-        if where is not None:
-            a, b = (a[:, where], b[:, where]) if key in PER_MODEL else (a[where], b[where])
-        np.testing.assert_array_equal(a, b, err_msg=key)
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +61,7 @@ def reference(tmp_path_factory, one_device):
     directory = tmp_path_factory.mktemp("reference")
     path = write_job(directory, "local", **JOB)
     run(_job(path), resume=False, overwrite=False, executor=one_device)
-    return _snapshot(directory / "local.h5")
+    return read_arrays(directory / "local.h5")
 
 
 def _dask(cluster, **spec):
@@ -117,8 +101,7 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
         "cylsweep.run.runner.start", lambda spec: DaskExecutor(spec, fault=fail_tile_5)
     )
     path = write_job(tmp_path, "failing", **JOB)
-    code = cli.main(["run", str(path), "-q", "--scheduler", cluster.scheduler_address])
-    out, err = capsys.readouterr()
+    code, out, err = cli(capsys, "run", path, "-q", "--scheduler", cluster.scheduler_address)
     # Tile 5 is in the window of tiles 3, 4, 5: the window's task fails, so do its tiles.
     window = next(w for w in plan(_job(path)).windows if 5 in {t.index for t in w})
     assert [t.index for t in window] == [3, 4, 5]
@@ -128,26 +111,25 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
     assert attempts.read_text().split() == ["5"] * 3  # 1 + retries (default 2)
 
     output = tmp_path / "failing.h5"
-    got = _snapshot(output)
+    got = read_arrays(output)
     expected_done = np.ones_like(got["done"], dtype=bool)
     for tile in window:
         expected_done[tile.region] = False
     np.testing.assert_array_equal(got["done"].astype(bool), expected_done)
-    _assert_equal_results(got, reference, where=expected_done)
-    with h5py.File(output, "r") as f:
-        failed = json.loads(f.attrs["failed_tiles"])
-        assert f.attrs["complete"] == 0
+    assert_same_results(got, reference, where=expected_done)
+    attrs = read_attrs(output, "failed_tiles", "complete")
+    failed = json.loads(attrs["failed_tiles"])
+    assert attrs["complete"] == 0
     assert [(e["tile"], e["attempts"]) for e in failed] == [(3, 3), (4, 3), (5, 3)]
     assert all("RuntimeError: injected failure of tile 5" in e["error"] for e in failed)
 
     # --resume retries exactly that window (here on the local executor) and completes the file.
     summary = run(_job(path), resume=True, overwrite=False, executor=one_device)
     assert summary["failed_tiles"] == [] and "FAILED" not in format_summary(summary)
-    got = _snapshot(output)
+    got = read_arrays(output)
     assert got["done"].all()
-    _assert_equal_results(got, reference)
-    with h5py.File(output, "r") as f:
-        history = json.loads(f.attrs["run_history"])
+    assert_same_results(got, reference)
+    history = run_history(output)
     assert [(h["executor"], h["points"]) for h in history] == [("dask", TILES), ("local", 3)]
 
 
@@ -163,21 +145,15 @@ def test_killed_driver_resumes_with_and_without_the_cluster(
     copy = tmp_path / "driver_copy.h5"
     shutil.copyfile(output, copy)
 
-    resumed = subprocess.run(
-        [*CYLSWEEP, "run", str(path), "--resume", "-q", "--scheduler", address],
-        capture_output=True,
-        text=True,
-        env=ENV,
-    )
-    assert resumed.returncode == 0, resumed.stderr
+    resumed = cli_process("run", path, "--resume", "-q", "--scheduler", address)
+    assert resumed.rc == 0, resumed.err
     run(_job(path, copy), resume=True, overwrite=False, executor=one_device)
 
     for file, executor in ((output, "dask"), (copy, "local")):
-        got = _snapshot(file)
+        got = read_arrays(file)
         assert got["done"].all()
-        _assert_equal_results(got, reference)
-        with h5py.File(file, "r") as f:
-            history = json.loads(f.attrs["run_history"])
+        assert_same_results(got, reference)
+        history = run_history(file)
         assert [(h["executor"], h["points"], h["resumed"]) for h in history] == [
             (executor, TILES - at_kill, True)
         ]
@@ -193,11 +169,10 @@ def test_a_job_without_window_size_gets_three_windows_a_worker_and_the_same_bits
         run(_job(path), resume=False, overwrite=False, executor=executor)
     finally:
         executor.close()
-    got = _snapshot(tmp_path / "sized.h5")
+    got = read_arrays(tmp_path / "sized.h5")
     assert got["done"].all()
-    _assert_equal_results(got, reference)
-    with h5py.File(tmp_path / "sized.h5", "r") as f:
-        stored = f.attrs["config_yaml"]
+    assert_same_results(got, reference)
+    stored = read_attrs(tmp_path / "sized.h5", "config_yaml")["config_yaml"]
     # 18 points on the module's 2 workers: 3 windows a worker, of 3 points
     assert "window_size: 3" in stored
 
@@ -234,15 +209,15 @@ def test_worker_killed_mid_sweep_the_sweep_finishes_with_local_results(
     assert not psutil.pid_exists(killed["pid"]) or (
         psutil.Process(killed["pid"]).status() == psutil.STATUS_ZOMBIE
     )
-    got = _snapshot(tmp_path / "killed.h5")
+    got = read_arrays(tmp_path / "killed.h5")
     assert got["done"].all()
-    _assert_equal_results(got, reference)
-    with h5py.File(tmp_path / "killed.h5", "r") as f:
-        assert f.attrs["executor"] == "dask"
-        assert f.attrs["cluster"].startswith(f"scheduler {cluster.scheduler_address}")
-        assert f.attrs["devices"] == "2 workers: 1 x cpu (cpu) each"
-        history = json.loads(f.attrs["run_history"])
-        assert json.loads(f.attrs["failed_tiles"]) == []
+    assert_same_results(got, reference)
+    attrs = read_attrs(tmp_path / "killed.h5", "executor", "cluster", "devices", "failed_tiles")
+    assert attrs["executor"] == "dask"
+    assert attrs["cluster"].startswith(f"scheduler {cluster.scheduler_address}")
+    assert attrs["devices"] == "2 workers: 1 x cpu (cpu) each"
+    history = run_history(tmp_path / "killed.h5")
+    assert json.loads(attrs["failed_tiles"]) == []
     assert [h["executor"] for h in history] == ["dask"] and history[0]["failed_tiles"] == 0
 
 
@@ -257,20 +232,23 @@ BAD_OPTIONS = [
 @pytest.mark.parametrize("options, message", BAD_OPTIONS, ids=["zero", "foo", "local", "both"])
 def test_bad_executor_options_are_one_line_exit_2_and_no_file(tmp_path, capsys, options, message):
     path = write_job(tmp_path, "bad", **JOB)
-    assert cli.main(["run", str(path), "-q", *options]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    rc, _, err = cli(capsys, "run", path, "-q", *options)
+    assert rc == 2
+    err = err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not list(tmp_path.glob("*.h5"))
 
 
 def test_bad_executor_block_in_the_job_file_names_its_key(tmp_path, capsys):
     path = write_job(tmp_path, "bad", **JOB, executor={"kind": "dask", "cluster": "local:x"})
-    assert cli.main(["run", str(path), "-q"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    rc, _, err = cli(capsys, "run", path, "-q")
+    assert rc == 2
+    err = err.strip().splitlines()
     assert len(err) == 1 and "executor.cluster: expected local:N" in err[0], err
     tls = write_job(tmp_path, "tls", **JOB, executor={"kind": "dask", "scheduler": "tls://h:1"})
-    assert cli.main(["run", str(tls), "-q"]) == 2
-    assert "a tls:// scheduler needs security" in capsys.readouterr().err
+    rc, _, err = cli(capsys, "run", tls, "-q")
+    assert rc == 2
+    assert "a tls:// scheduler needs security" in err
     assert not list(tmp_path.glob("*.h5"))
 
 
@@ -280,8 +258,9 @@ def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path, capsys):
         port = s.getsockname()[1]
     path = write_job(tmp_path, "lost", **JOB, executor={"kind": "dask", "connect_timeout": 2})
     address = f"tcp://127.0.0.1:{port}"
-    assert cli.main(["run", str(path), "-q", "--scheduler", address]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
+    rc, _, err = cli(capsys, "run", path, "-q", "--scheduler", address)
+    assert rc == 2
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and f"cannot use the Dask scheduler at {address}" in lines[0], lines
     assert not list(tmp_path.glob("*.h5"))
 

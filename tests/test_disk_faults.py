@@ -16,33 +16,25 @@ import sys
 from pathlib import Path
 
 import h5py
-import numpy as np
 import pytest
 
+from cli_helpers import ENV
 from cylsweep import cli
-from sweep_helpers import KILL_JOB, write_job
+from sweep_helpers import (
+    KILL_JOB,
+    RESULT_ARRAYS,
+    assert_same_results,
+    done_count,
+    read_arrays,
+    write_job,
+)
 
 HERE = Path(__file__).parent
-KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass", "done")
-ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
+#: Every point's results, its `done` mark and its trajectories: a resumed file equals an
+#: uninterrupted run in all of them.
+KEYS = (*RESULT_ARRAYS, "trajectories")
 #: Tiles (one point each) written before the disk fills.
 BEFORE = 5
-
-
-def _arrays(path):
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in (*KEYS, "trajectories")}
-
-
-def _assert_same(path, expected):
-    got = _arrays(path)
-    for key, value in expected.items():
-        np.testing.assert_array_equal(got[key], value, err_msg=key)
-
-
-def _done(path):
-    with h5py.File(path, "r") as f:
-        return int(f["done"][...].sum())
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +42,7 @@ def reference(tmp_path_factory):
     directory = tmp_path_factory.mktemp("uninterrupted")
     job = write_job(directory, "kill", **KILL_JOB)
     assert cli.main(["run", str(job), "-q"]) == 0
-    return _arrays(directory / "kill.h5")
+    return read_arrays(directory / "kill.h5", KEYS)
 
 
 @pytest.fixture
@@ -122,15 +114,15 @@ def test_full_disk_stops_in_one_line_and_resume_equals_an_uninterrupted_run(
     line = _one_line(out, str(job.with_suffix(".h5")), "--resume", "of 18 points done are safe")
     assert "disk" in line
     output = job.with_suffix(".h5")
-    done = _done(output)
+    done = done_count(output)
     assert at_least <= done < 18
-    partly = _arrays(output)
+    partly = read_arrays(output, KEYS)
     mask = partly["done"].astype(bool)
-    for key in ("fit", "t_fit", "solver_pass"):  # the done points are already final
-        np.testing.assert_array_equal(partly[key][mask], reference[key][mask], err_msg=key)
+    # the done points are already final
+    assert_same_results(partly, reference, keys=("fit", "t_fit", "solver_pass"), where=mask)
     assert not (output.parent / ".kill.h5.reserve").exists()
     assert cli.main(["run", str(job), "-q", "--resume"]) == 0
-    _assert_same(output, reference)
+    assert_same_results(read_arrays(output, KEYS), reference, keys=KEYS)
 
 
 def test_a_disk_too_small_for_the_job_is_refused_before_any_file(disk, tmp_path, capsys):
@@ -154,12 +146,12 @@ def test_interrupted_overwrite_leaves_the_old_file_and_resume_finishes_the_new_o
     out = _faulted(job, "kill", BEFORE, extra=["--overwrite"])
     assert out.returncode == -signal.SIGKILL, out.stderr[-3000:]
     assert output.read_bytes() == before
-    assert _done(partial) == BEFORE
+    assert done_count(partial) == BEFORE
     assert partial.exists()
     assert cli.main(["run", str(job), "-q"]) == 2  # neither --resume nor --overwrite: refused
     assert cli.main(["run", str(job), "-q", "--resume"]) == 0
     assert not partial.exists()
-    _assert_same(output, reference)
+    assert_same_results(read_arrays(output, KEYS), reference, keys=KEYS)
 
 
 def _hold(path, mode):

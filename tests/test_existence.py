@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import cylsweep as cs
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 from scipy_reference import reference_solve
 
 

@@ -6,16 +6,12 @@ import json
 
 import pytest
 
+from cli_helpers import cli_json
 from cylsweep.cli import main
 from cylsweep.config.job import load_info_config
 from cylsweep.model.equations import CHANNELS
 
 SHIPPED = ("identification", "crossval")
-
-
-def _json(capsys, argv) -> dict:
-    assert main(argv) == 0
-    return json.loads(capsys.readouterr().out)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -24,9 +20,15 @@ def test_synth_regenerates_the_shipped_data_bit_identically(
 ):
     out = tmp_path / f"{name}.csv.gz"
     config = "configs/synth.yaml"
-    summary = _json(
+    summary = cli_json(
         capsys,
-        ["synth", str(repo_root / config), "-o", str(out), "--experiment", name, "--json"],
+        "synth",
+        str(repo_root / config),
+        "-o",
+        str(out),
+        "--experiment",
+        name,
+        "--json",
     )
     assert summary["samples"] == 2001 and summary["sample_interval_s"] == pytest.approx(1e-3)
     shipped = repo_root / "results" / "experiment" / f"{name}.csv.gz"
@@ -40,17 +42,15 @@ def test_synth_regenerates_the_shipped_data_bit_identically(
 
 def test_validate_on_the_shipped_data(tmp_path, capsys, repo_root):
     data = repo_root / "results" / "experiment" / "crossval.csv.gz"
-    out = _json(
+    out = cli_json(
         capsys,
-        [
-            "validate",
-            str(repo_root / "configs" / "synth.yaml"),
-            "--data",
-            str(data),
-            "-o",
-            str(tmp_path),
-            "--json",
-        ],
+        "validate",
+        str(repo_root / "configs" / "synth.yaml"),
+        "--data",
+        str(data),
+        "-o",
+        str(tmp_path),
+        "--json",
     )
     assert out["T_e_s"] == pytest.approx(2.0) and out["samples_in_fit"] == 2001
     assert out["p_supply_mean_Pa"] == pytest.approx(out["theta"]["P"], rel=1e-3)
@@ -66,21 +66,19 @@ def test_validate_on_the_shipped_data(tmp_path, capsys, repo_root):
 def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_root):
     config = repo_root / "configs" / "synth.yaml"
     data = repo_root / "results" / "experiment"
-    out = _json(
+    out = cli_json(
         capsys,
-        [
-            "identify",
-            str(config),
-            "--data",
-            str(data / "identification.csv.gz"),
-            "--free",
-            "D,b,C",
-            "--validate",
-            str(data / "crossval.csv.gz"),
-            "-o",
-            str(tmp_path),
-            "--json",
-        ],
+        "identify",
+        str(config),
+        "--data",
+        str(data / "identification.csv.gz"),
+        "--free",
+        "D,b,C",
+        "--validate",
+        str(data / "crossval.csv.gz"),
+        "-o",
+        str(tmp_path),
+        "--json",
     )
     assert out["converged"]
     assert out["cost_final"] < out["cost_initial"]
@@ -95,18 +93,16 @@ def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_
     # The identified θ is a config that info and validate accept.
     identified = tmp_path / "identified.yaml"
     assert pytest.approx(out["estimate"]["D"]) == load_info_config(identified).theta.D
-    info = _json(capsys, ["info", str(identified), "--json"])
+    info = cli_json(capsys, "info", identified, "--json")
     assert info["D_star"] > 0
-    again = _json(
+    again = cli_json(
         capsys,
-        [
-            "validate",
-            str(identified),
-            "--data",
-            str(data / "crossval.csv.gz"),
-            "-o",
-            str(tmp_path / "v"),
-            "--json",
-        ],
+        "validate",
+        str(identified),
+        "--data",
+        str(data / "crossval.csv.gz"),
+        "-o",
+        str(tmp_path / "v"),
+        "--json",
     )
     assert again["fit"]["proposed"]["s"] == pytest.approx(crossval["s"], abs=1e-9)

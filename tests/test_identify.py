@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError
 from cylsweep.experiment.identify import identify, parse_free, with_values
 from experiment_helpers import experiment, synth_config
 

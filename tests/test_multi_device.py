@@ -13,11 +13,16 @@ import os
 import subprocess
 import sys
 
-import h5py
-import numpy as np
 import pytest
 
-from sweep_helpers import BASE, write_job
+from sweep_helpers import (
+    BASE,
+    RESULT_ARRAYS,
+    assert_same_results,
+    read_arrays,
+    read_attrs,
+    write_job,
+)
 
 DEVICES = 3
 
@@ -52,13 +57,8 @@ for path, count in ((sys.argv[1], {devices}), (sys.argv[2], 1)):
     run(job, resume=False, overwrite=False, executor=LocalExecutor(jax.local_devices()[:count]))
 """
 
-KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass", "done")
-
-
-def _read(path):
-    with h5py.File(path, "r") as f:
-        data = {k: f[k][...] for k in (*KEYS, "trajectories")}
-        return data, f.attrs["devices"], f["tile_lockstep_efficiency"][...]
+#: Every point's results and trajectories, and the lockstep efficiency of each tile's calls.
+KEYS = (*RESULT_ARRAYS, "trajectories", "tile_lockstep_efficiency")
 
 
 @pytest.mark.parametrize("batching", ["map", "vmap"])
@@ -73,10 +73,10 @@ def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path, ba
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
     assert proc.returncode == 0, proc.stderr
-    (got, got_devices, got_lockstep) = _read(tmp_path / "many.h5")
-    (ref, ref_devices, ref_lockstep) = _read(tmp_path / "one.h5")
+    got, ref = read_arrays(tmp_path / "many.h5", KEYS), read_arrays(tmp_path / "one.h5", KEYS)
+    got_devices = read_attrs(tmp_path / "many.h5", "devices")["devices"]
+    ref_devices = read_attrs(tmp_path / "one.h5", "devices")["devices"]
     assert got_devices == f"{DEVICES} x cpu (cpu)" and ref_devices == "1 x cpu (cpu)"
     assert got["done"].all()
-    for key in (*KEYS, "trajectories"):
-        np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
-    np.testing.assert_array_equal(got_lockstep, ref_lockstep)  # the same calls, shared out
+    # the lockstep efficiency too: the same calls, shared out
+    assert_same_results(got, ref, keys=KEYS)

@@ -22,7 +22,8 @@ from cylsweep.bench import report
 from cylsweep.bench.workloads import STEADY, draw_points
 from cylsweep.model.inputs import Sine
 from cylsweep.model.params import ThetaStar
-from cylsweep.solve.single import SolverSettings, Status
+from cylsweep.solve.settings import SolverSettings
+from cylsweep.solve.status import Status
 from scipy_reference import reference_solve
 from test_bench import _synthetic
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import cylsweep as cs
-from cylsweep.model.params import EXPERIMENT_THETA, ParameterError, Theta, ThetaStar, from_star
+from cylsweep.errors import ParameterError
+from cylsweep.model.params import EXPERIMENT_THETA, Theta, ThetaStar, from_star
 
 
 def test_scales_match_physics_formulas():

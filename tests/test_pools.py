@@ -14,14 +14,10 @@ from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine, plan
 from cylsweep.engine.kernels import DeviceQueue
 from cylsweep.engine.pools import PairPool, PilotPool, run_rounds
-from cylsweep.solve.pair import ENDED_COMPLETED, ENDED_EVENT, ENDED_MAX_STEPS, N_CHANNELS
-from cylsweep.solve.single import (
-    Controls,
-    SolverSettings,
-    Status,
-    _end_of_stopped_solve,
-    _sample_times,
-)
+from cylsweep.solve.integrate import _end_of_stopped_solve, _sample_times
+from cylsweep.solve.pair import N_CHANNELS
+from cylsweep.solve.settings import Controls, SolverSettings
+from cylsweep.solve.status import Ending, Status
 from sweep_helpers import BASE, write_job
 
 S = 6  # samples of the fabricated chunks
@@ -55,16 +51,19 @@ def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
     first = np.full((1, 2, S, N_CHANNELS), np.nan)
     first[:, :, :3] = 1.0  # samples at t = 0, 1, 2
     pool.absorb(
-        np.array([0]), _chunk(1, t_end=[2.5], ending=[ENDED_MAX_STEPS], steps=[40], samples=first)
+        np.array([0]), _chunk(1, t_end=[2.5], ending=[Ending.MAX_STEPS], steps=[40], samples=first)
     )
     assert list(pool.pending()) == [0] and pool.t0[0] == 2.5
-    x0, alive, fit_weight, _, t0, dt0, t1 = pool.lanes(np.array([0]))
-    assert fit_weight[0] == 1.0 and t0[0] == 2.5 and np.all(x0 == 0.5) and np.all(alive == 1)
-    assert dt0[0] == 0.01 and t1[0] == 5.0  # the last accepted step; no probe by default
+    lanes = pool.lanes(np.array([0]))
+    assert lanes.fit_weight[0] == 1.0 and lanes.t0[0] == 2.5
+    assert np.all(lanes.x0 == 0.5) and np.all(lanes.alive == 1)
+    assert (
+        lanes.dt0[0] == 0.01 and lanes.t1[0] == 5.0
+    )  # the last accepted step; no probe by default
     rest = np.full((1, 2, S, N_CHANNELS), np.nan)
     rest[:, :, 3:] = 2.0  # samples at t = 3, 4, 5
     pool.absorb(
-        np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[30], samples=rest)
+        np.array([0]), _chunk(1, t_end=[5.0], ending=[Ending.COMPLETED], steps=[30], samples=rest)
     )
     assert len(pool.pending()) == 0
     res = pool.result()
@@ -77,7 +76,7 @@ def test_a_chunk_stopped_by_its_step_limit_continues_from_where_it_stopped():
 def test_the_step_budget_counts_the_steps_of_all_chunks():
     pool = _pool(1, budget=100)
     for _ in range(2):
-        pool.absorb(np.array([0]), _chunk(1, t_end=[1.0], ending=[ENDED_MAX_STEPS], steps=[50]))
+        pool.absorb(np.array([0]), _chunk(1, t_end=[1.0], ending=[Ending.MAX_STEPS], steps=[50]))
     assert len(pool.pending()) == 0
     assert pool.result()["status"].tolist() == [[int(Status.MAX_STEPS)] * 2]
 
@@ -86,11 +85,12 @@ def test_the_survivor_of_an_event_continues_alone_without_the_integrals():
     pool = _pool(1)
     margin = [[-1e-9, 0.3]]  # the reference crossed its boundary
     pool.absorb(
-        np.array([0]), _chunk(1, t_end=[2.0], ending=[ENDED_EVENT], steps=[10], margin=margin)
+        np.array([0]), _chunk(1, t_end=[2.0], ending=[Ending.EVENT], steps=[10], margin=margin)
     )
-    _, alive, fit_weight, _, t0, _, _ = pool.lanes(pool.pending())
-    assert alive.tolist() == [[0.0, 1.0]] and fit_weight[0] == 0.0 and t0[0] == 2.0
-    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[7]))
+    lanes = pool.lanes(pool.pending())
+    assert lanes.alive.tolist() == [[0.0, 1.0]] and lanes.fit_weight[0] == 0.0
+    assert lanes.t0[0] == 2.0
+    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[Ending.COMPLETED], steps=[7]))
     res = pool.result()
     assert res["status"][0, 0] == 1 and res["status"][0, 1] == int(Status.COMPLETED)
     assert res["t_e"].tolist() == [[2.0, 5.0]] and res["t_fit"][0] == 2.0
@@ -100,7 +100,7 @@ def test_the_survivor_of_an_event_continues_alone_without_the_integrals():
 
 def test_a_chunk_without_a_finite_end_is_a_failure_and_is_not_continued():
     pool = _pool(2)
-    chunk = _chunk(2, t_end=[np.nan, 1.0], ending=[ENDED_EVENT, ENDED_MAX_STEPS], steps=[5, 5])
+    chunk = _chunk(2, t_end=[np.nan, 1.0], ending=[Ending.EVENT, Ending.MAX_STEPS], steps=[5, 5])
     pool.absorb(np.array([0, 1]), chunk)
     assert pool.pending().tolist() == [1]
     assert pool.result()["status"][0].tolist() == [int(Status.SOLVER_FAILURE)] * 2
@@ -120,7 +120,7 @@ def test_run_rounds_batches_by_remaining_cost_and_ends_every_task():
         return {
             "num_steps": steps,
             "status": status,
-            "t_end": t_end,
+            "t_e": t_end,
             "final": np.zeros((len(group), 4)),
             "last_dt": np.full(len(group), 0.01),
         }
@@ -139,20 +139,20 @@ def test_a_survivors_first_chunk_is_a_short_probe_ranked_with_the_cheapest():
     pool.survivor_probe = 8
     margin = [[-1e-9, 0.3], [0.2, 0.3]]  # point 0's reference crossed its boundary at t = 2
     chunk = _chunk(
-        2, t_end=[2.0, 2.0], ending=[ENDED_EVENT, ENDED_MAX_STEPS], steps=[40, 40], margin=margin
+        2, t_end=[2.0, 2.0], ending=[Ending.EVENT, Ending.MAX_STEPS], steps=[40, 40], margin=margin
     )
     pool.absorb(np.array([0, 1]), chunk)
     # 8 of the last step (0.01, `_chunk`); the continued first segment runs on to t1.
-    np.testing.assert_allclose(pool.lanes(np.array([0, 1]))[-1], [2.08, 5.0])
+    np.testing.assert_allclose(pool.lanes(np.array([0, 1])).t1, [2.08, 5.0])
     # Point 1 goes on at 20 steps per unit time: 60 to go. The survivor costs its probe.
     np.testing.assert_allclose(pool.remaining(np.array([0, 1]), np.zeros(2)), [8.0, 60.0])
     # A probe that reaches its end without an event completes short of t1: it continues.
-    pool.absorb(np.array([0]), _chunk(1, t_end=[2.08], ending=[ENDED_COMPLETED], steps=[8]))
+    pool.absorb(np.array([0]), _chunk(1, t_end=[2.08], ending=[Ending.COMPLETED], steps=[8]))
     assert pool.pending().tolist() == [0, 1] and pool.t0[0] == 2.08
-    assert pool.lanes(np.array([0]))[-1].tolist() == [5.0]  # the probe was the first chunk only
+    assert pool.lanes(np.array([0])).t1.tolist() == [5.0]  # the probe was the first chunk only
     # Ranked now by its own segment's rate (8 steps over 0.08), not by the first segment's.
     np.testing.assert_allclose(pool.remaining(np.array([0]), np.zeros(1)), [292.0])
-    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[ENDED_COMPLETED], steps=[30]))
+    pool.absorb(np.array([0]), _chunk(1, t_end=[5.0], ending=[Ending.COMPLETED], steps=[30]))
     res = pool.result()
     assert res["status"][0].tolist() == [1, int(Status.COMPLETED)]
     assert res["t_e"][0].tolist() == [2.0, 5.0] and res["num_steps"][0].tolist() == [40, 78]

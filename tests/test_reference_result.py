@@ -15,7 +15,8 @@ import pytest
 
 from cylsweep.config.job import load_job
 from cylsweep.run.runner import apply_overrides, run
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
+from sweep_helpers import read_arrays
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "results" / "reference" / "coarse.yaml"
@@ -42,9 +43,8 @@ def recomputed(tmp_path_factory) -> Path:
     return out
 
 
-def _read(path: Path) -> dict[str, np.ndarray]:
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in ("fit", "fit_reason", "status", "t_e", "t_fit", "done")}
+#: What the recomputation is compared in.
+KEYS = ("fit", "fit_reason", "status", "t_e", "t_fit", "done")
 
 
 def test_the_tolerances_follow_the_config():
@@ -70,7 +70,7 @@ EARLY_END = {int(s) for s in Status if s.is_left_domain} | {int(Status.STALLED)}
 
 
 def test_status_and_existence_match(recomputed):
-    new, ref = _read(recomputed), _read(REFERENCE)
+    new, ref = read_arrays(recomputed, KEYS), read_arrays(REFERENCE, KEYS)
     np.testing.assert_allclose(new["t_e"], ref["t_e"], rtol=T_E_RTOL)
     same = new["status"] == ref["status"]
     flip = np.isin(new["status"], list(EARLY_END)) & np.isin(ref["status"], list(EARLY_END))
@@ -80,7 +80,7 @@ def test_status_and_existence_match(recomputed):
 
 
 def test_fit_matches(recomputed):
-    new, ref = _read(recomputed), _read(REFERENCE)
+    new, ref = read_arrays(recomputed, KEYS), read_arrays(REFERENCE, KEYS)
     np.testing.assert_array_equal(new["fit_reason"], ref["fit_reason"])
     np.testing.assert_array_equal(np.isnan(new["fit"]), np.isnan(ref["fit"]))
     np.testing.assert_allclose(new["fit"], ref["fit"], atol=FIT_ATOL, equal_nan=True)

@@ -1,31 +1,21 @@
 """`cylsweep run` as a user runs it: crash and resume, refusals, bad input, dry run."""
 
-import os
-import subprocess
-import sys
+import json
 
-import h5py
-import numpy as np
 import pytest
 
-from sweep_helpers import KILL_JOB, kill_when_partly_done, write_job
+from cli_helpers import cli_process
+from sweep_helpers import (
+    KILL_JOB,
+    assert_same_results,
+    kill_when_partly_done,
+    read_arrays,
+    run_history,
+    write_job,
+)
 
-ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
-
-
-def cylsweep(*args, **kw):
-    return subprocess.run(
-        [sys.executable, "-m", "cylsweep", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        **kw,
-    )
-
-
-def _snapshot(path):
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in ("fit", "fit_reason", "status", "t_e", "done", "num_steps")}
+#: What the resumed file must share with the uninterrupted run's, bit for bit.
+KEYS = ("fit", "fit_reason", "status", "t_e", "num_steps")
 
 
 def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
@@ -36,43 +26,39 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
         "window_size": 6,
     }
     whole = write_job(tmp_path, "whole", **changes)
-    assert cylsweep("run", whole, "-q").returncode == 0
-    expected = _snapshot(tmp_path / "whole.h5")
+    assert cli_process("run", whole, "-q").rc == 0
+    expected = read_arrays(tmp_path / "whole.h5", (*KEYS, "done"))
 
     job = write_job(tmp_path, "killed", **changes)
     out = tmp_path / "killed.h5"
     total = 18
     at_kill = kill_when_partly_done(["run", job, "-q"], out, low=3, total=total)
 
-    refused = cylsweep("run", job, "-q")
-    assert refused.returncode == 2 and "--resume" in refused.stderr
+    refused = cli_process("run", job, "-q")
+    assert refused.rc == 2 and "--resume" in refused.err
 
-    resumed = cylsweep("run", job, "--resume", "-q", "--json")
-    assert resumed.returncode == 0, resumed.stderr
-    got = _snapshot(out)
-    for key in ("fit", "fit_reason", "status", "t_e", "num_steps"):
-        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
+    resumed = cli_process("run", job, "--resume", "-q", "--json")
+    assert resumed.rc == 0, resumed.err
+    got = read_arrays(out, (*KEYS, "done"))
+    assert_same_results(got, expected, keys=KEYS)
     assert got["done"].all()
-    with h5py.File(out, "r") as f:
-        import json
-
-        history = json.loads(f.attrs["run_history"])
+    history = run_history(out)
     # Only the resumed run finished; it solved exactly the points that were not yet done.
     assert len(history) == 1 and history[0]["points"] == total - at_kill
 
 
 def test_resume_refuses_a_file_from_another_config(tmp_path):
     job = write_job(tmp_path, "a")
-    assert cylsweep("run", job, "-q").returncode == 0
+    assert cli_process("run", job, "-q").rc == 0
     before = (tmp_path / "a.h5").read_bytes()
     other = write_job(tmp_path, "b", samples=77)
     for extra in ([], ["--resume"]):
-        proc = cylsweep("run", other, "-o", tmp_path / "a.h5", "-q", *extra)
-        assert proc.returncode == 2
-        assert len(proc.stderr.strip().splitlines()) == 1
-        assert ("different config" in proc.stderr) if extra else ("exists" in proc.stderr)
+        proc = cli_process("run", other, "-o", tmp_path / "a.h5", "-q", *extra)
+        assert proc.rc == 2
+        assert len(proc.err.strip().splitlines()) == 1
+        assert ("different config" in proc.err) if extra else ("exists" in proc.err)
     assert (tmp_path / "a.h5").read_bytes() == before
-    assert cylsweep("run", other, "-o", tmp_path / "a.h5", "-q", "--overwrite").returncode == 0
+    assert cli_process("run", other, "-o", tmp_path / "a.h5", "-q", "--overwrite").rc == 0
 
 
 BAD = [
@@ -138,29 +124,27 @@ def test_bad_job_is_one_line_exit_2_and_no_file(tmp_path, name, change, message)
         path.write_text(change)
     else:
         path = write_job(tmp_path, "bad", **change)
-    proc = cylsweep("run", path)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    proc = cli_process("run", path)
+    assert proc.rc == 2
+    lines = proc.err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.err, proc.err
     assert message in lines[0]
     assert not list(tmp_path.glob("*.h5"))
 
 
 def test_unwritable_output_is_refused_before_any_work(tmp_path):
     job = write_job(tmp_path, "job")
-    proc = cylsweep("run", job, "-o", tmp_path / "missing" / "out.h5")
-    assert proc.returncode == 2
-    assert "does not exist" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    proc = cli_process("run", job, "-o", tmp_path / "missing" / "out.h5")
+    assert proc.rc == 2
+    assert "does not exist" in proc.err and len(proc.err.strip().splitlines()) == 1
     assert not (tmp_path / "missing").exists()
 
 
 def test_dry_run_estimates_without_writing(tmp_path):
     job = write_job(tmp_path, "job")
-    proc = cylsweep("run", job, "--dry-run", "--json")
-    assert proc.returncode == 0, proc.stderr
-    import json
-
-    estimate = json.loads(proc.stdout)
+    proc = cli_process("run", job, "--dry-run", "--json")
+    assert proc.rc == 0, proc.err
+    estimate = json.loads(proc.out)
     assert estimate["points"] == 12 and estimate["tiles"] == 4
     assert estimate["estimated_run_s"] > 0 and estimate["file_bytes_uncompressed"] > 0
     assert not (tmp_path / "job.h5").exists()

@@ -10,31 +10,33 @@ the walltime test: SLURM's time limits are whole minutes, checked every 30 s, so
 needs a job that has run for a minute, and the command-line sweep fills the wait.
 """
 
-import json
 import os
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
-import h5py
 import jax
-import numpy as np
 import pytest
 import yaml
 
-from cylsweep import cli
+from cli_helpers import cli, cli_json, cli_process
 from cylsweep.config.job import load_job
 from cylsweep.run.executors.choice import LocalExecutor
 from cylsweep.run.executors.slurm import SlurmExecutor, cluster_options, walltime_s
 from cylsweep.run.runner import run
 from slurm_cluster import LocalSlurm, SlurmUnavailableError
-from sweep_helpers import KILL_JOB, write_job
+from sweep_helpers import (
+    KILL_JOB,
+    assert_same_results,
+    read_arrays,
+    read_attrs,
+    run_history,
+    write_job,
+)
 
 #: 18 one-point tiles in 6 windows of 3, as in the Dask executor's tests.
 JOB = {**KILL_JOB, "window_size": 3}
-KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
+#: The environment of the command-line sweep; the `slurm` fixture adds this SLURM's config.
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
 
@@ -61,23 +63,13 @@ def slurm():
     cluster.stop()
 
 
-def _snapshot(path):
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in (*KEYS, "done")}
-
-
-def _assert_equal_results(got, expected):
-    for key in KEYS:
-        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     directory = tmp_path_factory.mktemp("reference")
     path = write_job(directory, "local", **JOB)
     job, _ = load_job(path)
     run(job, resume=False, overwrite=False, executor=LocalExecutor(jax.local_devices()[:1]))
-    return _snapshot(directory / "local.h5")
+    return read_arrays(directory / "local.h5")
 
 
 def _hook(control: Path):
@@ -204,11 +196,11 @@ def test_a_sweep_on_slurm_matches_the_local_executor(executor, reference, tmp_pa
     job, _ = load_job(path)
     summary = run(job, resume=False, overwrite=False, executor=executor)
     assert summary["failed_tiles"] == []
-    _assert_equal_results(_snapshot(tmp_path / "plain.h5"), reference)
-    with h5py.File(tmp_path / "plain.h5", "r") as f:
-        assert f.attrs["executor"] == "slurm"
-        assert f.attrs["cluster"].startswith("SLURMCluster, 2 jobs x 1 worker processes")
-        assert json.loads(f.attrs["run_history"])[0]["executor"] == "slurm"
+    assert_same_results(read_arrays(tmp_path / "plain.h5"), reference)
+    attrs = read_attrs(tmp_path / "plain.h5", "executor", "cluster")
+    assert attrs["executor"] == "slurm"
+    assert attrs["cluster"].startswith("SLURMCluster, 2 jobs x 1 worker processes")
+    assert run_history(tmp_path / "plain.h5")[0]["executor"] == "slurm"
 
 
 def test_a_job_cancelled_mid_window_is_replaced_and_the_file_matches(
@@ -219,7 +211,7 @@ def test_a_job_cancelled_mid_window_is_replaced_and_the_file_matches(
         executor, control, tmp_path, "cancelled", lambda j: slurm.command("scancel", j)
     )
     assert summary["failed_tiles"] == []
-    _assert_equal_results(_snapshot(output), reference)
+    assert_same_results(read_arrays(output), reference)
     assert _replacement(executor, job_id)
     assert [r["job_id"] for r in executor.replaced[before:]] == [job_id]
     _wait_for_workers(executor, 2)  # the replacement joins
@@ -238,7 +230,7 @@ def test_a_drained_node_the_replacement_waits_and_the_sweep_finishes(
             executor, control, tmp_path, "drained", lambda j: drained.append(drain_and_cancel(j))
         )
         assert summary["failed_tiles"] == []
-        _assert_equal_results(_snapshot(output), reference)
+        assert_same_results(read_arrays(output), reference)
         replacement = _replacement(executor, job_id)
         assert slurm.jobs()[replacement] == "PD"  # no node to run on: pending, not lost
         assert executor.replace_lost_jobs() == []
@@ -260,7 +252,7 @@ def test_a_failing_window_is_retried_then_recorded(executor, reference, control,
     assert [(f["tile"], f["attempts"]) for f in failed] == [(3, 3), (4, 3), (5, 3)]
     assert all("injected failure of tile 5" in f["error"] for f in failed)
     assert (control / "attempts").read_text().split() == ["5"] * 3
-    got = _snapshot(tmp_path / "failing.h5")
+    got = read_arrays(tmp_path / "failing.h5")
     assert int(got["done"].sum()) == 18 - 3
 
 
@@ -282,18 +274,16 @@ def test_the_readmes_slurm_section_runs_a_sweep_on_slurm(
     site = {"partition": slurm.partition, "jobs": 1, "cores": 1, "memory": "3GB"}
     executor["slurm"] |= site | {"interface": "lo", "log_directory": str(tmp_path / "logs")}
     path = write_job(tmp_path, "myjob", **JOB, executor=executor)
-    command = [sys.executable, "-m", "cylsweep", "run", str(path), "--executor", "slurm"]
-    assert cli.main([*command[3:], "--dry-run", "--json"]) == 0  # in this process: warm
-    spread = json.loads(capsys.readouterr().out)
+    command = ["run", path, "--executor", "slurm"]
+    spread = cli_json(capsys, *command, "--dry-run", "--json")  # in this process: warm
     assert (spread["spread_executor"], spread["spread_workers"]) == ("slurm", 1)
     assert spread["spread_windows"] == 6 and spread["spread_windows_per_worker"] == "6.0"
     assert not list(tmp_path.glob("*.h5")) and slurm.jobs() == before  # it submits nothing
 
-    done = subprocess.run([*command, "-q"], capture_output=True, text=True, env=ENV, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    _assert_equal_results(_snapshot(tmp_path / "myjob.h5"), reference)
-    with h5py.File(tmp_path / "myjob.h5", "r") as f:
-        assert f.attrs["executor"] == "slurm"
+    done = cli_process(*command, "-q", env=ENV, timeout=300)
+    assert done.rc == 0, done.err[-2000:]
+    assert_same_results(read_arrays(tmp_path / "myjob.h5"), reference)
+    assert read_attrs(tmp_path / "myjob.h5", "executor")["executor"] == "slurm"
     _no_jobs_left(slurm, keep=before)
     assert len(list((tmp_path / "logs").glob("*.err"))) == 1  # the worker job's log is there
 
@@ -314,8 +304,9 @@ def test_bad_slurm_settings_are_one_line_exit_2_and_no_file(
     before = slurm.jobs()  # the module's executor's
     block = {**_slurm_block(), "jobs": 1, "log_directory": str(tmp_path / "logs"), **change}
     path = write_job(tmp_path, "bad", **JOB, executor={"kind": "slurm", "slurm": block})
-    assert cli.main(["run", str(path), "-q"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    rc, _, err = cli(capsys, "run", path, "-q")
+    assert rc == 2
+    err = err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not list(tmp_path.glob("*.h5"))
     if "python" not in change:  # the failed worker job's output stays, the message says where
@@ -353,12 +344,12 @@ def test_a_job_that_hits_its_walltime_is_replaced_and_the_file_matches(
         executor, control, tmp_path, "walltime", expire, oldest=True
     )
     assert summary["failed_tiles"] == []
-    _assert_equal_results(_snapshot(output), reference)
+    assert_same_results(read_arrays(output), reference)
     assert _replacement(executor, job_id)
     assert [r["job_id"] for r in executor.replaced[before:]] == [job_id]
 
 
-def test_executor_flags_and_the_slurm_block(tmp_path):
+def test_executor_flags_and_the_slurm_block(tmp_path, capsys):
     path = write_job(tmp_path, "f", **JOB, executor={"kind": "dask", "cluster": "local:2"})
     job, _ = load_job(path)
     from cylsweep.run.executors.choice import with_command_line
@@ -366,7 +357,7 @@ def test_executor_flags_and_the_slurm_block(tmp_path):
     spec = with_command_line(job, "slurm", None, None).executor
     assert (spec.kind, spec.cluster, spec.slurm) == ("slurm", None, None)
     bad = write_job(tmp_path, "g", **JOB, executor={"kind": "dask", "slurm": {"jobs": 1}})
-    assert cli.main(["run", str(bad), "-q"]) == 2
+    assert cli(capsys, "run", bad, "-q").rc == 2
     options = cluster_options(
         load_job(
             write_job(

@@ -15,7 +15,7 @@ from cylsweep.engine.kernels import pair_kernel
 from cylsweep.run.runner import run
 from cylsweep.solve.fit import fit_ratio
 from cylsweep.solve.single import TRACE_COUNTS
-from sweep_helpers import write_job
+from sweep_helpers import read_arrays, write_job
 
 
 def _run(path, **kw):
@@ -152,9 +152,9 @@ def test_fit_is_the_limit_of_the_sampled_fit(small_sweep):
 def test_fit_does_not_depend_on_the_stored_sample_count(tmp_path):
     base = _run(write_job(tmp_path, "coarse", samples=40))[0]
     fine = _run(write_job(tmp_path, "fine", samples=400))[0]
-    with h5py.File(base.output) as a, h5py.File(fine.output) as b:
-        np.testing.assert_allclose(a["fit"][...], b["fit"][...], rtol=0, atol=1e-9)
-        np.testing.assert_array_equal(a["status"][...], b["status"][...])
+    a, b = (read_arrays(job.output, ("fit", "status")) for job in (base, fine))
+    np.testing.assert_allclose(a["fit"], b["fit"], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a["status"], b["status"])
 
 
 def test_summary_reports_existence_and_worst_fit(small_sweep):
@@ -162,8 +162,7 @@ def test_summary_reports_existence_and_worst_fit(small_sweep):
     assert summary["points"] == summary["points_done"] == 2 * 2 * 2 * 3
     for model in cs.MODELS:
         assert sum(summary["status"][model].values()) == summary["points"]
-    with h5py.File(job.output) as f:
-        fit = f["fit"][...]
+    fit = read_arrays(job.output, ("fit",))["fit"]
     worst = summary["fit"]["p_cap"]
     assert worst["min"] == pytest.approx(np.nanmin(fit[..., 2]))
     assert worst["fraction_above_90"] == pytest.approx(

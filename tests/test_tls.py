@@ -10,9 +10,7 @@ import os
 import socket
 import ssl
 
-import h5py
 import jax
-import numpy as np
 import pytest
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
@@ -20,15 +18,14 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from distributed import Client, LocalCluster, Security
 
-from cylsweep import cli
+from cli_helpers import cli
 from cylsweep.config.job import load_job
 from cylsweep.run.executors.choice import LocalExecutor
 from cylsweep.run.executors.dask import worker_environment
 from cylsweep.run.runner import run
-from sweep_helpers import KILL_JOB, write_job
+from sweep_helpers import KILL_JOB, assert_same_results, read_arrays, read_attrs, write_job
 
 JOB = {**KILL_JOB, "window_size": 3}
-KEYS = ("fit", "fit_reason", "t_fit", "status", "t_e", "num_steps", "solver_pass")
 
 
 def _name(common):
@@ -137,11 +134,6 @@ def tls_cluster(pki):
     cluster.close()
 
 
-def _snapshot(path):
-    with h5py.File(path, "r") as f:
-        return {k: f[k][...] for k in KEYS}
-
-
 def test_a_sweep_through_tls_matches_the_local_executor(pki, tls_cluster, tmp_path, capsys):
     address = tls_cluster.scheduler_address
     assert address.startswith("tls://127.0.0.1:")
@@ -152,15 +144,13 @@ def test_a_sweep_through_tls_matches_the_local_executor(pki, tls_cluster, tmp_pa
         **JOB,
         executor={"kind": "dask", "scheduler": address, "security": security},
     )
-    assert cli.main(["run", str(path), "-q"]) == 0, capsys.readouterr().err
+    rc, _, err = cli(capsys, "run", path, "-q")
+    assert rc == 0, err
     local = write_job(tmp_path, "local", **JOB)
     job, _ = load_job(local)
     run(job, resume=False, overwrite=False, executor=LocalExecutor(jax.local_devices()[:1]))
-    got, expected = _snapshot(tmp_path / "tls.h5"), _snapshot(tmp_path / "local.h5")
-    for key in KEYS:
-        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
-    with h5py.File(tmp_path / "tls.h5", "r") as f:
-        assert f.attrs["cluster"].startswith(f"scheduler {address}")
+    assert_same_results(read_arrays(tmp_path / "tls.h5"), read_arrays(tmp_path / "local.h5"))
+    assert read_attrs(tmp_path / "tls.h5", "cluster")["cluster"].startswith(f"scheduler {address}")
 
 
 def _refused(address, security):
@@ -221,7 +211,8 @@ def test_a_job_file_with_a_foreign_certificate_is_one_line_exit_2_and_no_file(
     address = tls_cluster.scheduler_address
     executor = {"kind": "dask", "scheduler": address, "security": security, "connect_timeout": 3}
     path = write_job(tmp_path, "foreign", **JOB, executor=executor)
-    assert cli.main(["run", str(path), "-q"]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
+    rc, _, err = cli(capsys, "run", path, "-q")
+    assert rc == 2
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and f"cannot use the Dask scheduler at {address}" in lines[0], lines
     assert not list(tmp_path.glob("*.h5"))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import cylsweep.solve.fit
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.validate import measured_outputs, validate
 from cylsweep.experiment.velocity import differentiate

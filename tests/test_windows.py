@@ -8,7 +8,7 @@ import pytest
 from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine, plan
 from cylsweep.job.grid import Grid, cost_batches, padded, tiles, windows
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 from sweep_helpers import write_job
 
 

@@ -24,7 +24,8 @@ import pytest
 from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.report import REPORT_MARKERS
-from cylsweep.experiment import ExperimentError, commands, data
+from cylsweep.errors import ExperimentError
+from cylsweep.experiment import commands, data
 from cylsweep.runtime.outputs import foreign_reason, replacing, writing_into
 
 

@@ -14,18 +14,20 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+from cylsweep.errors import CylsweepError, ParameterError  # noqa: E402
 from cylsweep.model.equations import CHANNELS, MODELS, State  # noqa: E402
 from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated  # noqa: E402
 from cylsweep.model.params import (  # noqa: E402
     EXPERIMENT_THETA,
-    ParameterError,
     Scales,
     Theta,
     ThetaStar,
     scales,
     to_star,
 )
-from cylsweep.solve.single import Simulation, SolverSettings, Status, simulate  # noqa: E402
+from cylsweep.solve.settings import SolverSettings  # noqa: E402
+from cylsweep.solve.single import Simulation, simulate  # noqa: E402
+from cylsweep.solve.status import Status  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -34,6 +36,7 @@ __all__ = [
     "EXPERIMENT_THETA",
     "MODELS",
     "Chirp",
+    "CylsweepError",
     "ParameterError",
     "Scales",
     "Simulation",

@@ -24,7 +24,7 @@ from cylsweep.analysis.results import ResultFile
 from cylsweep.analysis.worst import grid_worst
 from cylsweep.model.equations import CHANNELS
 from cylsweep.solve.fit import min_over_channels
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 DEFAULT_SAMPLE = 64
 DEFAULT_SEED = 0

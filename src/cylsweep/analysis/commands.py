@@ -19,8 +19,9 @@ from cylsweep.analysis import certificate, fitmap, responses
 from cylsweep.analysis.cache import cached, write_json
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
 from cylsweep.analysis.figures import VECTOR_FORMAT, save
-from cylsweep.analysis.results import CHANNEL_CHOICES, AnalysisError, ResultFile, load
+from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
+from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
 from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
 

@@ -19,10 +19,11 @@ from cylsweep.analysis.certificate import verdict
 from cylsweep.analysis.commands import Session
 from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
-from cylsweep.analysis.results import AXES, CHANNEL_CHOICES, AnalysisError
+from cylsweep.analysis.results import AXES, CHANNEL_CHOICES
+from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import Theta
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 
 def _status_table(session: Session) -> tuple[list[str], list[list[Any]]]:

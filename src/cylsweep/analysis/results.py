@@ -18,11 +18,12 @@ import h5py
 import numpy as np
 import yaml
 
-from cylsweep.config.job import ConfigError, JobConfig, parse
+from cylsweep.config.job import JobConfig, parse
+from cylsweep.errors import AnalysisError, ConfigError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
 from cylsweep.solve.fit import min_over_channels
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 #: The channel names an analysis accepts: the five outputs, and their minimum.
 CHANNEL_CHOICES = (*CHANNELS, "min")
@@ -64,10 +65,6 @@ REQUIRED = (
     "P",
     "input_spec",
 )
-
-
-class AnalysisError(ValueError):
-    """A result file or request that cannot be analysed; the message is one line."""
 
 
 @dataclass

@@ -11,7 +11,7 @@ import numpy as np
 
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import min_over_channels
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 from cylsweep.store.writer import STATUS_UNSET
 
 

@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
-from cylsweep.analysis.results import AXES, AnalysisError, ResultFile
+from cylsweep.analysis.results import AXES, ResultFile
 from cylsweep.analysis.search import SearchResult, compass_search
+from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS, MODELS
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 #: The search stops when each step is below this fraction of the grid spacing.
 MIN_STEP_FRACTION = 1 / 64

@@ -54,7 +54,7 @@ timing protocol is in `cylsweep.bench.measure`; the baselines' exact set-up in
 `cylsweep.bench.baselines`.
 """
 
-from cylsweep.bench.accuracy import AccuracyError
-from cylsweep.bench.command import DEFAULT_OUTPUT, BenchError, run_bench
+from cylsweep.bench.command import DEFAULT_OUTPUT, run_bench
+from cylsweep.errors import AccuracyError, BenchError
 
 __all__ = ["DEFAULT_OUTPUT", "AccuracyError", "BenchError", "run_bench"]

@@ -26,6 +26,7 @@ import numpy as np
 
 from cylsweep.bench.baselines import scipy_solve
 from cylsweep.bench.workloads import STEADY, Steady
+from cylsweep.errors import AccuracyError
 from cylsweep.model.equations import CHANNELS
 
 #: Largest accepted error, in non-dimensional units.
@@ -35,10 +36,6 @@ GATED = CHANNELS
 #: Tolerances of the reference solve.
 REFERENCE_RTOL = 1e-12
 REFERENCE_ATOL = 1e-14
-
-
-class AccuracyError(RuntimeError):
-    """The benchmarked solve is less accurate than the gate allows."""
 
 
 def reference_outputs(points: tuple[np.ndarray, ...], work: Steady = STEADY) -> np.ndarray:

@@ -29,19 +29,11 @@ from cylsweep.bench.sweep_workload import measure_sweep
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_SEED, draw_points
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.kernels import DeviceSplit
+from cylsweep.errors import BenchError
 from cylsweep.store import provenance
-from cylsweep.store.writer import StoreError
 
 #: Where the files go without -o.
 DEFAULT_OUTPUT = Path("results/bench")
-
-
-class BenchError(StoreError):
-    """Bad input to the benchmark: an output directory it cannot write, a missing dependency.
-
-    A `StoreError` (a ValueError), so that `cylsweep.cli` reports it on one line with exit
-    code 2, as it reports an unwritable result file of `cylsweep run`.
-    """
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ import numpy as np
 from cylsweep.bench.workloads import STEADY, KernelOutput, Steady, steady_kernel, steady_tail
 from cylsweep.engine import batching
 from cylsweep.engine.kernels import DeviceSplit, lane_steps
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status
 
 
 def peak_rss_mb() -> float:

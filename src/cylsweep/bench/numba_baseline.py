@@ -85,7 +85,7 @@ class NumbaSolution:
     """What a batch of numba solves returns, one row per trajectory.
 
     `states` has shape (n, samples, 4): (s, v, p_cap, p_rod) at the sample times, NaN after
-    t_e. `status` is in `cylsweep.solve.single.Status` numbering; `last_dt` is the size of the last
+    t_e. `status` is in `cylsweep.solve.status.Status` numbering; `last_dt` is the size of the last
     kept step (NaN if none was kept).
     """
 

@@ -23,7 +23,7 @@ The solver, per trajectory:
 - the last step clipped to end exactly at T_u;
 - samples at the given times from the DP5 4th-order continuous extension of each step;
 - the domain event (optional): after each kept step, the smallest of the six margins of
-  `cylsweep.solve.single.domain_margins` (s + 1/2, 1/2 - s, p/P*, (P* - p)/P* for both pressures) is
+  `cylsweep.model.domain.domain_margins` (s + 1/2, 1/2 - s, p/P*, (P* - p)/P* for both pressures) is
   checked; where it is no longer positive, the crossing is located by bisection on the
   continuous extension (to 1e-12 in t, relative, like cylsweep's root finder), t_e is the
   crossing and the status is 1 + the index of the smallest margin there;
@@ -31,7 +31,7 @@ The solver, per trajectory:
   last kept step (diffrax's `dtmin` with `force_dtmin=False`);
 - a step budget: `max_steps` steps, kept and rejected, then status max_steps.
 
-Status codes are those of `cylsweep.solve.single.Status` (0 completed, 1-6 left_domain, 7 stalled,
+Status codes are those of `cylsweep.solve.status.Status` (0 completed, 1-6 left_domain, 7 stalled,
 8 max_steps), repeated here as integers because numba compiles no IntEnum lookups.
 """
 
@@ -42,9 +42,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-COMPLETED = 0
-STALLED = 7
-MAX_STEPS = 8
+from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Status
+
+# Plain ints: numba reads module globals as compile-time constants.
+COMPLETED = int(Status.COMPLETED)
+STALLED = int(Status.STALLED)
+MAX_STEPS = int(Status.MAX_STEPS)
 
 # Dormand–Prince 5(4): nodes, stage weights, the 5th-order weights (= the last stage row, FSAL),
 # and the error weights (5th minus embedded 4th order).
@@ -142,7 +145,7 @@ def _dense(theta, y0, y1, h, k1, k3, k4, k5, k6, k7):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _margins_min(y, P):
-    """(smallest margin, its index) over the six margins of `cylsweep.solve.single.domain_margins`."""
+    """(smallest margin, its index) over the six margins of `cylsweep.model.domain.domain_margins`."""
     m = (y[0] + 0.5, 0.5 - y[0], y[2] / P, (P - y[2]) / P, y[3] / P, (P - y[3]) / P)
     best, where = m[0], 0
     for i in range(1, 6):
@@ -257,7 +260,7 @@ def solve_one(
                 t_e = t + theta_e * step
                 ye = _dense(theta_e, y, y1, step, k1, k3, k4, k5, k6, k7)
                 _, where = _margins_min(ye, P)
-                status = 1 + where
+                status = FIRST_LEFT_DOMAIN + where
                 while j < n_ts and ts[j] <= t_e:
                     yj = _dense((ts[j] - t) / step, y, y1, step, k1, k3, k4, k5, k6, k7)
                     for i in range(4):

@@ -26,7 +26,8 @@ from cylsweep.engine.kernel_store import StoredKernel
 from cylsweep.model.equations import formulation
 from cylsweep.model.inputs import Sine, as_arrays
 from cylsweep.model.params import ThetaStar
-from cylsweep.solve.single import SOLVERS, Controls, SolverSettings, initial_state, solve_core
+from cylsweep.solve.settings import SOLVERS, Controls, SolverSettings
+from cylsweep.solve.single import initial_state, solve_core
 
 #: Number of points of the steady draw, and its seed.
 STEADY_POINTS = 4096

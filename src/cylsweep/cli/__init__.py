@@ -9,18 +9,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cylsweep.analysis.results import AnalysisError
-from cylsweep.config.job import ConfigError
-from cylsweep.experiment import ExperimentError
-from cylsweep.model.params import ParameterError
-from cylsweep.run.executors.choice import ExecutorError
+from cylsweep.errors import CylsweepError, UsageError
 from cylsweep.runtime import hang_guard, stderr_filter
 from cylsweep.store import writer as store
-from cylsweep.store.writer import StoreError
-
-
-class UsageError(Exception):
-    """A problem with the command line or its inputs, reported on one line with exit code 2."""
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -551,19 +542,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     hang_guard.enable(args.command)
     try:
         return args.func(args)
-    except (
-        AnalysisError,
-        ConfigError,
-        ExperimentError,
-        ExecutorError,
-        ParameterError,
-        StoreError,
-        UsageError,
-    ) as exc:
+    except CylsweepError as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
         if store.ABANDONED:
-            stderr_filter.exit_now(2)
-        return 2
+            stderr_filter.exit_now(exc.exit_code)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"cylsweep {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -26,13 +26,9 @@ from pydantic import (
     model_validator,
 )
 
+from cylsweep.errors import ConfigError, ParameterError
 from cylsweep.model.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
-from cylsweep.model.params import ParameterError, Theta
-
-
-class ConfigError(ValueError):
-    """A configuration file that cannot be used; the message is one line."""
-
+from cylsweep.model.params import Theta
 
 # A number in a file is an int or a float, never a string or a boolean (`"3"`, `true`), and
 # finite: an inf or nan would pass the bounds below and make every point a solver failure.

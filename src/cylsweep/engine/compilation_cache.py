@@ -29,15 +29,12 @@ from pathlib import Path
 import jax
 
 from cylsweep.engine import kernel_store
+from cylsweep.errors import UnsafeCacheError
 
 ENV_VAR = "CYLSWEEP_COMPILATION_CACHE"
 
 #: Programs that compile faster than this are not worth a disk entry.
 MIN_COMPILE_SECONDS = 0.5
-
-
-class UnsafeCacheError(Exception):
-    """The cache directory could let another user run code in this process."""
 
 
 def default_dir() -> Path:

@@ -39,7 +39,9 @@ from cylsweep.model.equations import MODELS, Formulation, State, formulation, ou
 from cylsweep.model.inputs import Signal, as_arrays
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.fit import fit_from_integrals
-from cylsweep.solve.single import Controls, SolverSettings, Status, initial_state
+from cylsweep.solve.settings import Controls, SolverSettings
+from cylsweep.solve.single import initial_state
+from cylsweep.solve.status import Status
 from cylsweep.store.writer import Layout, ResultStore, config_hash
 
 FIT_METHOD = (
@@ -288,7 +290,7 @@ class Engine:
                 # Under `map` a padding lane costs a whole solve unless it has nothing to do;
                 # under `vmap` it runs beside the others anyway, and is left as it was.
                 idle = None if self.lockstep else ~real
-                calls.append((D[idx], A[idx], P[idx], *pool.lanes(idx, idle=idle)))
+                calls.append((ThetaStar(D[idx], A[idx], P[idx]), pool.lanes(idx, idle=idle)))
             out = []
             for raw, real in zip(self.queue.map(kernel, shared, calls, tail), masks, strict=True):
                 chunk = lane_arrays(raw)

@@ -35,7 +35,12 @@ from typing import Any
 
 import jax
 
+from cylsweep.model.equations import State
+
 _DIRECTORY: list[Path | None] = [None]
+
+# A kernel may return a `State` (a named tuple), which jax.export serializes only by name.
+jax.export.register_namedtuple_serialization(State, serialized_name="cylsweep.State")
 _PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "optimistix", "lineax")
 
 

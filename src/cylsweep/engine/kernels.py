@@ -36,11 +36,33 @@ from cylsweep.model.equations import Formulation, State
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
-from cylsweep.solve.single import SOLVERS, solve_core
+from cylsweep.solve.settings import SOLVERS
+from cylsweep.solve.single import Solution, solve_core
 
 
-def _theta(D: Any, A: Any, P: Any) -> Any:
-    return ThetaStar(D, A, P).as_theta()
+class PairLanes(eqx.Module):
+    """The batched arguments of a `pair_kernel` call: one row per lane, from `PairPool.lanes`."""
+
+    x0: Any  # (N, 2, 4) pressure states of (reference, candidate) at t0
+    alive: Any  # (N, 2) 1 for a model that moves, 0 for one that is frozen
+    fit_weight: Any  # (N,) 1 to accumulate the FIT integrals, 0 not to
+    shift: Any  # (N, 5) the reference's outputs at t = 0, the c of the integrals
+    t0: Any  # (N,) where the chunk starts
+    dt0: Any  # (N,) its first step
+    t1: Any  # (N,) where it ends at the latest
+
+
+class PilotLanes(eqx.Module):
+    """The batched arguments of a `pilot_kernel` call, from `PilotPool.lanes`."""
+
+    x0: Any  # (N, 4) pressure states of the reference model at t0
+    t0: Any  # (N,)
+    dt0: Any  # (N,)
+    t1: Any  # (N,)
+
+
+#: `in_axes` of both kernels: (signal, point, lanes, ...) with the point and lanes batched.
+_BATCHED = (None, 0, 0)
 
 
 @lru_cache(maxsize=32)
@@ -50,81 +72,68 @@ def pair_kernel(
     max_steps: int,
     batching: Batching = "vmap",
 ) -> Any:
-    """`kernel(signal, D, A, P, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls)`, a
-    `PairSolution` of one chunk of at most `max_steps` steps per lane.
+    """`kernel(signal, point, lanes, ts, controls)`, a `PairSolution` of one chunk of at most
+    `max_steps` steps per lane.
 
-    Batched arguments: D, A, P, fit_weight, t0, dt0, t1 (N,), x0 (N, 2, 4), alive (N, 2),
-    shift (N, 5). Under `vmap` every accepted step is recorded, so that a lane stopped by its
-    step limit ends at its last accepted step whatever its batch did (`solve.integrate`);
-    under `map` a point is solved on its own, diffrax's end is already that, and `last_dt`
-    is NaN (a continuation starts with the pool's first step).
+    `point` is a `ThetaStar` of (N,) arrays and `lanes` a `PairLanes`; `signal`, `ts` and
+    `controls` are shared by every lane. Under `vmap` every accepted step is recorded, so that
+    a lane stopped by its step limit ends at its last accepted step whatever its batch did
+    (`cylsweep.solve.integrate`); under `map` a point is solved on its own, diffrax's end is
+    already that, and `last_dt` is NaN (a continuation starts with the pool's first step).
     """
     solver = pair_solver(method)
     track = batching == "vmap"
 
-    def point(signal, d, a, p, x0, alive, fit_weight, shift, t0, dt0, t1, ts, controls):
+    def one(signal: Any, point: ThetaStar, lane: PairLanes, ts: Any, controls: Any) -> Any:
         return pair_core(
             forms,
             solver,
             max_steps,
             signal,
-            _theta(d, a, p),
-            x0,
-            alive,
-            fit_weight,
-            shift,
-            t0,
-            dt0,
-            t1,
+            point.as_theta(),
+            lane.x0,
+            lane.alive,
+            lane.fit_weight,
+            lane.shift,
+            lane.t0,
+            lane.dt0,
+            lane.t1,
             ts,
             controls,
             track_last_step=track,
         )
 
-    batched = (None, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None, None)
     key = (forms, method, max_steps, batching)
-    return StoredKernel("pair", key, batch_kernel(point, batched, batching), PairSolution)
-
-
-class PilotChunk(eqx.Module):
-    """One chunk of a pilot solve, per lane."""
-
-    num_steps: Any
-    status: Any
-    t_end: Any
-    final: Any  # (4,) pressure state at t_end
-    last_dt: Any  # the last accepted step, the next chunk's first
+    batched = batch_kernel(one, (*_BATCHED, None, None), batching)
+    return StoredKernel("pair", key, batched, PairSolution)
 
 
 @lru_cache(maxsize=32)
 def pilot_kernel(form: Formulation, max_steps: int, batching: Batching = "vmap") -> Any:
-    """`kernel(signal, D, A, P, x0, t0, dt0, t1, controls) -> PilotChunk`: a chunk of at most
-    `max_steps` steps of the reference model, from the pressure states x0 (N, 4) at t0 (N,),
-    first step dt0 (N,), to t1 (N,)."""
+    """`kernel(signal, point, lanes, controls) -> Solution`: a chunk of at most `max_steps`
+    steps of the reference model, for a `ThetaStar` `point` and `PilotLanes` `lanes`."""
     solver = SOLVERS["tsit5"]()
     unit = (1.0, 1.0, 1.0, 1.0)
 
-    def point(signal, d, a, p, x0, t0, dt0, t1, controls):
-        out = solve_core(
+    def one(signal: Any, point: ThetaStar, lane: PilotLanes, controls: Any) -> Any:
+        return solve_core(
             form,
             solver,
             max_steps,
             signal,
-            _theta(d, a, p),
-            State(*x0),
-            t0,
-            t1,
-            jnp.stack([t0, t1]),
+            point.as_theta(),
+            State(*lane.x0),
+            lane.t0,
+            lane.t1,
+            jnp.stack([lane.t0, lane.t1]),
             controls,
             unit,
-            dt0=dt0,
+            dt0=lane.dt0,
             track_last_step=True,
         )
-        final = jnp.stack(tuple(out.final))
-        return PilotChunk(out.num_steps, out.status, out.t_e, final, out.last_dt)
 
-    jitted = batch_kernel(point, (None, 0, 0, 0, 0, 0, 0, 0, None), batching)
-    return StoredKernel("pilot", (form, max_steps, batching), jitted, PilotChunk)
+    batched = batch_kernel(one, (*_BATCHED, None), batching)
+    return StoredKernel("pilot", (form, max_steps, batching), batched, Solution)
 
 
 def lane_steps(

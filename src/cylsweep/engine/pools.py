@@ -35,35 +35,14 @@ from typing import Any
 
 import numpy as np
 
+from cylsweep.engine.kernels import PairLanes, PilotLanes
 from cylsweep.job.grid import cost_batches
-from cylsweep.solve.pair import (
-    ENDED_COMPLETED,
-    ENDED_EVENT,
-    ENDED_FAILURE,
-    ENDED_MAX_STEPS,
-    ENDED_STALLED,
-    N_CHANNELS,
-)
-from cylsweep.solve.single import Status
+from cylsweep.solve.pair import N_CHANNELS
+from cylsweep.solve.status import Ending, Status, status_of
 
 #: What a chunk returns per lane and how a segment's record combines its chunks.
 _LAST = ("t_end", "ending", "margin", "boundary", "final")
 _SUMMED = ("num_steps", "s1", "s2", "err")
-
-
-def _status(ending: np.ndarray, boundary: np.ndarray) -> np.ndarray:
-    table = {
-        ENDED_COMPLETED: int(Status.COMPLETED),
-        ENDED_STALLED: int(Status.STALLED),
-        ENDED_MAX_STEPS: int(Status.MAX_STEPS),
-        ENDED_FAILURE: int(Status.SOLVER_FAILURE),
-    }
-    out = np.full(ending.shape, int(Status.SOLVER_FAILURE), dtype=np.uint8)
-    for code, status in table.items():
-        out[ending == code] = status
-    event = ending == ENDED_EVENT
-    out[event] = 1 + boundary[event]
-    return out
 
 
 def first_to_end(seg: dict[str, np.ndarray]) -> np.ndarray:
@@ -77,7 +56,7 @@ def first_to_end(seg: dict[str, np.ndarray]) -> np.ndarray:
 
 def survivors(seg: dict[str, np.ndarray]) -> np.ndarray:
     """(B, 2) bool: models to continue alone after the first segment."""
-    ends_one = np.isin(seg["ending"], (ENDED_EVENT, ENDED_STALLED))
+    ends_one = np.isin(seg["ending"], (Ending.EVENT, Ending.STALLED))
     out = np.zeros(seg["margin"].shape, dtype=bool)
     rows = np.flatnonzero(ends_one)
     out[rows, 1 - first_to_end(seg)[rows]] = True
@@ -87,7 +66,7 @@ def survivors(seg: dict[str, np.ndarray]) -> np.ndarray:
 def _record(n: int) -> dict[str, np.ndarray]:
     return {
         "t_end": np.full(n, np.nan),
-        "ending": np.full(n, ENDED_FAILURE, dtype=np.int64),
+        "ending": np.full(n, Ending.FAILURE, dtype=np.int64),
         "margin": np.full((n, 2), np.nan),
         "boundary": np.zeros((n, 2), dtype=np.int64),
         "final": np.full((n, 2, 4), np.nan),
@@ -151,17 +130,18 @@ class PilotPool(_Pool):
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.running)
 
-    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-        """(x0, t0, dt0, t1) of the chunks that continue `rows`; lanes where `idle` is True
-        end where they start (`_idle`)."""
+    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> PilotLanes:
+        """The chunks that continue `rows`; lanes where `idle` is True end where they start
+        (`_idle`)."""
         t0 = self.t0[rows]
-        return self.x[rows], t0, self.dt0[rows], _idle(np.full(len(rows), self.t1), t0, idle)
+        t1 = _idle(np.full(len(rows), self.t1), t0, idle)
+        return PilotLanes(x0=self.x[rows], t0=t0, dt0=self.dt0[rows], t1=t1)
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         self._next_step(rows, chunk)
         self.steps[rows] += chunk["num_steps"]
         self.status[rows] = chunk["status"]
-        self.t0[rows] = chunk["t_end"]
+        self.t0[rows] = chunk["t_e"]
         self.x[rows] = chunk["final"]
         self.running[rows] = (chunk["status"] == int(Status.MAX_STEPS)) & (
             self.steps[rows] < self.cap
@@ -243,12 +223,19 @@ class PairPool(_Pool):
             out[fresh] = np.minimum(ahead, self.t1)[fresh]
         return out
 
-    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-        """(x0, alive, fit_weight, shift, t0, dt0, t1) of the chunks that continue `rows`;
-        lanes where `idle` is True end where they start (`_idle`)."""
-        fit_weight = (self.segment[rows] == 1).astype(float)
-        x, alive, shift, t0 = self.x[rows], self.alive[rows], self.shift[rows], self.t0[rows]
-        return x, alive, fit_weight, shift, t0, self.dt0[rows], _idle(self.stops(rows), t0, idle)
+    def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> PairLanes:
+        """The chunks that continue `rows`; lanes where `idle` is True end where they start
+        (`_idle`)."""
+        t0 = self.t0[rows]
+        return PairLanes(
+            x0=self.x[rows],
+            alive=self.alive[rows],
+            fit_weight=(self.segment[rows] == 1).astype(float),
+            shift=self.shift[rows],
+            t0=t0,
+            dt0=self.dt0[rows],
+            t1=_idle(self.stops(rows), t0, idle),
+        )
 
     def absorb(self, rows: np.ndarray, chunk: dict[str, np.ndarray]) -> None:
         """Take the chunk (per-lane arrays, aligned with `rows`) and set up each row's next task."""
@@ -256,7 +243,7 @@ class PairPool(_Pool):
         # reported (an event's root find can return NaN): nothing can continue from it.
         broken = ~(np.isfinite(chunk["t_end"]) & np.isfinite(chunk["final"]).all(axis=(1, 2)))
         if broken.any():
-            chunk = {**chunk, "ending": np.where(broken, ENDED_FAILURE, chunk["ending"])}
+            chunk = {**chunk, "ending": np.where(broken, Ending.FAILURE, chunk["ending"])}
         self._next_step(rows, chunk)
         segment = self.segment[rows]
         for number, record in ((1, self.first), (2, self.second)):
@@ -275,8 +262,8 @@ class PairPool(_Pool):
         self.steps[rows] += chunk["num_steps"]
 
         ending = chunk["ending"]
-        stopped = (ending == ENDED_MAX_STEPS) & (self.segment_steps[rows] < self.budget)
-        stopped |= (ending == ENDED_COMPLETED) & (chunk["t_end"] < self.t1)  # the probe's end
+        stopped = (ending == Ending.MAX_STEPS) & (self.segment_steps[rows] < self.budget)
+        stopped |= (ending == Ending.COMPLETED) & (chunk["t_end"] < self.t1)  # the probe's end
         self.t0[rows] = chunk["t_end"]
         self.x[rows] = chunk["final"]
         ended = rows[~stopped]
@@ -309,7 +296,7 @@ class PairPool(_Pool):
         samples = self.samples
         samples[self.ts[None, None, :] > t_e[:, :, None]] = np.nan
         return {
-            "status": _status(ending, boundary),
+            "status": status_of(ending, boundary),
             "t_e": t_e,
             "num_steps": steps,
             "samples": samples,
@@ -344,5 +331,12 @@ def run_rounds(
 
 
 def lane_arrays(chunk: Any) -> dict[str, np.ndarray]:
-    """A kernel's output (an equinox module of arrays) as a dict of host arrays."""
-    return {k: np.asarray(v) for k, v in vars(chunk).items()}
+    """A kernel's output (an equinox module of arrays) as a dict of host arrays, one row per
+    lane; a field that is a tuple of arrays (a `State`) is stacked along a last axis."""
+
+    def host(value: Any) -> np.ndarray:
+        if isinstance(value, tuple):
+            return np.stack([np.asarray(c) for c in value], axis=-1)
+        return np.asarray(value)
+
+    return {k: host(v) for k, v in vars(chunk).items()}

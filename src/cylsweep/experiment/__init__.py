@@ -5,7 +5,3 @@ documented differentiation filter), `measured` (driving the models with measured
 measured initial state), `validate`, `identify`, `truth` (the richer synthetic truth), `synth`
 (realistic synthetic experiments) and `figures`.
 """
-
-
-class ExperimentError(ValueError):
-    """Measured data or an experiment request that cannot be used; the message is one line."""

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError
 from cylsweep.runtime.outputs import replacing
 
 REQUIRED = ("time", "u", "s", "p_cap", "p_rod")

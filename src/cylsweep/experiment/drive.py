@@ -25,7 +25,8 @@ import jax.numpy as jnp
 from cylsweep.model.equations import Formulation, State
 from cylsweep.model.inputs import Signal, as_arrays
 from cylsweep.model.params import Theta, scales
-from cylsweep.solve.single import SOLVERS, Controls, RawSolution, SolverSettings, solve_core
+from cylsweep.solve.settings import SOLVERS, Controls, SolverSettings
+from cylsweep.solve.single import Solution, solve_core
 
 #: Experiment solves: data noise is far above these tolerances (atol in units of each
 #: coordinate's scale, see `SolverSettings`).
@@ -39,7 +40,7 @@ def solve_on_times(
     x0: State,
     ts: Any,
     settings: SolverSettings = EXPERIMENT_SETTINGS,
-) -> RawSolution:
+) -> Solution:
     """Solve `form` from x0 at ts[0] to ts[-1], sampling the five outputs at ts (unjitted)."""
     ts = jnp.asarray(ts, dtype=float)
     sc = scales(theta)
@@ -68,7 +69,7 @@ def simulate_on_times(
     x0: State,
     ts: Any,
     settings: SolverSettings = EXPERIMENT_SETTINGS,
-) -> RawSolution:
+) -> Solution:
     """`solve_on_times`, jitted, with every number as a float64 array (traced, not baked)."""
     theta = jax.tree.map(lambda a: jnp.asarray(a, dtype=float), theta)
     x0 = State(*(jnp.asarray(x, dtype=float) for x in x0))

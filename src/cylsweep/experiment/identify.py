@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import solve_on_times
 from cylsweep.experiment.validate import (
@@ -48,7 +48,7 @@ from cylsweep.experiment.validate import (
 )
 from cylsweep.model.equations import CHANNELS, MODELS, State, formulation
 from cylsweep.model.params import THETA_FIELDS, Theta
-from cylsweep.solve.single import SolverSettings
+from cylsweep.solve.settings import SolverSettings
 
 RESIDUAL_CHANNELS = ("s", "p_cap", "p_rod")
 OUTSIDE_RESIDUAL = 10.0

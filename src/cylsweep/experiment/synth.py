@@ -15,13 +15,13 @@ from __future__ import annotations
 import numpy as np
 
 from cylsweep.config.job import SynthConfig
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError, ParameterError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import simulate_on_times
 from cylsweep.experiment.truth import Friction, truth_form
 from cylsweep.model.equations import CHANNELS
-from cylsweep.model.params import ParameterError
-from cylsweep.solve.single import Status, initial_state
+from cylsweep.solve.single import initial_state
+from cylsweep.solve.status import Status
 
 RECORDED = ("u", "s", "p_cap", "p_rod", "p_supply")
 

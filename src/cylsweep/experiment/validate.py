@@ -21,15 +21,16 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep.experiment import ExperimentError
+from cylsweep.errors import ExperimentError, ParameterError
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import simulate_on_times
 from cylsweep.experiment.velocity import HALF_WIDTH, differentiate
 from cylsweep.model.equations import CHANNELS, MODELS, State, driving_force, formulation
 from cylsweep.model.inputs import Tabulated
-from cylsweep.model.params import ParameterError, Theta
+from cylsweep.model.params import Theta
 from cylsweep.solve import fit as fit_metric
-from cylsweep.solve.single import Status, initial_state
+from cylsweep.solve.single import initial_state
+from cylsweep.solve.status import Status
 
 #: Samples of the straight-line fit that gives the initial state.
 INITIAL_WINDOW = 21

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cylsweep.config.job import JobConfig
+from cylsweep.errors import StoreError
 from cylsweep.job.grid import tile_count
 from cylsweep.model.equations import CHANNELS
 from cylsweep.store.disk import free_bytes
-from cylsweep.store.writer import StoreError
 
 #: JAX, XLA and the compiled kernels, measured at about 0.6 GB resident on the quick job.
 BASE_MEMORY = 1 << 30

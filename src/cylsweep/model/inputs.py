@@ -14,7 +14,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.model.params import ParameterError, Scales
+from cylsweep.errors import ParameterError
+from cylsweep.model.params import Scales
 
 
 def _positive(name: str, value: Any) -> None:

@@ -28,9 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-class ParameterError(ValueError):
-    """A parameter value that the models do not accept."""
+from cylsweep.errors import ParameterError
 
 
 def _is_concrete(value: Any) -> bool:

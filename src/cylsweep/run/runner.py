@@ -14,6 +14,7 @@ from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import FIT_METHOD, Engine, Plan, TileResult, pending_tiles, plan
 from cylsweep.engine.engine import resolved_yaml as _resolved_yaml
+from cylsweep.errors import StoreError
 from cylsweep.job import sizing
 from cylsweep.run.executors.choice import (
     Executor,
@@ -24,7 +25,7 @@ from cylsweep.run.executors.choice import (
 )
 from cylsweep.store import provenance
 from cylsweep.store.choose import open_store
-from cylsweep.store.writer import ResultStore, StoreError, check_writable
+from cylsweep.store.writer import ResultStore, check_writable
 
 
 @dataclass

@@ -27,24 +27,25 @@ import equinox as eqx
 import jax.numpy as jnp
 import optimistix as optx
 
+from cylsweep.model.domain import domain_margins
 from cylsweep.model.equations import CHANNELS, Formulation, State, outputs
 from cylsweep.model.inputs import Signal
 from cylsweep.model.params import Theta
-from cylsweep.solve.single import TRACE_COUNTS, Controls, domain_margins, integrate
+from cylsweep.solve.integrate import integrate
+from cylsweep.solve.settings import Controls
+from cylsweep.solve.single import TRACE_COUNTS
+from cylsweep.solve.status import ending_of
 
 N_CHANNELS = len(CHANNELS)
-
-#: How a segment ended (`PairSolution.ending`).
-ENDED_COMPLETED, ENDED_EVENT, ENDED_STALLED, ENDED_MAX_STEPS, ENDED_FAILURE = range(5)
 
 
 class PairSolution(eqx.Module):
     """Result of one segment for one point (batched under vmap)."""
 
     t_end: Any  # where the segment ended
-    ending: Any  # ENDED_* code
+    ending: Any  # `Ending` code
     margin: Any  # (2,) each model's smallest domain margin at t_end
-    boundary: Any  # (2,) index into solve.BOUNDARIES of that margin
+    boundary: Any  # (2,) index into `BOUNDARIES` of that margin
     final: Any  # (2, 4) pressure states at t_end
     samples: Any  # (2, S, 5) outputs at ts (clipped to [t0, t1]; NaN past t_end)
     s1: Any  # (5,)
@@ -52,14 +53,6 @@ class PairSolution(eqx.Module):
     err: Any  # (5,)
     num_steps: Any
     last_dt: Any  # size of the last accepted step: the first step of a continuation
-
-
-def _ending(result: Any) -> Any:
-    code = jnp.full((), ENDED_FAILURE)
-    code = jnp.where(result == diffrax.RESULTS.successful, ENDED_COMPLETED, code)
-    code = jnp.where(result == diffrax.RESULTS.event_occurred, ENDED_EVENT, code)
-    code = jnp.where(result == diffrax.RESULTS.dt_min_reached, ENDED_STALLED, code)
-    return jnp.where(result == diffrax.RESULTS.max_steps_reached, ENDED_MAX_STEPS, code)
 
 
 def pair_core(
@@ -162,7 +155,7 @@ def pair_core(
     samples = jnp.where(run.saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
     return PairSolution(
         t_end=run.t_end,
-        ending=_ending(run.result),
+        ending=ending_of(run.result),
         margin=jnp.min(margins, axis=1),
         boundary=jnp.argmin(margins, axis=1),
         final=states,

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import lineax as lx
 
-from cylsweep.solve.single import SOLVERS
+from cylsweep.solve.settings import SOLVERS
 
 
 def _lu_in_place(m: list[list[Any]]) -> list[list[Any]]:

@@ -13,7 +13,8 @@ import fcntl
 import os
 from pathlib import Path
 
-from cylsweep.store.writer import Layout, ResultStore, StoreError, held_elsewhere
+from cylsweep.errors import StoreError
+from cylsweep.store.writer import Layout, ResultStore, held_elsewhere
 
 
 def partial_path(output: Path) -> Path:

@@ -24,11 +24,12 @@ from typing import Any
 import h5py
 import numpy as np
 
+from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.job.grid import Grid, Tile
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
 from cylsweep.solve.fit import FitReason
-from cylsweep.solve.single import Status
+from cylsweep.solve.status import Status, flag_attributes
 from cylsweep.store.disk import MARGIN, Reserve, free_bytes, is_no_space, reserve_path
 
 FORMAT_VERSION = "1"
@@ -50,17 +51,9 @@ CHANNEL_NAMES = {
 }
 
 
-class StoreError(ValueError):
-    """A result file that cannot be used as asked; the message is one line."""
-
-
 #: Files whose HDF5 handle could not be closed after a failed write. The library would try
 #: again at the interpreter's exit and may crash there; `cli.main` exits without that.
 ABANDONED: list[Path] = []
-
-
-class DiskFullError(StoreError):
-    """A run stopped because the disk could not take its next write; `--resume` continues."""
 
 
 def _one_line(exc: BaseException) -> str:
@@ -96,14 +89,6 @@ class Layout:
     trajectories: bool
     dtype: str
     compression: str | None
-
-
-def _flag_attrs(enum: Any) -> dict[str, Any]:
-    members = list(enum)
-    return {
-        "flag_values": np.array([int(m) for m in members], dtype=np.uint8),
-        "flag_meanings": " ".join(getattr(m, "label", m.name.lower()) for m in members),
-    }
 
 
 class ResultStore:
@@ -235,7 +220,7 @@ class ResultStore:
             255,
             (*point_chunks, len(CHANNELS)),
             long_name="why the FIT is what it is",
-            **_flag_attrs(FitReason),
+            **flag_attributes(FitReason),
         )
         var(
             "t_fit",
@@ -262,7 +247,7 @@ class ResultStore:
             STATUS_UNSET,
             model_chunks,
             long_name="how the solve ended",
-            **_flag_attrs(Status),
+            **flag_attributes(Status),
         )
         var(
             "num_steps",

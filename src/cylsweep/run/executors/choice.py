@@ -24,14 +24,11 @@ from typing import Any, Protocol
 
 from pydantic import ValidationError
 
-from cylsweep.config.job import ConfigError, ExecutorSpec, JobConfig, local_cluster_workers
+from cylsweep.config.job import ExecutorSpec, JobConfig, local_cluster_workers
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine, Plan, TileResult
+from cylsweep.errors import ConfigError
 from cylsweep.job.grid import Tile
-
-
-class ExecutorError(ValueError):
-    """An executor that cannot start (bad cluster, unreachable scheduler); one line."""
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,9 @@ from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_clu
 from cylsweep.engine import compilation_cache
 from cylsweep.engine.devices import _backend_started, configure_cpu_devices, describe, sweep_devices
 from cylsweep.engine.engine import Engine, Plan, TileResult, plan, resolved_yaml
+from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
-from cylsweep.run.executors.choice import ExecutorError, TileFailure, Write, default_workers
+from cylsweep.run.executors.choice import TileFailure, Write, default_workers
 
 #: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
 WORKER_DEVICES_ENV = "CYLSWEEP_WORKER_DEVICES"

@@ -45,8 +45,9 @@ from distributed import Security
 
 from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.engine.engine import Plan
+from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
-from cylsweep.run.executors.choice import ExecutorError, TileFailure, Write
+from cylsweep.run.executors.choice import TileFailure, Write
 from cylsweep.run.executors.dask import DaskExecutor, Fault, _one_line, tls, worker_environment
 
 log = logging.getLogger(__name__)

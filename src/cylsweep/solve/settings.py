@@ -1,0 +1,80 @@
+"""The numerical settings of a solve: the solvers offered, tolerances, budgets, step floor.
+
+`SolverSettings` is what a person chooses (host values, checked); `Controls` is its traced
+image, so that one compiled solve serves every tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from cylsweep.errors import ParameterError
+
+#: The solvers a job or `simulate` may name.
+SOLVERS = {
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "dopri8": diffrax.Dopri8,
+    "kvaerno5": diffrax.Kvaerno5,
+}
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Numerical settings of a solve.
+
+    `rtol` and `atol` are diffrax's tolerances, with `atol` in units of the characteristic scale
+    of each coordinate (L, L/T_s, b, A_cap L): the same meaning for a dimensional θ as for θ*.
+    `stall_step` is the step-size floor as a fraction of the test period.
+
+    The defaults keep the error of a single solve below 1e-6 of each channel's peak against a
+    DOP853 reference at rtol 1e-12 (tests/test_reference.py), the force's measured against the
+    peak of its two pressure terms: f = A_cap p_cap - A_rod p_rod can be a thousand times
+    smaller than the pressures, so its error relative to its own peak is the pressures' times
+    that ratio (up to 2.5e-6 at one low-damping point of that test on jax 0.10.1). Tsit5 at
+    rtol 1e-8 gives up to about 2e-5 on the same comparison, and at 1e-10 up to 5e-6; Dopri8
+    at 1e-11 needs about a third of Tsit5's steps for the same accuracy (numbers in
+    docs/performance.md).
+    """
+
+    method: str = "dopri8"
+    rtol: float = 1e-11
+    atol: float = 1e-13
+    max_steps: int = 1_000_000
+    stall_step: float = 1e-12
+
+    def __post_init__(self) -> None:
+        if self.method not in SOLVERS:
+            raise ParameterError(
+                f"unknown solver {self.method!r}; choose one of {', '.join(SOLVERS)}"
+            )
+        for name in ("rtol", "atol", "stall_step"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ParameterError(f"solver {name} must be positive, got {value!r}")
+        if int(self.max_steps) != self.max_steps or self.max_steps < 1:
+            raise ParameterError(
+                f"solver max_steps must be a positive integer, got {self.max_steps!r}"
+            )
+
+
+class Controls(eqx.Module):
+    """Traced numerical controls of a solve: tolerances and the step-size floor."""
+
+    rtol: Any
+    atol: Any
+    dtmin: Any
+
+    @classmethod
+    def from_settings(cls, settings: SolverSettings, t_u: Any) -> Controls:
+        return cls(
+            rtol=jnp.asarray(settings.rtol),
+            atol=jnp.asarray(settings.atol),
+            dtmin=jnp.asarray(settings.stall_step) * jnp.asarray(t_u),
+        )

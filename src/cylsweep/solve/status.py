@@ -1,0 +1,124 @@
+"""How a solve ended: the one table from which every status code, label and mapping derives.
+
+Two vocabularies, one table:
+
+- `Ending`: how one diffrax run (a solve, a segment or a chunk of one) stopped, read from
+  diffrax's result code by `ending_of`. A run that meets the domain's boundary ends with
+  `Ending.EVENT`; which boundary it met is known only from the state.
+- `Status`: how a model's solve ended, as stored in result files (uint8) and reported.
+  `status_of` combines an ending with the index of the boundary nearest at the end:
+
+  - `completed`: it reached the end of the test period.
+  - `left_domain_<boundary>`: the state reached that boundary of the model's domain
+    (`cylsweep.model.domain`); t_e is the crossing time.
+  - `stalled`: the step-size controller asked for a step below the floor (`stall_step` times
+    the test period): numerical existence ends where the solver cannot go on, for example at
+    the end of the stroke, where V -> 0 (physics.md §7).
+  - `max_steps`: the step budget ran out.
+  - `solver_failure`: any other non-success of the solver.
+
+`status_of` works on NumPy and JAX arrays alike, so the kernels and the host-side pools map
+endings to statuses the same way.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import Any
+
+import diffrax
+import jax.numpy as jnp
+import numpy as np
+
+from cylsweep.model.domain import BOUNDARIES
+
+
+class Ending(IntEnum):
+    """How one diffrax run stopped."""
+
+    COMPLETED = 0
+    EVENT = 1
+    STALLED = 2
+    MAX_STEPS = 3
+    FAILURE = 4
+
+
+class Status(IntEnum):
+    """How a model's solve ended. Stored as uint8 in result files."""
+
+    COMPLETED = 0
+    LEFT_DOMAIN_S_MIN = 1
+    LEFT_DOMAIN_S_MAX = 2
+    LEFT_DOMAIN_P_CAP_MIN = 3
+    LEFT_DOMAIN_P_CAP_MAX = 4
+    LEFT_DOMAIN_P_ROD_MIN = 5
+    LEFT_DOMAIN_P_ROD_MAX = 6
+    STALLED = 7
+    MAX_STEPS = 8
+    SOLVER_FAILURE = 9
+
+    @property
+    def label(self) -> str:
+        if self.is_left_domain:
+            return "left_domain:" + self.name.removeprefix("LEFT_DOMAIN_").lower()
+        return self.name.lower()
+
+    @property
+    def is_left_domain(self) -> bool:
+        return self.name.startswith("LEFT_DOMAIN_")
+
+
+#: The first `LEFT_DOMAIN_*` code; the others follow in the order of `BOUNDARIES`.
+FIRST_LEFT_DOMAIN = int(Status.LEFT_DOMAIN_S_MIN)
+assert [s.name for s in Status if s.is_left_domain] == [
+    "LEFT_DOMAIN_" + b.upper() for b in BOUNDARIES
+]
+
+#: diffrax's result for each ending; any other result is `Ending.FAILURE`.
+_DIFFRAX_RESULT = {
+    Ending.COMPLETED: diffrax.RESULTS.successful,
+    Ending.EVENT: diffrax.RESULTS.event_occurred,
+    Ending.STALLED: diffrax.RESULTS.dt_min_reached,
+    Ending.MAX_STEPS: diffrax.RESULTS.max_steps_reached,
+}
+
+#: The status of each ending but `EVENT`, whose status depends on the boundary.
+_STATUS_OF_ENDING = {
+    Ending.COMPLETED: Status.COMPLETED,
+    Ending.STALLED: Status.STALLED,
+    Ending.MAX_STEPS: Status.MAX_STEPS,
+    Ending.FAILURE: Status.SOLVER_FAILURE,
+}
+
+
+def ending_of(result: Any) -> Any:
+    """The `Ending` code (traced int) of a diffrax result."""
+    code = jnp.full(jnp.shape(result), int(Ending.FAILURE))
+    for ending, diffrax_result in _DIFFRAX_RESULT.items():
+        code = jnp.where(result == diffrax_result, int(ending), code)
+    return code
+
+
+def status_of(ending: Any, boundary: Any) -> Any:
+    """`Status` codes from `Ending` codes and the index into `BOUNDARIES` of the nearest
+    boundary at the end; NumPy arrays give a uint8 NumPy array, JAX arrays an int32 one."""
+    xp = np if isinstance(ending, np.ndarray | np.generic | int) else jnp
+    failure = int(Status.SOLVER_FAILURE)
+    status = xp.where(ending == int(Ending.EVENT), FIRST_LEFT_DOMAIN + boundary, failure)
+    for code, meaning in _STATUS_OF_ENDING.items():
+        status = xp.where(ending == int(code), int(meaning), status)
+    return status.astype(np.uint8 if xp is np else "int32")
+
+
+def flag_attributes(enum: type[IntEnum]) -> dict[str, Any]:
+    """CF flag attributes (`flag_values`, `flag_meanings`) of a code table."""
+    members = list(enum)
+    return {
+        "flag_values": np.array([int(m) for m in members], dtype=np.uint8),
+        "flag_meanings": " ".join(getattr(m, "label", m.name.lower()) for m in members),
+    }
+
+
+def label(code: int) -> str:
+    """The label of a stored status code."""
+    return Status(int(code)).label
