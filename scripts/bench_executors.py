@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from cylsweep.config.job import ExecutorSpec, load_job
-    from cylsweep.engine.engine import plan
+    from cylsweep.job.plan import plan_job
     from cylsweep.run.executors.choice import LocalExecutor
     from cylsweep.run.executors.dask import DaskExecutor
     from cylsweep.run.runner import apply_overrides, run
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix="bench_executors_"))
     job, _ = load_job(args.config)
-    p = plan(job)
+    plan = plan_job(job)
     local = LocalExecutor()
     t0 = time.perf_counter()
     dask = DaskExecutor(ExecutorSpec(kind="dask", cluster=f"local:{args.workers}"))
@@ -79,9 +79,9 @@ def main(argv: list[str] | None = None) -> int:
             walls[name].append(timed(executor, f"{name}_{rep}"))
     cpu_cold = {k: v[0] for k, v in cpu_s.items()}
     cpu_warm = {k: statistics.median(v[1:]) for k, v in cpu_s.items()}
-    handoff = list(dask.handoff_s[-len(p.tiles) :])
+    handoff = list(dask.handoff_s[-len(plan.tiles) :])
 
-    block = p.block
+    block = plan.block
     points = int(np.prod(block))
     traj_bytes = 2 * points * job.samples * 5 * np.dtype(job.store.dtype).itemsize
     trips = []
@@ -95,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     warm = {k: statistics.median(v) for k, v in walls.items()}
     result = {
         "config": args.config,
-        "points": p.grid.n_points,
-        "tiles": len(p.tiles),
+        "points": plan.grid.n_points,
+        "tiles": len(plan.tiles),
         "cores": cores,
         "cpu": _cpu(),
         "load_average_1min_at_end": os.getloadavg()[0],

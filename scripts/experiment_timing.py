@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.config.job import load_info_config
+from cylsweep.config.info import load_info_config
 from cylsweep.experiment import identify as ident
 from cylsweep.experiment.data import load
 from cylsweep.experiment.drive import EXPERIMENT_SETTINGS, simulate_on_times

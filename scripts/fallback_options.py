@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from cylsweep.analysis.results import load
     from cylsweep.engine import kernels as tile
-    from cylsweep.engine.engine import Engine, plan
+    from cylsweep.engine.engine import Engine
+    from cylsweep.job.plan import plan_job
     from cylsweep.solve import single as solve
 
     # Lower-order implicit methods are not among the sweep's choices; register them here.
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         tile.pair_kernel.cache_clear()
         solver = rf.job.solver.model_copy(update={"method": method, "fallback": None})
         job = rf.job.model_copy(update={"solver": solver, "batch_size": per_device})
-        engine = Engine(plan(job))
+        engine = Engine(plan_job(job))
         warm = 2 * per_device
         engine.solve_points(args.input, D[:warm], A[:warm], P[:warm])
         started = time.perf_counter()

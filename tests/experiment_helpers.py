@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cylsweep.config.job import SynthConfig, parse, read_yaml
+from cylsweep.config.loading import parse, read_yaml
+from cylsweep.experiment.config import SynthConfig
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.synth import generate
 

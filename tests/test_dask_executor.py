@@ -20,7 +20,7 @@ import pytest
 from cli_helpers import cli, cli_process
 from cylsweep.analysis.summary import format_summary
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
-from cylsweep.engine.engine import plan
+from cylsweep.job.plan import plan_job
 from cylsweep.run.executors.choice import LocalExecutor, with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
 from cylsweep.run.runner import Progress, apply_overrides, run
@@ -103,7 +103,7 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
     path = write_job(tmp_path, "failing", **JOB)
     code, out, err = cli(capsys, "run", path, "-q", "--scheduler", cluster.scheduler_address)
     # Tile 5 is in the window of tiles 3, 4, 5: the window's task fails, so do its tiles.
-    window = next(w for w in plan(_job(path)).windows if 5 in {t.index for t in w})
+    window = next(w for w in plan_job(_job(path)).windows if 5 in {t.index for t in w})
     assert [t.index for t in window] == [3, 4, 5]
     assert code == 1
     assert "3 tile(s) failed" in err and "--resume" in err
@@ -288,4 +288,4 @@ def test_command_line_executor_flags_override_the_job_file(tmp_path):
     assert (other.kind, other.scheduler) == ("dask", "h:2")
     assert with_command_line(job, None, None, None) is job
     # Where tiles are solved is not what the result is: same hash, so files resume across.
-    assert plan(job).hash == plan(with_command_line(job, "local", None, None)).hash
+    assert plan_job(job).hash == plan_job(with_command_line(job, "local", None, None)).hash

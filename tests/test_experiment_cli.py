@@ -8,7 +8,7 @@ import pytest
 
 from cli_helpers import cli_json
 from cylsweep.cli import main
-from cylsweep.config.job import load_info_config
+from cylsweep.config.info import load_info_config
 from cylsweep.model.equations import CHANNELS
 
 SHIPPED = ("identification", "crossval")

@@ -10,8 +10,8 @@ import pytest
 
 from conftest import ROOT
 from cylsweep.cli import main
-from cylsweep.config.job import load_synth_config
 from cylsweep.errors import ConfigError, ExperimentError
+from cylsweep.experiment.config import load_synth_config
 from cylsweep.experiment.data import UNITS, Measurement, load, write
 
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from cylsweep.config.job import JobConfig
-from cylsweep.engine.engine import Engine, plan
+from cylsweep.engine.engine import Engine
+from cylsweep.job.plan import plan_job
 
 JOB = {
     "name": "invariance",
@@ -43,7 +44,7 @@ KEYS = ("status", "t_e", "fit", "fit_reason", "t_fit", "num_steps", "samples")
 
 def _solve(batch_size: int, D, A, P):
     job = JobConfig.model_validate({**JOB, "batch_size": batch_size})
-    engine = Engine(plan(job))
+    engine = Engine(plan_job(job))
     assert engine.batching == "map" and not engine.lockstep
     return engine.solve_points(0, D, A, P)
 

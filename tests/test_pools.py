@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from cylsweep.config.job import load_job
-from cylsweep.engine.engine import Engine, plan
+from cylsweep.engine.engine import Engine
 from cylsweep.engine.kernels import DeviceQueue
 from cylsweep.engine.pools import PairPool, PilotPool, run_rounds
+from cylsweep.job.plan import plan_job
 from cylsweep.solve.integrate import _end_of_stopped_solve, _sample_times
 from cylsweep.solve.pair import N_CHANNELS
 from cylsweep.solve.settings import Controls, SolverSettings
@@ -214,8 +215,8 @@ def chunked_and_whole(tmp_path_factory):
             batch_size=4,
         )
         job, _ = load_job(path)
-        p = plan(job)
-        out[name] = Engine(p).solve_window(p.tiles)
+        plan = plan_job(job)
+        out[name] = Engine(plan).solve_window(plan.tiles)
     return out
 
 

@@ -57,10 +57,10 @@ def test_reference_file_is_complete_and_from_this_config():
         assert f["done"][...].all()
         assert "trajectories" not in f
         stored = f.attrs["config_hash"]
-    from cylsweep.engine.engine import plan
+    from cylsweep.job.plan import plan_job
 
     job, _ = load_job(CONFIG)
-    assert stored == plan(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"
+    assert stored == plan_job(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"
 
 
 #: Ends of existence whose label may flip at the same t_e: a point that reaches a boundary

@@ -7,7 +7,9 @@ from pathlib import Path
 import pytest
 
 from cylsweep.cli import main
-from cylsweep.config.job import load_info_config, load_job, load_synth_config
+from cylsweep.config.info import load_info_config
+from cylsweep.config.job import load_job
+from cylsweep.experiment.config import load_synth_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

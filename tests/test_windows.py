@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from cylsweep.config.job import load_job
-from cylsweep.engine.engine import Engine, plan
+from cylsweep.engine.engine import Engine
 from cylsweep.job.grid import Grid, cost_batches, padded, tiles, windows
+from cylsweep.job.plan import plan_job
 from cylsweep.solve.status import Status
 from sweep_helpers import write_job
 
@@ -75,11 +76,11 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
         batch_size=4,
     )
     job, _ = load_job(path)
-    p = plan(job)
-    engine = Engine(p)
-    alone = [engine.solve(t) for t in p.tiles]
-    pooled = engine.solve_window(p.tiles)
-    assert len(p.tiles) == 9 and [r.tile for r in pooled] == list(p.tiles)
+    plan = plan_job(job)
+    engine = Engine(plan)
+    alone = [engine.solve(t) for t in plan.tiles]
+    pooled = engine.solve_window(plan.tiles)
+    assert len(plan.tiles) == 9 and [r.tile for r in pooled] == list(plan.tiles)
     for a, b in zip(alone, pooled, strict=True):
         np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-4)
         np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-7)
@@ -94,7 +95,8 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
 
 
 def _job(**changes):
-    from cylsweep.config.job import JobConfig, parse
+    from cylsweep.config.job import JobConfig
+    from cylsweep.config.loading import parse
     from sweep_helpers import BASE
 
     return parse(JobConfig, {**BASE, "output": "x.h5", **changes}, "job")
@@ -110,12 +112,12 @@ def test_a_cluster_run_gets_about_three_windows_per_worker(workers):
         "P": {"logspace": [-3, -1], "num": 12},
     }
     job = _job(grid=grid, tile_size=16)
-    assert len(plan(job).windows) == 1  # 1728 points fit the default window of 2048
+    assert len(plan_job(job).windows) == 1  # 1728 points fit the default window of 2048
     sized = window_size_for(job, workers)
-    windows = plan(sized).windows
+    windows = plan_job(sized).windows
     assert len(windows) >= WINDOWS_PER_WORKER * workers
     assert len(windows) <= WINDOWS_PER_WORKER * workers + 2  # whole tiles round it up
-    assert [t for w in windows for t in w] == list(plan(job).tiles)
+    assert [t for w in windows for t in w] == list(plan_job(job).tiles)
 
 
 def test_a_window_size_the_job_sets_and_one_worker_keep_their_windows():

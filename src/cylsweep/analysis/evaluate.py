@@ -15,7 +15,8 @@ import numpy as np
 
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
-from cylsweep.engine.engine import Engine, plan
+from cylsweep.engine.engine import Engine
+from cylsweep.job.plan import plan_job
 from cylsweep.solve.fit import min_over_channels
 
 
@@ -84,7 +85,7 @@ class PointEvaluator:
                 updates["samples"] = samples
             if updates:
                 job = job.model_copy(update=updates)
-            self._engines[key] = Engine(plan(job), self.devices)
+            self._engines[key] = Engine(plan_job(job), self.devices)
         return self._engines[key]
 
     def __call__(

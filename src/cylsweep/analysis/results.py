@@ -18,7 +18,8 @@ import h5py
 import numpy as np
 import yaml
 
-from cylsweep.config.job import JobConfig, parse
+from cylsweep.config.job import JobConfig
+from cylsweep.config.loading import parse
 from cylsweep.errors import AnalysisError, ConfigError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline

@@ -45,7 +45,7 @@ import numpy as np
 from cylsweep.bench.measure import median_rate, status_counts
 from cylsweep.bench.workloads import STEADY, Steady
 from cylsweep.config.job import JobConfig, load_job
-from cylsweep.engine.engine import plan
+from cylsweep.job.plan import plan_job
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.single import initial_state
@@ -324,14 +324,14 @@ def grid_problem(config: Path | str | JobConfig) -> GridProblem:
     """The trajectories of a job (a YAML path or a loaded `JobConfig`), through `plan`."""
     job = config if isinstance(config, JobConfig) else load_job(config)[0]
     name = job.name if isinstance(config, JobConfig) else Path(config).name
-    p = plan(job)
+    plan = plan_job(job)
     for i, spec in enumerate(job.inputs):
         if spec.kind != "sine":
             raise ValueError(
                 f"the numba baseline solves sine inputs only; inputs.{i} is {spec.kind}"
             )
     models = tuple(m for m in MODELS if m in job.models)
-    g = p.grid
+    g = plan.grid
     shape = (len(models), len(job.inputs), len(g.D), len(g.A), len(g.P))
     mi, ii, di, ai, pi = (x.ravel() for x in np.indices(shape))
     D, A, P = g.D[di].astype(float), g.A[ai].astype(float), g.P[pi].astype(float)
@@ -353,12 +353,12 @@ def grid_problem(config: Path | str | JobConfig) -> GridProblem:
         amplitude=amplitude[ii],
         frequency=frequency[ii],
         x0=x0,
-        times=np.asarray(p.times, dtype=float),
+        times=np.asarray(plan.times, dtype=float),
         time_index=ii,
-        rtol=p.settings.rtol,
-        atol=p.settings.atol,
-        stall_step=p.settings.stall_step,
-        max_steps=p.settings.max_steps,
+        rtol=plan.settings.rtol,
+        atol=plan.settings.atol,
+        stall_step=plan.settings.stall_step,
+        max_steps=plan.settings.max_steps,
     )
 
 

@@ -31,8 +31,8 @@ import numpy as np
 
 from cylsweep.bench.measure import peak_rss_mb
 from cylsweep.config.job import load_job
-from cylsweep.engine.engine import plan
 from cylsweep.job.grid import Tile
+from cylsweep.job.plan import plan_job
 from cylsweep.run.runner import run
 
 
@@ -68,7 +68,7 @@ def file_metrics(path: Path, tiles: list[Tile]) -> dict[str, Any]:
 def measure_sweep(config: Path, log: Callable[[str], None] = lambda m: None) -> dict[str, Any]:
     """Run the job at `config` twice into a temporary file; the `sweep` section of bench.json."""
     job, _ = load_job(config)
-    layout = plan(job).tiles
+    layout = plan_job(job).tiles
     walls = []
     with tempfile.TemporaryDirectory(prefix="cylsweep-bench-") as tmp:
         output = Path(tmp) / "sweep.h5"

@@ -15,7 +15,7 @@ from cylsweep.store import writer as store
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from cylsweep.config.job import load_info_config
+    from cylsweep.config.info import load_info_config
     from cylsweep.model.nondimensional import describe
 
     cfg = load_info_config(args.config)
@@ -104,7 +104,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from cylsweep.analysis.summary import format_summary
     from cylsweep.config.job import load_job
     from cylsweep.engine.devices import configure_cpu_devices
-    from cylsweep.engine.engine import plan
+    from cylsweep.job.plan import plan_job
     from cylsweep.job.sizing import parse_size
     from cylsweep.run.executors.choice import with_command_line
     from cylsweep.run.runner import Limits, apply_overrides, dry_run, guard_size, run
@@ -127,9 +127,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         guard_size(job, Path(job.output), resume=False, limits=limits)
         from cylsweep.run.executors.choice import planned_workers, window_size_for, work_split
 
-        p = plan(window_size_for(job, planned_workers(job.executor)))
-        estimate = dry_run(p)
-        estimate |= {f"spread_{k}": v for k, v in work_split(p, job.executor).items()}
+        plan = plan_job(window_size_for(job, planned_workers(job.executor)))
+        estimate = dry_run(plan)
+        estimate |= {f"spread_{k}": v for k, v in work_split(plan, job.executor).items()}
         if args.json:
             print(json.dumps(estimate, indent=2))
         else:
@@ -162,7 +162,7 @@ def _session(args: argparse.Namespace):
 def _theta_arg(path: str | None):
     if path is None:
         return None
-    from cylsweep.config.job import load_info_config
+    from cylsweep.config.info import load_info_config
 
     return load_info_config(path).theta.to_theta()
 

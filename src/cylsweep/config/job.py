@@ -1,373 +1,23 @@
-"""YAML configuration files: the schema, loading, and one-line error messages.
-
-Every block forbids unknown keys, a file may not give a key twice, and a number is a finite int
-or float, never a string or a boolean. A validation problem becomes a `ConfigError` whose
-message names the file and the key path, for example `job.yaml: grid.A.linspace: A* must lie
-in (0, 1]`.
-"""
+"""The sweep job file (`cylsweep run`): grid, inputs, solver, store and executor."""
 
 from __future__ import annotations
 
 import math
 import re
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
-import yaml
-from pydantic import (
-    AllowInfNan,
-    BaseModel,
-    ConfigDict,
-    Field,
-    Strict,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import Field, field_validator, model_validator
 
-from cylsweep.errors import ConfigError, ParameterError
-from cylsweep.model.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
-from cylsweep.model.params import Theta
+from cylsweep.config.blocks import InputBlock
+from cylsweep.config.loading import Block, Integer, Number, PositiveNumber, parse, read_yaml
+from cylsweep.errors import ConfigError
+from cylsweep.model.equations import MODELS
+from cylsweep.solve.settings import SOLVERS
 
-# A number in a file is an int or a float, never a string or a boolean (`"3"`, `true`), and
-# finite: an inf or nan would pass the bounds below and make every point a solver failure.
-Number = Annotated[float, Strict(), AllowInfNan(False)]
-PositiveNumber = Annotated[Number, Field(gt=0)]
-Integer = Annotated[int, Strict()]
 
-
-class _Block(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class ThetaBlock(_Block):
-    """Dimensional parameters, SI units (physics.md §1)."""
-
-    M: PositiveNumber = Field(description="moving mass [kg]")
-    D: PositiveNumber = Field(description="viscous damping [N s/m]")
-    L: PositiveNumber = Field(description="stroke [m]")
-    A_cap: PositiveNumber = Field(description="cap-side piston area [m^2]")
-    A_rod: PositiveNumber = Field(description="rod-side piston area [m^2]")
-    b: PositiveNumber = Field(description="bulk modulus [Pa]")
-    C: PositiveNumber = Field(description="valve flow gain [m^(5/2)/kg^(1/2)]")
-    P: PositiveNumber = Field(description="supply pressure [Pa]")
-
-    @model_validator(mode="after")
-    def _rod_not_larger(self) -> ThetaBlock:
-        if self.A_rod > self.A_cap:
-            raise ValueError("A_rod must not exceed A_cap (the cap side is the larger side)")
-        return self
-
-    def to_theta(self) -> Theta:
-        return Theta.from_mapping(self.model_dump())
-
-
-class SineInput(_Block):
-    kind: Literal["sine"]
-    amplitude: Number = Field(description="spool amplitude (m, or U_s when non-dimensional)")
-    frequency: PositiveNumber = Field(description="frequency (Hz, or 1/T_s when non-dimensional)")
-
-    def to_signal(self) -> Signal:
-        return Sine(self.amplitude, self.frequency)
-
-
-class ChirpInput(_Block):
-    kind: Literal["chirp"]
-    amplitude: Number
-    f0: PositiveNumber
-    f1: PositiveNumber
-    duration: PositiveNumber
-
-    def to_signal(self) -> Signal:
-        return Chirp(self.amplitude, self.f0, self.f1, self.duration)
-
-
-class StepInput(_Block):
-    kind: Literal["step"]
-    amplitude: Number
-    time: Number = 0.0
-    duration: PositiveNumber
-
-    def to_signal(self) -> Signal:
-        return Step(self.amplitude, self.time, self.duration)
-
-
-class TabulatedInput(_Block):
-    kind: Literal["tabulated"]
-    times: list[Number] = Field(min_length=2)
-    values: list[Number] = Field(min_length=2)
-
-    @model_validator(mode="after")
-    def _same_length(self) -> TabulatedInput:
-        if len(self.times) != len(self.values):
-            raise ValueError("times and values must have the same length")
-        if any(b <= a for a, b in zip(self.times, self.times[1:], strict=False)):
-            raise ValueError("times must be strictly increasing")
-        return self
-
-    def to_signal(self) -> Signal:
-        return Tabulated(self.times, self.values)
-
-
-InputBlock = Annotated[
-    SineInput | ChirpInput | StepInput | TabulatedInput, Field(discriminator="kind")
-]
-
-
-class InfoConfig(_Block):
-    """A file for `cylsweep info`: dimensional θ and, optionally, a dimensional test input.
-
-    Other top-level blocks (those of a sweep job or an experiment) are allowed and ignored here,
-    so one file can serve several commands.
-    """
-
-    model_config = ConfigDict(extra="allow", frozen=True)
-
-    theta: ThetaBlock
-    input: InputBlock | None = None
-
-
-# pydantic puts the branch of a union in the key path: a kind of input, or a type such as
-# `literal['paper', 'balanced']` or `tuple[float, float, float, float]`.
-_INPUT_KINDS = ("sine", "chirp", "step", "tabulated", "multisine")
-_UNION_BRANCH = re.compile(r"\w+\[.*\]")
-
-
-def _is_branch(part: Any) -> bool:
-    return isinstance(part, str) and (part in _INPUT_KINDS or bool(_UNION_BRANCH.fullmatch(part)))
-
-
-def _location(loc: tuple[Any, ...]) -> str:
-    parts = [str(p) for p in loc if not _is_branch(p) and not str(p).startswith("function-")]
-    return ".".join(parts) if parts else "(top level)"
-
-
-def _other_branch(error: dict[str, Any]) -> bool:
-    """Whether the error is that of a union branch the value was not meant for: the names for
-    anything but a string, the list form for a string (`initial_state: resting`)."""
-    loc = error["loc"]
-    if not any(isinstance(p, str) and _UNION_BRANCH.fullmatch(p) for p in loc):
-        return False
-    if error["type"] == "literal_error":
-        return not isinstance(error["input"], str)
-    return _is_branch(loc[-1]) and isinstance(error["input"], str)
-
-
-_PLAIN_NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
-
-
-def _got(value: Any) -> str:
-    if isinstance(value, str) and _PLAIN_NUMBER.fullmatch(value.strip()):
-        return f", got the string {value!r} (remove the quotes)"
-    return f", got {value!r}"
-
-
-def format_validation_error(error: ValidationError) -> str:
-    """The first problem of a pydantic error as `key.path: message`, on one line.
-
-    Unknown keys come first: a misspelt key also shows up as a missing one, and the spelling is
-    what the user has to fix.
-    """
-    errors = sorted(
-        error.errors(), key=lambda e: (e["type"] != "extra_forbidden", _other_branch(e))
-    )
-    first = errors[0]
-    message = first["msg"].removeprefix("Value error, ").replace("a valid tuple", "a list")
-    if first["type"] == "extra_forbidden":
-        message = "unknown key (check the spelling; see the README for the allowed keys)"
-    elif first["type"] == "missing":
-        message = "required key is missing"
-    elif first["type"] in ("float_type", "int_type", "finite_number") and isinstance(
-        first["input"], str | bool | int | float
-    ):
-        message += _got(first["input"])
-    more = sum(not _other_branch(e) for e in errors[1:])
-    suffix = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
-    return f"{_location(first['loc'])}: {message}{suffix}".replace("\n", " ")
-
-
-class _DuplicateKey(yaml.YAMLError):
-    def __init__(self, key: Any, line: int, first_line: int):
-        super().__init__(f"duplicate key {key!r}")
-        self.key, self.line, self.first_line = key, line, first_line
-
-
-class _Loader(yaml.SafeLoader):
-    """Safe loading that refuses a key given twice in one mapping (plain YAML keeps the last),
-    and reads `1e-8` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 wants `1.0e-8`)."""
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        lines: dict[Any, int] = {}
-        for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":
-                continue  # `<<: *defaults` may be overridden by the keys beside it
-            key = self.construct_object(key_node, deep=True)
-            line = key_node.start_mark.line + 1
-            try:
-                first = lines.get(key)
-            except TypeError:
-                continue  # an unhashable key: the base constructor says so
-            if first is not None:
-                raise _DuplicateKey(key, line, first)
-            lines[key] = line
-        return super().construct_mapping(node, deep)
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Parse a YAML mapping, turning every failure into a one-line `ConfigError`."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
-            f"(line {line}); save the file as UTF-8"
-        ) from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except _DuplicateKey as exc:
-        raise ConfigError(
-            f"{path}: line {exc.line}: key {exc.key!r} is given twice in one mapping (first at "
-            f"line {exc.first_line}); keep one"
-        ) from None
-    except yaml.reader.ReaderError as exc:
-        line = text[: exc.position].count("\n") + 1
-        raise ConfigError(
-            f"{path}: line {line}: character U+{exc.character:04X} is not allowed ({exc.reason})"
-        ) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of keys at the top level")
-    return data
-
-
-def parse(model: type[BaseModel], data: dict[str, Any], source: str | Path) -> Any:
-    """Validate `data` against `model`, as a `ConfigError` naming the key path on failure."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{source}: {format_validation_error(exc)}") from None
-    except ParameterError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
-
-
-def load_info_config(path: str | Path) -> InfoConfig:
-    return parse(InfoConfig, read_yaml(path), path)
-
-
-# --- synthetic experiments (`cylsweep synth`) ------------------------------------------------
-
-
-class MultiSineInput(_Block):
-    """Equal-amplitude sines with Schroeder phases, dimensional (m, Hz, s)."""
-
-    kind: Literal["multisine"]
-    amplitude: Number = Field(description="amplitude of each component [m]")
-    frequencies: list[PositiveNumber] = Field(min_length=1, description="component frequencies")
-    duration: PositiveNumber
-
-    def to_signal(self) -> Signal:
-        n = len(self.frequencies)
-        return MultiSine([self.amplitude] * n, self.frequencies, schroeder_phases(n), self.duration)
-
-
-class FrictionBlock(_Block):
-    """Coulomb + Stribeck friction of the synthetic truth (`cylsweep.experiment.truth`)."""
-
-    coulomb: Number = Field(ge=0, description="Coulomb force F_c [N]")
-    stribeck: Number = Field(ge=0, description="static (breakaway) force F_s [N]")
-    stribeck_velocity: PositiveNumber = Field(description="Stribeck velocity v_s [m/s]")
-    smoothing_velocity: PositiveNumber = Field(description="tanh smoothing velocity v_eps [m/s]")
-
-
-class ChannelValues(_Block):
-    """One number per recorded channel."""
-
-    u: Number = Field(ge=0)
-    s: Number = Field(ge=0)
-    p_cap: Number = Field(ge=0)
-    p_rod: Number = Field(ge=0)
-    p_supply: Number = Field(ge=0)
-
-
-class SensorRanges(_Block):
-    """Full-scale range [low, high] of each sensor, SI units; the converter spans it."""
-
-    u: tuple[Number, Number]
-    s: tuple[Number, Number]
-    p_cap: tuple[Number, Number]
-    p_rod: tuple[Number, Number]
-    p_supply: tuple[Number, Number]
-
-    @model_validator(mode="after")
-    def _ordered(self) -> SensorRanges:
-        for name in ("u", "s", "p_cap", "p_rod", "p_supply"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"{name}: a range needs finite [low, high] with low < high")
-        return self
-
-
-SynthInputBlock = Annotated[ChirpInput | MultiSineInput, Field(discriminator="kind")]
-
-
-class SynthExperiment(_Block):
-    """One synthetic experiment: its input, seed and initial state."""
-
-    input: SynthInputBlock
-    seed: Integer = Field(ge=0)
-    initial_state: Literal["paper", "balanced"] | tuple[Number, Number, Number, Number] = "balanced"
-
-
-class SynthBlock(_Block):
-    """The richer truth, the sensors and the experiments of `cylsweep synth`."""
-
-    sample_interval: PositiveNumber = 1e-3
-    bits: Integer = Field(default=16, ge=2, le=32)
-    friction: FrictionBlock
-    leakage: Number = Field(ge=0, description="laminar leakage coefficient C_L [m^3/(s Pa)]")
-    noise: ChannelValues = Field(description="standard deviation of the sensor noise, SI")
-    ranges: SensorRanges
-    experiments: dict[str, SynthExperiment] = Field(min_length=1)
-
-
-class SynthConfig(_Block):
-    """A file for `cylsweep synth`: θ of the nominal part and a `synth:` block. Other top-level
-    blocks are ignored, so `info` and `validate` accept the same file."""
-
-    model_config = ConfigDict(extra="allow", frozen=True)
-
-    theta: ThetaBlock
-    synth: SynthBlock
-
-
-def load_synth_config(path: str | Path) -> SynthConfig:
-    return parse(SynthConfig, read_yaml(path), path)
-
-
-# --- sweep jobs ------------------------------------------------------------------------------
-
-
-class AxisSpec(_Block):
+class AxisSpec(Block):
     """One grid axis: `{linspace: [lo, hi], num: N}`, `{logspace: [lo_exp, hi_exp], num: N}`
     (base 10), or `{values: [...]}`."""
 
@@ -464,7 +114,7 @@ class PAxis(_PositiveAxis):
     _message: ClassVar[str] = "P* must be positive"
 
 
-class GridSpec(_Block):
+class GridSpec(Block):
     """The (D*, A*, P*) grid; every point is solved for every input."""
 
     D: DAxis
@@ -484,7 +134,7 @@ class _KeyedError(ValueError):
         self.loc = loc
 
 
-class DurationSpec(_Block):
+class DurationSpec(Block):
     """Test period: `{periods: N}` of a periodic input, or `{time: T}` in T_s."""
 
     periods: PositiveNumber | None = None
@@ -497,17 +147,18 @@ class DurationSpec(_Block):
         return self
 
 
-SolverName = Literal["tsit5", "dopri5", "dopri8", "kvaerno5"]
+SolverName = Literal[tuple(SOLVERS)]  # type: ignore[valid-type]
+ModelName = Literal[MODELS]  # type: ignore[valid-type]
 
 
-class FallbackSpec(_Block):
+class FallbackSpec(Block):
     """Re-solve points that exceed `after_steps` steps with `method`, an implicit solver."""
 
     method: SolverName = "kvaerno5"
     after_steps: Integer = Field(default=20_000, ge=1)
 
 
-class SolverSpec(_Block):
+class SolverSpec(Block):
     method: SolverName = "tsit5"
     rtol: PositiveNumber = 1e-8
     atol: PositiveNumber = 1e-10
@@ -526,7 +177,7 @@ class SolverSpec(_Block):
     batching: Literal["auto", "map", "vmap"] = "auto"
 
 
-class StoreSpec(_Block):
+class StoreSpec(Block):
     trajectories: bool = True
     dtype: Literal["float32", "float64"] = "float32"
     compression: Literal["gzip", "lzf", "none"] = "gzip"
@@ -546,7 +197,7 @@ def local_cluster_workers(text: str) -> int:
     return int(count)
 
 
-class SecuritySpec(_Block):
+class SecuritySpec(Block):
     """TLS files for a `tls://` scheduler, passed to `distributed.Security` (docs/cluster.md)."""
 
     ca_file: str = Field(min_length=1)
@@ -561,7 +212,7 @@ WALLTIME = re.compile(r"^(\d+-)?\d{1,3}:[0-5]\d:[0-5]\d$")
 MEMORY = re.compile(r"^\d+(\.\d+)?\s*[kKMGT]i?B$")
 
 
-class SlurmSpec(_Block):
+class SlurmSpec(Block):
     """SLURM worker jobs through dask-jobqueue (`kind: slurm`, docs/cluster.md)."""
 
     jobs: Integer = Field(default=2, ge=1, description="worker jobs kept running")
@@ -571,7 +222,7 @@ class SlurmSpec(_Block):
     walltime: str = "01:00:00"
     partition: str | None = None
     account: str | None = None
-    job_extra: list[str] = []
+    job_extra: list[str] = Field(default_factory=list)
     python: str | None = None
     log_directory: str | None = None
     interface: str | None = None
@@ -606,7 +257,7 @@ class SlurmSpec(_Block):
         return self
 
 
-class ExecutorSpec(_Block):
+class ExecutorSpec(Block):
     """Where the tiles are solved: this process (`local`), a Dask cluster (`dask`) or Dask
     workers in SLURM jobs (`slurm`, settings in the `slurm` block).
 
@@ -657,11 +308,11 @@ class ExecutorSpec(_Block):
         return self
 
 
-class JobConfig(_Block):
+class JobConfig(Block):
     """A sweep job; see the README for every key and its default."""
 
     name: str = Field(min_length=1)
-    models: list[Literal["conventional", "proposed"]] = ["conventional", "proposed"]
+    models: list[ModelName] = Field(default_factory=lambda: list(MODELS))
     grid: GridSpec
     inputs: list[InputBlock] = Field(min_length=1)
     duration: DurationSpec = DurationSpec(periods=5)
@@ -669,7 +320,7 @@ class JobConfig(_Block):
     initial_state: Literal["paper", "balanced"] | tuple[Number, Number, Number, Number] = "paper"
     coordinates: Literal["pressure", "casimir"] = "pressure"
     solver: SolverSpec = SolverSpec()
-    reference: Literal["conventional", "proposed"] = "conventional"
+    reference: ModelName = "conventional"
     store: StoreSpec = StoreSpec()
     tile_size: Integer = Field(default=256, ge=1)
     batch_size: Integer = Field(default=32, ge=1)
@@ -679,7 +330,7 @@ class JobConfig(_Block):
 
     def cross_checks(self) -> None:
         """Checks that span several blocks; raises `_KeyedError` with the key path."""
-        if sorted(self.models) != ["conventional", "proposed"]:
+        if sorted(self.models) != sorted(MODELS):
             raise _KeyedError(("models",), "a sweep compares both models: [conventional, proposed]")
         for i, spec in enumerate(self.inputs):
             if self.duration.periods is not None and spec.kind != "sine":

@@ -28,146 +28,18 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-import yaml
 
-from cylsweep.config.job import JobConfig
 from cylsweep.engine import batching
 from cylsweep.engine.kernels import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
-from cylsweep.job.grid import Grid, Tile, block_shape, padded, tiles, windows
-from cylsweep.model.equations import MODELS, Formulation, State, formulation, outputs
-from cylsweep.model.inputs import Signal, as_arrays
+from cylsweep.job.grid import Tile, padded
+from cylsweep.job.plan import Plan, initial_state_of
+from cylsweep.model.equations import State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.fit import fit_from_integrals
 from cylsweep.solve.settings import Controls, SolverSettings
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import Status
-from cylsweep.store.writer import Layout, ResultStore, config_hash
-
-FIT_METHOD = (
-    "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
-    "time-integrated squared deviation of the reference from its mean over [0, T_e]; both "
-    "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), so the "
-    "FIT does not depend on the sample count"
-)
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A job turned into what the engine needs."""
-
-    job: JobConfig
-    resolved: dict[str, Any]
-    hash: str
-    grid: Grid
-    tiles: Sequence[Tile]
-    block: tuple[int, int, int]
-    signals: list[Signal]
-    durations: list[float]
-    times: np.ndarray
-    forms: tuple[Formulation, Formulation]  # (reference, candidate)
-    settings: SolverSettings
-    fallback: SolverSettings | None
-    fallback_after: int | None
-    chunk_steps: int
-    survivor_probe: int
-    batching: str  # auto | map | vmap, resolved per device kind by the engine
-
-    @property
-    def windows(self) -> list[list[Tile]]:
-        """The units of work: consecutive tiles of one input, up to `window_size` points."""
-        return list(windows(self.tiles, self.job.window_size))
-
-    def pending_windows(self, todo: Sequence[Tile]) -> list[tuple[int, list[Tile], list[Tile]]]:
-        """(index, window, its tiles in `todo`) for each window that holds a tile of `todo`.
-
-        A window is always solved whole, tiles already done included: the same pool gives the
-        same batches, so a resumed sweep writes what an uninterrupted one would have, bit for
-        bit, whichever executor solves it.
-        """
-        pending = {t.index for t in todo}
-        out = []
-        for index, window in enumerate(self.windows):
-            mine = [t for t in window if t.index in pending]
-            if mine:
-                out.append((index, window, mine))
-        return out
-
-    @property
-    def model_order(self) -> list[int]:
-        """Index into (reference, candidate) for each model of `MODELS`."""
-        names = [f.model for f in self.forms]
-        return [names.index(m) for m in MODELS]
-
-    def layout(self) -> Layout:
-        job = self.job
-        return Layout(
-            grid=self.grid,
-            tiles=self.tiles,
-            block=self.block,
-            samples=job.samples,
-            times=self.times,
-            input_specs=[spec.model_dump() for spec in job.inputs],
-            axis_spacing={k: getattr(job.grid, k).kind for k in ("D", "A", "P")},
-            trajectories=job.store.trajectories,
-            dtype=job.store.dtype,
-            compression=None if job.store.compression == "none" else job.store.compression,
-        )
-
-
-def plan(job: JobConfig) -> Plan:
-    """Resolve a validated job into grid, tiles, signals and solver settings."""
-    grid = Grid(
-        D=np.asarray(job.grid.D.points()),
-        A=np.asarray(job.grid.A.points()),
-        P=np.asarray(job.grid.P.points()),
-        n_inputs=len(job.inputs),
-    )
-    durations = job.durations()
-    times = np.stack([np.linspace(0.0, t_u, job.samples) for t_u in durations])
-    candidate = "proposed" if job.reference == "conventional" else "conventional"
-    forms = (
-        formulation(job.reference, job.coordinates),
-        formulation(candidate, job.coordinates),
-    )
-    s = job.solver
-    settings = SolverSettings(
-        method=s.method, rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, stall_step=s.stall_step
-    )
-    fallback = None
-    if s.fallback is not None:
-        fallback = SolverSettings(
-            method=s.fallback.method,
-            rtol=s.rtol,
-            atol=s.atol,
-            max_steps=s.max_steps,
-            stall_step=s.stall_step,
-        )
-    resolved = job.model_dump(mode="json")
-    block = block_shape(grid, job.tile_size)
-    return Plan(
-        job=job,
-        resolved=resolved,
-        hash=config_hash(resolved),
-        grid=grid,
-        tiles=tiles(grid, job.tile_size),
-        block=block,
-        signals=[as_arrays(spec.to_signal()) for spec in job.inputs],
-        durations=durations,
-        times=times,
-        forms=forms,
-        settings=settings,
-        fallback=fallback,
-        fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
-        chunk_steps=s.chunk_steps,
-        survivor_probe=s.survivor_probe,
-        batching=s.batching,
-    )
-
-
-def _initial(job: JobConfig) -> str | tuple[float, ...]:
-    return job.initial_state if isinstance(job.initial_state, str) else tuple(job.initial_state)
-
 
 #: The first step of every sweep solve, as a fraction of the test period. The controller grows
 #: it tenfold per step at most, so it costs a few steps; later chunks start with the last
@@ -229,12 +101,12 @@ class Engine:
 
     FALLBACK_PER_DEVICE = 4
 
-    def __init__(self, p: Plan, devices: list[Any] | None = None):
-        self.plan = p
+    def __init__(self, plan: Plan, devices: list[Any] | None = None):
+        self.plan = plan
         self.devices = tuple(devices or jax.local_devices())
         self.queue = DeviceQueue(self.devices)
-        self.batching = batching.resolve(p.batching, self.devices)
-        self.call_size = p.job.batch_size
+        self.batching = batching.resolve(plan.batching, self.devices)
+        self.call_size = plan.job.batch_size
         # Few points go to the fallback: small calls share them out over the devices.
         self.fallback_size = self.FALLBACK_PER_DEVICE
 
@@ -248,16 +120,16 @@ class Engine:
         return min(self.plan.chunk_steps, budget) if self.lockstep else budget
 
     def _primary_budget(self) -> int:
-        p = self.plan
-        return p.fallback_after if p.fallback_after is not None else p.settings.max_steps
+        plan = self.plan
+        return plan.fallback_after if plan.fallback_after is not None else plan.settings.max_steps
 
     def pilot(self, input_index: int, D, A, P, x0) -> tuple[np.ndarray, np.ndarray]:
         """(steps, status) of the pilot at each point: a loose-tolerance solve of the reference
         model, in chunks (`pools.PilotPool`), capped at `PILOT.max_steps` steps in all."""
-        p = self.plan
-        kernel = pilot_kernel(p.forms[0], self._chunk(PILOT.max_steps), self.batching)
-        t_u = p.durations[input_index]
-        controls = Controls.from_settings(replace(PILOT, stall_step=p.settings.stall_step), t_u)
+        plan = self.plan
+        kernel = pilot_kernel(plan.forms[0], self._chunk(PILOT.max_steps), self.batching)
+        t_u = plan.durations[input_index]
+        controls = Controls.from_settings(replace(PILOT, stall_step=plan.settings.stall_step), t_u)
         pool = PilotPool(x0[:, 0], t_u, PILOT.max_steps, FIRST_STEP * t_u)
         advance = self._chunk_calls(
             kernel, input_index, (controls,), self.call_size, (D, A, P), pool, lockstep=None
@@ -316,14 +188,14 @@ class Engine:
         """Solve the points `rows` with `settings` in rounds of chunks (`cylsweep.engine.pools`),
         in calls of `size` lanes padded in front, ranked first by the pilot's step counts
         `guess`; returns the number of rounds."""
-        p = self.plan
+        plan = self.plan
         if not len(rows):
             return 0
         D, A, P = (axis[rows] for axis in points)
-        t_u = p.durations[input_index]
-        ts = p.times[input_index]
-        budget = self._primary_budget() if settings is p.settings else settings.max_steps
-        kernel = pair_kernel(p.forms, settings.method, self._chunk(budget), self.batching)
+        t_u = plan.durations[input_index]
+        ts = plan.times[input_index]
+        budget = self._primary_budget() if settings is plan.settings else settings.max_steps
+        kernel = pair_kernel(plan.forms, settings.method, self._chunk(budget), self.batching)
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
         pool = PairPool(
@@ -333,7 +205,7 @@ class Engine:
             t_u,
             budget,
             FIRST_STEP * t_u,
-            survivor_probe=p.survivor_probe if self.lockstep else 0,
+            survivor_probe=plan.survivor_probe if self.lockstep else 0,
         )
         tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
@@ -354,7 +226,7 @@ class Engine:
         Arrays are flat (n,), per-model arrays (n, 2, ...) in (reference, candidate) order;
         `by_model` reorders them to `MODELS`.
         """
-        p = self.plan
+        plan = self.plan
         D, A, P = (np.asarray(x, dtype=float).ravel() for x in (D, A, P))
         points = (D, A, P)
         n = len(D)
@@ -362,7 +234,7 @@ class Engine:
         x_init = np.stack(
             [
                 np.asarray(c, dtype=float) * np.ones(n)
-                for c in initial_state(_initial(p.job), theta)
+                for c in initial_state(initial_state_of(plan.job), theta)
             ],
             -1,
         )
@@ -374,7 +246,7 @@ class Engine:
             "status": np.zeros((n, 2), dtype=np.uint8),
             "t_e": np.full((n, 2), np.nan),
             "num_steps": np.zeros((n, 2), dtype=np.int64),
-            "samples": np.full((n, 2, p.job.samples, 5), np.nan),
+            "samples": np.full((n, 2, plan.job.samples, 5), np.nan),
         }
         # Without lockstep, ranking buys nothing, and a stiff point costs only its primary
         # budget before its fallback: the pilot would cost more than it saves (measured,
@@ -383,19 +255,19 @@ class Engine:
         stiff = np.zeros(n, dtype=bool)
         if self.lockstep:
             cost, pilot_status = self.pilot(input_index, *points, x0)
-            if p.fallback is not None:
+            if plan.fallback is not None:
                 stiff = pilot_status == int(Status.MAX_STEPS)
         lockstep = _Lockstep()
         primary = np.flatnonzero(~stiff)
         self._solve_pool(
-            input_index, primary, p.settings, self.call_size, points, x0, cost, out, lockstep
+            input_index, primary, plan.settings, self.call_size, points, x0, cost, out, lockstep
         )
         solver_pass = np.zeros(n, dtype=np.uint8)
-        if p.fallback is not None:
+        if plan.fallback is not None:
             exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
             self._solve_pool(
-                input_index, redo, p.fallback, self.fallback_size, points, x0, cost, out, None
+                input_index, redo, plan.fallback, self.fallback_size, points, x0, cost, out, None
             )
             solver_pass[redo] = 1
         return PointResults(
@@ -434,10 +306,10 @@ class Engine:
 
     def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
         """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
-        p = self.plan
+        plan = self.plan
         shape = tile.shape
-        order = p.model_order
-        dtype = np.dtype(p.job.store.dtype)
+        order = plan.model_order
+        dtype = np.dtype(plan.job.store.dtype)
 
         def per_model(x):  # (n, 2, ...) -> (2, bD, bA, bP, ...)
             x = np.moveaxis(x, 1, 0)[order]
@@ -466,12 +338,3 @@ class Engine:
 
 def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
     return ThetaStar(jnp.asarray(D), jnp.asarray(A), jnp.asarray(P)).as_theta()
-
-
-def resolved_yaml(p: Plan) -> str:
-    return yaml.safe_dump(p.resolved, sort_keys=False)
-
-
-def pending_tiles(p: Plan, store: ResultStore) -> list[Tile]:
-    done = store.done_mask()
-    return [t for t in p.tiles if not done[t.region].all()]

@@ -9,9 +9,10 @@ import yaml
 
 from cylsweep.analysis.cache import write_json
 from cylsweep.analysis.figures import VECTOR_FORMAT
-from cylsweep.config.job import load_info_config, load_synth_config
+from cylsweep.config.info import load_info_config
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
+from cylsweep.experiment.config import load_synth_config
 from cylsweep.experiment.figures import validation_figure
 from cylsweep.experiment.identify import identify, parse_free
 from cylsweep.experiment.synth import generate

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cylsweep.config.job import SynthConfig
 from cylsweep.errors import ExperimentError, ParameterError
+from cylsweep.experiment.config import SynthConfig
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import simulate_on_times
 from cylsweep.experiment.truth import Friction, truth_form

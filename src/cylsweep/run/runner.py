@@ -12,10 +12,11 @@ from typing import Any
 from cylsweep.analysis.summary import summarize
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import describe, sweep_devices
-from cylsweep.engine.engine import FIT_METHOD, Engine, Plan, TileResult, pending_tiles, plan
-from cylsweep.engine.engine import resolved_yaml as _resolved_yaml
+from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import StoreError
 from cylsweep.job import sizing
+from cylsweep.job.plan import FIT_METHOD, Plan, pending_tiles, plan_job
+from cylsweep.job.plan import resolved_yaml as _resolved_yaml
 from cylsweep.run.executors.choice import (
     Executor,
     TileFailure,
@@ -48,11 +49,11 @@ def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -
     return job.model_copy(update=changes) if changes else job
 
 
-def _provenance_attrs(p: Plan, where: dict[str, str]) -> dict[str, Any]:
+def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
     return {
-        "title": f"cylsweep sweep {p.job.name}",
-        "config_yaml": _resolved_yaml(p),
-        "config_hash": p.hash,
+        "title": f"cylsweep sweep {plan.job.name}",
+        "config_yaml": _resolved_yaml(plan),
+        "config_hash": plan.hash,
         "versions": json.dumps(provenance.versions(), sort_keys=True),
         "git_commit": provenance.git_commit(),
         "cpu": provenance.cpu(),
@@ -61,20 +62,20 @@ def _provenance_attrs(p: Plan, where: dict[str, str]) -> dict[str, Any]:
         "cluster": where["cluster"],
         "created": provenance.now(),
         "fit_method": FIT_METHOD,
-        "fit_reference": p.forms[0].model,
-        "fit_candidate": p.forms[1].model,
-        "tile_block": json.dumps(list(p.block)),
+        "fit_reference": plan.forms[0].model,
+        "fit_candidate": plan.forms[1].model,
+        "tile_block": json.dumps(list(plan.block)),
         "Conventions": "CF-1.8",
     }
 
 
-def dry_run(p: Plan) -> dict[str, Any]:
+def dry_run(plan: Plan) -> dict[str, Any]:
     """Size and a rough time estimate from one pilot tile per input; writes nothing."""
     devices = sweep_devices()
-    engine = Engine(p, devices)
+    engine = Engine(plan, devices)
     per_input = []
-    for i in range(p.grid.n_inputs):
-        tiles = p.tiles.of_input(i)
+    for i in range(plan.grid.n_inputs):
+        tiles = plan.tiles.of_input(i)
         pilot = tiles[len(tiles) // 2]
         t0 = time.perf_counter()
         engine.solve(pilot)
@@ -84,13 +85,13 @@ def dry_run(p: Plan) -> dict[str, Any]:
         per_input.append((len(tiles), time.perf_counter() - t0, first))
     run_s = sum(n * t for n, t, _ in per_input)
     compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
-    need = sizing.footprint(p.job)
+    need = sizing.footprint(plan.job)
     return {
-        "grid": list(p.grid.shape),
+        "grid": list(plan.grid.shape),
         "points": need.points,
         "trajectories": 2 * need.points,
         "tiles": need.tiles,
-        "tile_block": list(p.block),
+        "tile_block": list(plan.block),
         "devices": describe(devices),
         "file_bytes_uncompressed": need.file_bytes,
         "memory_bytes": need.memory_bytes,
@@ -123,19 +124,19 @@ def run(
     owned = executor is None
     executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
     try:
-        p = plan(window_size_for(job, executor_workers(executor, job)))
+        plan = plan_job(window_size_for(job, executor_workers(executor, job)))
         where = executor.provenance()
         store, replacement = open_store(
             output,
-            config_hash=p.hash,
-            layout=p.layout(),
+            config_hash=plan.hash,
+            layout=plan.layout(),
             resume=resume,
             overwrite=overwrite,
-            attrs=_provenance_attrs(p, where),
+            attrs=_provenance_attrs(plan, where),
         )
         written = store.path
         try:
-            _run_tiles(p, store, executor, where, resume=resume, progress=progress)
+            _run_tiles(plan, store, executor, where, resume=resume, progress=progress)
             if replacement is not None and store.done_mask().all():
                 replacement.commit(store)
                 written = output
@@ -169,7 +170,7 @@ def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | N
 
 
 def _run_tiles(
-    p: Plan,
+    plan: Plan,
     store: ResultStore,
     executor: Executor,
     where: dict[str, str],
@@ -177,16 +178,16 @@ def _run_tiles(
     resume: bool,
     progress: Progress,
 ) -> list[TileFailure]:
-    todo = pending_tiles(p, store)
-    done_points = p.grid.n_points - sum(t.size for t in todo)
-    progress.start(p.grid.n_points, done_points, len(p.tiles), len(p.tiles) - len(todo))
+    todo = pending_tiles(plan, store)
+    done_points = plan.grid.n_points - sum(t.size for t in todo)
+    progress.start(plan.grid.n_points, done_points, len(plan.tiles), len(plan.tiles) - len(todo))
     t0 = time.perf_counter()
 
     def write(result: TileResult) -> None:
         store.write_tile(result.tile, result.data, result.stats)
         progress.advance(result.tile.size)
 
-    failures = executor.run(p, todo, write)
+    failures = executor.run(plan, todo, write)
     wall = time.perf_counter() - t0
     progress.stop()
     history = json.loads(store.file.attrs.get("run_history", "[]"))
@@ -208,7 +209,7 @@ def _run_tiles(
         {
             "run_history": json.dumps(history),
             "wall_time_s": total_wall,
-            "trajectories_per_s": 2 * p.grid.n_points / total_wall if total_wall else 0.0,
+            "trajectories_per_s": 2 * plan.grid.n_points / total_wall if total_wall else 0.0,
             "complete": int(store.done_mask().all()),
             "failed_tiles": json.dumps([f.as_dict() for f in failures]),
         }

@@ -26,9 +26,10 @@ from pydantic import ValidationError
 
 from cylsweep.config.job import ExecutorSpec, JobConfig, local_cluster_workers
 from cylsweep.engine.devices import describe, sweep_devices
-from cylsweep.engine.engine import Engine, Plan, TileResult
+from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import ConfigError
 from cylsweep.job.grid import Tile
+from cylsweep.job.plan import Plan
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class Executor(Protocol):
         """`executor`, `cluster` and `devices`, as the result file records them."""
         ...
 
-    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
         """Solve `todo`, calling `write` in this thread as each tile finishes."""
         ...
 
@@ -79,8 +80,8 @@ class LocalExecutor:
     def provenance(self) -> dict[str, str]:
         return {"executor": "local", "cluster": "", "devices": describe(self.devices)}
 
-    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        Engine(p, self.devices).run(todo, write)
+    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        Engine(plan, self.devices).run(todo, write)
         return []
 
     def close(self) -> None:
@@ -203,9 +204,9 @@ def executor_workers(executor: Executor, job: JobConfig) -> int | None:
     return len(getattr(executor, "devices", {})) or None
 
 
-def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
-    """How the windows of `p` spread over the workers of `spec` (`cylsweep run --dry-run`)."""
-    sizes = [sum(t.size for t in w) for w in p.windows]
+def work_split(plan: Plan, spec: ExecutorSpec) -> dict[str, Any]:
+    """How the windows of `plan` spread over the workers of `spec` (`cylsweep run --dry-run`)."""
+    sizes = [sum(t.size for t in w) for w in plan.windows]
     workers = planned_workers(spec)
     out: dict[str, Any] = {
         "executor": spec.kind,
@@ -216,7 +217,7 @@ def work_split(p: Plan, spec: ExecutorSpec) -> dict[str, Any]:
     if spec.kind == "local" or workers is None:
         return out
     out["windows_per_worker"] = f"{len(sizes) / workers:.1f}"
-    out["window_size"] = p.job.window_size
+    out["window_size"] = plan.job.window_size
     if len(sizes) < 2 * workers:
         out["note"] = (
             f"{len(sizes)} windows for {workers} workers: the largest window bounds the run; "

@@ -35,12 +35,14 @@ import yaml
 from distributed import Client, LocalCluster, Security, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers, parse
+from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers
+from cylsweep.config.loading import parse
 from cylsweep.engine import compilation_cache
 from cylsweep.engine.devices import _backend_started, configure_cpu_devices, describe, sweep_devices
-from cylsweep.engine.engine import Engine, Plan, TileResult, plan, resolved_yaml
+from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
+from cylsweep.job.plan import Plan, plan_job, resolved_yaml
 from cylsweep.run.executors.choice import TileFailure, Write, default_workers
 
 #: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
@@ -103,11 +105,11 @@ def _engine(config_yaml: str) -> tuple[Plan, Engine]:
     """The plan of a job and this worker's one `Engine` for it (compiled once per process)."""
     if config_yaml not in _PLANS:
         job = parse(JobConfig, yaml.safe_load(config_yaml), "the job sent by the driver")
-        _PLANS[config_yaml] = plan(job)
-    p = _PLANS[config_yaml]
-    if p.hash not in _ENGINES:
-        _ENGINES[p.hash] = Engine(p, sweep_devices())
-    return p, _ENGINES[p.hash]
+        _PLANS[config_yaml] = plan_job(job)
+    plan = _PLANS[config_yaml]
+    if plan.hash not in _ENGINES:
+        _ENGINES[plan.hash] = Engine(plan, sweep_devices())
+    return plan, _ENGINES[plan.hash]
 
 
 def solve_window(
@@ -115,8 +117,8 @@ def solve_window(
 ) -> list[dict[str, Any]]:
     """The task: solve one window of the plan; numpy arrays and plain numbers back, per tile."""
     prepare_worker()
-    p, engine = _engine(config_yaml)
-    window = p.windows[window_index]
+    plan, engine = _engine(config_yaml)
+    window = plan.windows[window_index]
     if fault is not None:
         for tile in window:
             fault(tile.index)
@@ -218,9 +220,9 @@ class DaskExecutor:
         devices = f"{len(self.devices)} workers: " + "; ".join(f"{k} each" for k in kinds)
         return {"executor": "dask", "cluster": cluster, "devices": devices}
 
-    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
         assert self.client is not None
-        text = resolved_yaml(p)
+        text = resolved_yaml(plan)
         run_id = uuid.uuid4().hex[:8]
         futures = {
             self.client.submit(
@@ -232,7 +234,7 @@ class DaskExecutor:
                 retries=self.spec.retries,
                 pure=False,
             ): pending
-            for w, _, pending in p.pending_windows(todo)
+            for w, _, pending in plan.pending_windows(todo)
         }
         self._futures = (
             futures  # for an executor that must cancel them (cylsweep.run.executors.slurm)

@@ -44,9 +44,9 @@ from typing import Any
 from distributed import Security
 
 from cylsweep.config.job import ExecutorSpec, SlurmSpec
-from cylsweep.engine.engine import Plan
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
+from cylsweep.job.plan import Plan
 from cylsweep.run.executors.choice import TileFailure, Write
 from cylsweep.run.executors.dask import DaskExecutor, Fault, _one_line, tls, worker_environment
 
@@ -331,8 +331,8 @@ class SlurmExecutor(DaskExecutor):
         )
         return where
 
-    def run(self, p: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        failures = super().run(p, todo, write)
+    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        failures = super().run(plan, todo, write)
         if self.gave_up is not None:
             failures = [
                 TileFailure(f.tile, f.input, f.attempts, f"{self.gave_up}; {f.error}")

@@ -1,0 +1,98 @@
+"""Blocks shared by the configuration files: dimensional θ and the test inputs."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from cylsweep.config.loading import Block, Number, PositiveNumber
+from cylsweep.model.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
+from cylsweep.model.params import Theta
+
+
+class ThetaBlock(Block):
+    """Dimensional parameters, SI units (physics.md §1)."""
+
+    M: PositiveNumber = Field(description="moving mass [kg]")
+    D: PositiveNumber = Field(description="viscous damping [N s/m]")
+    L: PositiveNumber = Field(description="stroke [m]")
+    A_cap: PositiveNumber = Field(description="cap-side piston area [m^2]")
+    A_rod: PositiveNumber = Field(description="rod-side piston area [m^2]")
+    b: PositiveNumber = Field(description="bulk modulus [Pa]")
+    C: PositiveNumber = Field(description="valve flow gain [m^(5/2)/kg^(1/2)]")
+    P: PositiveNumber = Field(description="supply pressure [Pa]")
+
+    @model_validator(mode="after")
+    def _rod_not_larger(self) -> ThetaBlock:
+        if self.A_rod > self.A_cap:
+            raise ValueError("A_rod must not exceed A_cap (the cap side is the larger side)")
+        return self
+
+    def to_theta(self) -> Theta:
+        return Theta.from_mapping(self.model_dump())
+
+
+class SineInput(Block):
+    kind: Literal["sine"]
+    amplitude: Number = Field(description="spool amplitude (m, or U_s when non-dimensional)")
+    frequency: PositiveNumber = Field(description="frequency (Hz, or 1/T_s when non-dimensional)")
+
+    def to_signal(self) -> Signal:
+        return Sine(self.amplitude, self.frequency)
+
+
+class ChirpInput(Block):
+    kind: Literal["chirp"]
+    amplitude: Number
+    f0: PositiveNumber
+    f1: PositiveNumber
+    duration: PositiveNumber
+
+    def to_signal(self) -> Signal:
+        return Chirp(self.amplitude, self.f0, self.f1, self.duration)
+
+
+class StepInput(Block):
+    kind: Literal["step"]
+    amplitude: Number
+    time: Number = 0.0
+    duration: PositiveNumber
+
+    def to_signal(self) -> Signal:
+        return Step(self.amplitude, self.time, self.duration)
+
+
+class TabulatedInput(Block):
+    kind: Literal["tabulated"]
+    times: list[Number] = Field(min_length=2)
+    values: list[Number] = Field(min_length=2)
+
+    @model_validator(mode="after")
+    def _same_length(self) -> TabulatedInput:
+        if len(self.times) != len(self.values):
+            raise ValueError("times and values must have the same length")
+        if any(b <= a for a, b in zip(self.times, self.times[1:], strict=False)):
+            raise ValueError("times must be strictly increasing")
+        return self
+
+    def to_signal(self) -> Signal:
+        return Tabulated(self.times, self.values)
+
+
+InputBlock = Annotated[
+    SineInput | ChirpInput | StepInput | TabulatedInput, Field(discriminator="kind")
+]
+
+
+class MultiSineInput(Block):
+    """Equal-amplitude sines with Schroeder phases, dimensional (m, Hz, s)."""
+
+    kind: Literal["multisine"]
+    amplitude: Number = Field(description="amplitude of each component [m]")
+    frequencies: list[PositiveNumber] = Field(min_length=1, description="component frequencies")
+    duration: PositiveNumber
+
+    def to_signal(self) -> Signal:
+        n = len(self.frequencies)
+        return MultiSine([self.amplitude] * n, self.frequencies, schroeder_phases(n), self.duration)

@@ -1,0 +1,175 @@
+"""Reading a YAML configuration file strictly, and one-line errors for what is wrong in it.
+
+Every block forbids unknown keys, a file may not give a key twice, and a number is a finite int
+or float, never a string or a boolean. A validation problem becomes a `ConfigError` whose
+message names the file and the key path, for example `job.yaml: grid.A.linspace: A* must lie
+in (0, 1]`. Numbers such as `1e-8` are read as YAML 1.2 reads them, as floats.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+)
+
+from cylsweep.errors import ConfigError, ParameterError
+
+# A number in a file is an int or a float, never a string or a boolean (`"3"`, `true`), and
+# finite: an inf or nan would pass the bounds below and make every point a solver failure.
+Number = Annotated[float, Strict(), AllowInfNan(False)]
+PositiveNumber = Annotated[Number, Field(gt=0)]
+Integer = Annotated[int, Strict()]
+
+
+class Block(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+_INPUT_KINDS = ("sine", "chirp", "step", "tabulated", "multisine")
+_UNION_BRANCH = re.compile(r"\w+\[.*\]")
+
+
+def _is_branch(part: Any) -> bool:
+    return isinstance(part, str) and (part in _INPUT_KINDS or bool(_UNION_BRANCH.fullmatch(part)))
+
+
+def _location(loc: tuple[Any, ...]) -> str:
+    parts = [str(p) for p in loc if not _is_branch(p) and not str(p).startswith("function-")]
+    return ".".join(parts) if parts else "(top level)"
+
+
+def _other_branch(error: dict[str, Any]) -> bool:
+    """Whether the error is that of a union branch the value was not meant for: the names for
+    anything but a string, the list form for a string (`initial_state: resting`)."""
+    loc = error["loc"]
+    if not any(isinstance(p, str) and _UNION_BRANCH.fullmatch(p) for p in loc):
+        return False
+    if error["type"] == "literal_error":
+        return not isinstance(error["input"], str)
+    return _is_branch(loc[-1]) and isinstance(error["input"], str)
+
+
+_PLAIN_NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, str) and _PLAIN_NUMBER.fullmatch(value.strip()):
+        return f", got the string {value!r} (remove the quotes)"
+    return f", got {value!r}"
+
+
+def format_validation_error(error: ValidationError) -> str:
+    """The first problem of a pydantic error as `key.path: message`, on one line.
+
+    Unknown keys come first: a misspelt key also shows up as a missing one, and the spelling is
+    what the user has to fix.
+    """
+    errors = sorted(
+        error.errors(), key=lambda e: (e["type"] != "extra_forbidden", _other_branch(e))
+    )
+    first = errors[0]
+    message = first["msg"].removeprefix("Value error, ").replace("a valid tuple", "a list")
+    if first["type"] == "extra_forbidden":
+        message = "unknown key (check the spelling; see the README for the allowed keys)"
+    elif first["type"] == "missing":
+        message = "required key is missing"
+    elif first["type"] in ("float_type", "int_type", "finite_number") and isinstance(
+        first["input"], str | bool | int | float
+    ):
+        message += _got(first["input"])
+    more = sum(not _other_branch(e) for e in errors[1:])
+    suffix = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+    return f"{_location(first['loc'])}: {message}{suffix}".replace("\n", " ")
+
+
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key: Any, line: int, first_line: int):
+        super().__init__(f"duplicate key {key!r}")
+        self.key, self.line, self.first_line = key, line, first_line
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe loading that refuses a key given twice in one mapping (plain YAML keeps the last),
+    and reads `1e-8` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 wants `1.0e-8`)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        lines: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # `<<: *defaults` may be overridden by the keys beside it
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = lines.get(key)
+            except TypeError:
+                continue  # an unhashable key: the base constructor says so
+            if first is not None:
+                raise _DuplicateKey(key, line, first)
+            lines[key] = line
+        return super().construct_mapping(node, deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Parse a YAML mapping, turning every failure into a one-line `ConfigError`."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
+            f"(line {line}); save the file as UTF-8"
+        ) from None
+    try:
+        data = yaml.load(text, Loader=_Loader)
+    except _DuplicateKey as exc:
+        raise ConfigError(
+            f"{path}: line {exc.line}: key {exc.key!r} is given twice in one mapping (first at "
+            f"line {exc.first_line}); keep one"
+        ) from None
+    except yaml.reader.ReaderError as exc:
+        line = text[: exc.position].count("\n") + 1
+        raise ConfigError(
+            f"{path}: line {line}: character U+{exc.character:04X} is not allowed ({exc.reason})"
+        ) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of keys at the top level")
+    return data
+
+
+def parse(model: type[BaseModel], data: dict[str, Any], source: str | Path) -> Any:
+    """Validate `data` against `model`, as a `ConfigError` naming the key path on failure."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{source}: {format_validation_error(exc)}") from None
+    except ParameterError as exc:
+        raise ConfigError(f"{source}: {exc}") from None

@@ -1,0 +1,155 @@
+"""A sweep job resolved into what the engine needs: grid, tiles, windows, signals, settings.
+
+`plan_job` turns a validated `JobConfig` into a `Plan`. The plan's hash is the job's identity
+in a result file (`cylsweep.store.provenance.config_hash`): a file is resumed only by the plan
+that made it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import yaml
+
+from cylsweep.config.job import JobConfig
+from cylsweep.job.grid import Grid, Tile, block_shape, tiles, windows
+from cylsweep.model.equations import MODELS, Formulation, formulation
+from cylsweep.model.inputs import Signal, as_arrays
+from cylsweep.solve.settings import SolverSettings
+from cylsweep.store.writer import Layout, ResultStore, config_hash
+
+FIT_METHOD = (
+    "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
+    "time-integrated squared deviation of the reference from its mean over [0, T_e]; both "
+    "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), so the "
+    "FIT does not depend on the sample count"
+)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A job turned into what the engine needs."""
+
+    job: JobConfig
+    resolved: dict[str, Any]
+    hash: str
+    grid: Grid
+    tiles: Sequence[Tile]
+    block: tuple[int, int, int]
+    signals: list[Signal]
+    durations: list[float]
+    times: np.ndarray
+    forms: tuple[Formulation, Formulation]  # (reference, candidate)
+    settings: SolverSettings
+    fallback: SolverSettings | None
+    fallback_after: int | None
+    chunk_steps: int
+    survivor_probe: int
+    batching: str  # auto | map | vmap, resolved per device kind by the engine
+
+    @property
+    def windows(self) -> list[list[Tile]]:
+        """The units of work: consecutive tiles of one input, up to `window_size` points."""
+        return list(windows(self.tiles, self.job.window_size))
+
+    def pending_windows(self, todo: Sequence[Tile]) -> list[tuple[int, list[Tile], list[Tile]]]:
+        """(index, window, its tiles in `todo`) for each window that holds a tile of `todo`.
+
+        A window is always solved whole, tiles already done included: the same pool gives the
+        same batches, so a resumed sweep writes what an uninterrupted one would have, bit for
+        bit, whichever executor solves it.
+        """
+        pending = {t.index for t in todo}
+        out = []
+        for index, window in enumerate(self.windows):
+            mine = [t for t in window if t.index in pending]
+            if mine:
+                out.append((index, window, mine))
+        return out
+
+    @property
+    def model_order(self) -> list[int]:
+        """Index into (reference, candidate) for each model of `MODELS`."""
+        names = [f.model for f in self.forms]
+        return [names.index(m) for m in MODELS]
+
+    def layout(self) -> Layout:
+        job = self.job
+        return Layout(
+            grid=self.grid,
+            tiles=self.tiles,
+            block=self.block,
+            samples=job.samples,
+            times=self.times,
+            input_specs=[spec.model_dump() for spec in job.inputs],
+            axis_spacing={k: getattr(job.grid, k).kind for k in ("D", "A", "P")},
+            trajectories=job.store.trajectories,
+            dtype=job.store.dtype,
+            compression=None if job.store.compression == "none" else job.store.compression,
+        )
+
+
+def plan_job(job: JobConfig) -> Plan:
+    """Resolve a validated job into grid, tiles, signals and solver settings."""
+    grid = Grid(
+        D=np.asarray(job.grid.D.points()),
+        A=np.asarray(job.grid.A.points()),
+        P=np.asarray(job.grid.P.points()),
+        n_inputs=len(job.inputs),
+    )
+    durations = job.durations()
+    times = np.stack([np.linspace(0.0, t_u, job.samples) for t_u in durations])
+    candidate = "proposed" if job.reference == "conventional" else "conventional"
+    forms = (
+        formulation(job.reference, job.coordinates),
+        formulation(candidate, job.coordinates),
+    )
+    s = job.solver
+    settings = SolverSettings(
+        method=s.method, rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, stall_step=s.stall_step
+    )
+    fallback = None
+    if s.fallback is not None:
+        fallback = SolverSettings(
+            method=s.fallback.method,
+            rtol=s.rtol,
+            atol=s.atol,
+            max_steps=s.max_steps,
+            stall_step=s.stall_step,
+        )
+    resolved = job.model_dump(mode="json")
+    block = block_shape(grid, job.tile_size)
+    return Plan(
+        job=job,
+        resolved=resolved,
+        hash=config_hash(resolved),
+        grid=grid,
+        tiles=tiles(grid, job.tile_size),
+        block=block,
+        signals=[as_arrays(spec.to_signal()) for spec in job.inputs],
+        durations=durations,
+        times=times,
+        forms=forms,
+        settings=settings,
+        fallback=fallback,
+        fallback_after=None if s.fallback is None else min(s.fallback.after_steps, s.max_steps),
+        chunk_steps=s.chunk_steps,
+        survivor_probe=s.survivor_probe,
+        batching=s.batching,
+    )
+
+
+def initial_state_of(job: JobConfig) -> str | tuple[float, ...]:
+    return job.initial_state if isinstance(job.initial_state, str) else tuple(job.initial_state)
+
+
+def resolved_yaml(plan: Plan) -> str:
+    return yaml.safe_dump(plan.resolved, sort_keys=False)
+
+
+def pending_tiles(plan: Plan, store: ResultStore) -> list[Tile]:
+    done = store.done_mask()
+    return [t for t in plan.tiles if not done[t.region].all()]
