@@ -47,8 +47,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from cylsweep.config.job import ExecutorSpec, load_job
     from cylsweep.job.plan import plan_job
-    from cylsweep.run.executors.choice import LocalExecutor
     from cylsweep.run.executors.dask import DaskExecutor
+    from cylsweep.run.executors.local import LocalExecutor
     from cylsweep.run.runner import apply_overrides, run
 
     out_dir = Path(args.output)

@@ -16,13 +16,16 @@ import jax
 import numpy as np
 import psutil
 import pytest
+from distributed import Client
 
+import worker_faults
 from cli_helpers import cli, cli_process
-from cylsweep.analysis.summary import format_summary
+from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
 from cylsweep.job.plan import plan_job
-from cylsweep.run.executors.choice import LocalExecutor, with_command_line
+from cylsweep.run.executors.choice import with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
+from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.runner import Progress, apply_overrides, run
 from sweep_helpers import (
     KILL_JOB,
@@ -97,11 +100,14 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
                 log.write("5\n")
             raise RuntimeError("injected failure of tile 5")
 
-    monkeypatch.setattr(
-        "cylsweep.run.runner.start", lambda spec: DaskExecutor(spec, fault=fail_tile_5)
-    )
-    path = write_job(tmp_path, "failing", **JOB)
-    code, out, err = cli(capsys, "run", path, "-q", "--scheduler", cluster.scheduler_address)
+    with Client(cluster.scheduler_address, set_as_default=False) as client:
+        worker_faults.inject(client, fail_tile_5)
+        try:
+            path = write_job(tmp_path, "failing", **JOB)
+            scheduler = cluster.scheduler_address
+            code, out, err = cli(capsys, "run", path, "-q", "--scheduler", scheduler)
+        finally:
+            worker_faults.remove(client)
     # Tile 5 is in the window of tiles 3, 4, 5: the window's task fails, so do its tiles.
     window = next(w for w in plan_job(_job(path)).windows if 5 in {t.index for t in w})
     assert [t.index for t in window] == [3, 4, 5]
@@ -124,7 +130,7 @@ def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
     assert all("RuntimeError: injected failure of tile 5" in e["error"] for e in failed)
 
     # --resume retries exactly that window (here on the local executor) and completes the file.
-    summary = run(_job(path), resume=True, overwrite=False, executor=one_device)
+    summary = summarize(run(_job(path), resume=True, overwrite=False, executor=one_device))
     assert summary["failed_tiles"] == [] and "FAILED" not in format_summary(summary)
     got = read_arrays(output)
     assert got["done"].all()

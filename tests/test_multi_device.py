@@ -49,7 +49,7 @@ from cylsweep.engine.devices import configure_cpu_devices
 configure_cpu_devices({devices})
 import jax
 from cylsweep.config.job import load_job
-from cylsweep.run.executors.choice import LocalExecutor
+from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.runner import run
 assert len(jax.local_devices()) == {devices}
 for path, count in ((sys.argv[1], {devices}), (sys.argv[2], 1)):

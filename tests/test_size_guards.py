@@ -11,8 +11,8 @@ import yaml
 
 from cylsweep import cli
 from cylsweep.config.job import load_job
-from cylsweep.job import sizing
 from cylsweep.job.grid import Grid, Tiles, block_shape
+from cylsweep.run import sizing
 from sweep_helpers import write_job
 
 HUGE = {

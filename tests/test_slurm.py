@@ -19,9 +19,11 @@ import jax
 import pytest
 import yaml
 
+import worker_faults
 from cli_helpers import cli, cli_json, cli_process
+from cylsweep.analysis.summary import summarize
 from cylsweep.config.job import load_job
-from cylsweep.run.executors.choice import LocalExecutor
+from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.executors.slurm import SlurmExecutor, cluster_options, walltime_s
 from cylsweep.run.runner import run
 from slurm_cluster import LocalSlurm, SlurmUnavailableError
@@ -102,7 +104,8 @@ def executor(slurm, control, tmp_path_factory, reference):
     block = {**_slurm_block(), "log_directory": str(directory / "logs")}
     path = write_job(directory, "spec", **JOB, executor={"kind": "slurm", "slurm": block})
     job, _ = load_job(path)
-    ex = SlurmExecutor(job.executor, fault=_hook(control))
+    ex = SlurmExecutor(job.executor)
+    worker_faults.inject(ex.client, _hook(control))
     yield ex
     ex.close()
     _no_jobs_left(slurm)  # none at all: the executor cancels its jobs
@@ -130,7 +133,7 @@ def _sweep_in_background(ex, directory, name):
 
     def target():
         try:
-            out["summary"] = run(job, resume=False, overwrite=False, executor=ex)
+            out["summary"] = summarize(run(job, resume=False, overwrite=False, executor=ex))
         except BaseException as exc:  # re-raised by the test
             out["error"] = exc
 
@@ -194,7 +197,7 @@ def _replacement(ex, lost, timeout=30):
 def test_a_sweep_on_slurm_matches_the_local_executor(executor, reference, tmp_path):
     path = write_job(tmp_path, "plain", **JOB)
     job, _ = load_job(path)
-    summary = run(job, resume=False, overwrite=False, executor=executor)
+    summary = summarize(run(job, resume=False, overwrite=False, executor=executor))
     assert summary["failed_tiles"] == []
     assert_same_results(read_arrays(tmp_path / "plain.h5"), reference)
     attrs = read_attrs(tmp_path / "plain.h5", "executor", "cluster")
@@ -245,7 +248,7 @@ def test_a_failing_window_is_retried_then_recorded(executor, reference, control,
     try:
         path = write_job(tmp_path, "failing", **JOB)
         job, _ = load_job(path)
-        summary = run(job, resume=False, overwrite=False, executor=executor)
+        summary = summarize(run(job, resume=False, overwrite=False, executor=executor))
     finally:
         (control / "fail-5").unlink()
     failed = summary["failed_tiles"]

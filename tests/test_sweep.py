@@ -9,6 +9,7 @@ import pytest
 import xarray as xr
 
 import cylsweep as cs
+from cylsweep.analysis.summary import summarize
 from cylsweep.config.job import load_job
 from cylsweep.engine import kernel_store
 from cylsweep.engine.kernels import pair_kernel
@@ -20,7 +21,7 @@ from sweep_helpers import read_arrays, write_job
 
 def _run(path, **kw):
     job, _ = load_job(path)
-    return job, run(job, resume=False, overwrite=True, **kw)
+    return job, summarize(run(job, resume=False, overwrite=True, **kw))
 
 
 @pytest.fixture(scope="module")

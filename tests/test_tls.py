@@ -20,8 +20,8 @@ from distributed import Client, LocalCluster, Security
 
 from cli_helpers import cli
 from cylsweep.config.job import load_job
-from cylsweep.run.executors.choice import LocalExecutor
 from cylsweep.run.executors.dask import worker_environment
+from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.runner import run
 from sweep_helpers import KILL_JOB, assert_same_results, read_arrays, read_attrs, write_job
 

@@ -103,11 +103,11 @@ class PointEvaluator:
         res = engine.solve_points(input_index, np.asarray(D), np.asarray(A), np.asarray(P))
         order = p.model_order
         return Evaluation(
-            fit=res.data["fit"],
-            fit_reason=res.data["fit_reason"],
+            fit=res.fit,
+            fit_reason=res.fit_reason,
             status=res.by_model("status", order),
             t_e=res.by_model("t_e", order),
-            t_fit=res.data["t_fit"],
+            t_fit=res.t_fit,
             num_steps=res.by_model("num_steps", order),
             samples=res.by_model("samples", order),
             times=p.times[input_index],

@@ -12,7 +12,7 @@ import numpy as np
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.solve.status import Status
-from cylsweep.store.writer import STATUS_UNSET
+from cylsweep.store.layout import STATUS_UNSET
 
 
 def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:

@@ -53,8 +53,3 @@ The steady workload's definition and the point draw are in `cylsweep.bench.workl
 timing protocol is in `cylsweep.bench.measure`; the baselines' exact set-up in
 `cylsweep.bench.baselines`.
 """
-
-from cylsweep.bench.command import DEFAULT_OUTPUT, run_bench
-from cylsweep.errors import AccuracyError, BenchError
-
-__all__ = ["DEFAULT_OUTPUT", "AccuracyError", "BenchError", "run_bench"]

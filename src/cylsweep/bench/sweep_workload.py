@@ -29,6 +29,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from cylsweep.analysis.summary import summarize
 from cylsweep.bench.measure import peak_rss_mb
 from cylsweep.config.job import load_job
 from cylsweep.job.grid import Tile
@@ -76,7 +77,7 @@ def measure_sweep(config: Path, log: Callable[[str], None] = lambda m: None) -> 
         for k, label in enumerate(("first (compiles)", "second (compiled)")):
             log(f"sweep {config.name}: {label} run")
             started = time.perf_counter()
-            summary = run(job, resume=False, overwrite=k > 0)
+            summary = summarize(run(job, resume=False, overwrite=k > 0))
             walls.append(time.perf_counter() - started)
             log(f"sweep {config.name}: {walls[-1]:.1f} s")
         metrics = file_metrics(output, layout)

@@ -101,13 +101,13 @@ def _rich_progress():
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.summary import format_summary
+    from cylsweep.analysis.summary import format_summary, summarize
     from cylsweep.config.job import load_job
     from cylsweep.engine.devices import configure_cpu_devices
     from cylsweep.job.plan import plan_job
-    from cylsweep.job.sizing import parse_size
     from cylsweep.run.executors.choice import with_command_line
     from cylsweep.run.runner import Limits, apply_overrides, dry_run, guard_size, run
+    from cylsweep.run.sizing import parse_size
 
     job, _ = load_job(args.config)
     job = apply_overrides(job, args.output, args.tile_size)
@@ -137,9 +137,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(f"{key:24s} {value}")
         return 0
     progress = None if args.quiet else _rich_progress()
-    summary = run(
+    written = run(
         job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
     )
+    summary = summarize(written)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
     if summary["failed_tiles"]:
         print(

@@ -13,7 +13,7 @@ from typing import Any
 import jax
 
 
-def _backend_started() -> bool:
+def backend_started() -> bool:
     from jax._src import xla_bridge
 
     return bool(getattr(xla_bridge, "_backends", {}))
@@ -27,7 +27,7 @@ def configure_cpu_devices(count: int | None = None) -> int:
     if count is None:
         count = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     count = max(1, int(count or 1))
-    if not _backend_started():
+    if not backend_started():
         jax.config.update("jax_num_cpu_devices", count)
     return count
 

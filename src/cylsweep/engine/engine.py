@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import jax
@@ -37,6 +37,7 @@ from cylsweep.job.plan import Plan, initial_state_of
 from cylsweep.model.equations import State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.fit import fit_from_integrals
+from cylsweep.solve.pair import N_CHANNELS
 from cylsweep.solve.settings import Controls, SolverSettings
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import Status
@@ -52,22 +53,73 @@ PILOT = SolverSettings(method="tsit5", rtol=1e-5, atol=1e-7, max_steps=8000)
 
 @dataclass
 class PointResults:
-    """What `Engine.solve_points` returns: flat per-point arrays (see there)."""
+    """What `Engine.solve_points` returns: flat per-point arrays, per-model ones (n, 2, ...)
+    in (reference, candidate) order; `by_model` reorders them to `MODELS`."""
 
-    data: dict[str, np.ndarray]
-    solver_pass: np.ndarray  # 0 primary, 1 stiff fallback
-    lockstep_efficiency: float
+    fit: np.ndarray  # (n, channel)
+    fit_reason: np.ndarray  # (n, channel)
+    t_fit: np.ndarray  # (n,)
+    status: np.ndarray  # (n, 2)
+    t_e: np.ndarray  # (n, 2)
+    num_steps: np.ndarray  # (n, 2)
+    samples: np.ndarray  # (n, 2, sample, channel)
+    solver_pass: np.ndarray  # (n,) 0 primary, 1 stiff fallback
+    lockstep_efficiency: float = 1.0
+
+    @classmethod
+    def empty(cls, n: int, samples: int) -> PointResults:
+        return cls(
+            fit=np.full((n, N_CHANNELS), np.nan),
+            fit_reason=np.zeros((n, N_CHANNELS), dtype=np.uint8),
+            t_fit=np.full(n, np.nan),
+            status=np.zeros((n, 2), dtype=np.uint8),
+            t_e=np.full((n, 2), np.nan),
+            num_steps=np.zeros((n, 2), dtype=np.int64),
+            samples=np.full((n, 2, samples, N_CHANNELS), np.nan),
+            solver_pass=np.zeros(n, dtype=np.uint8),
+        )
 
     def by_model(self, key: str, order: list[int]) -> np.ndarray:
         """A per-model array (n, 2, ...) with its model axis in `MODELS` order."""
-        return self.data[key][:, order]
+        return getattr(self, key)[:, order]
+
+    def rows(self, rows: slice) -> PointResults:
+        return PointResults(
+            **{f.name: getattr(self, f.name)[rows] for f in fields(self) if f.name != "lockstep_efficiency"},
+            lockstep_efficiency=self.lockstep_efficiency,
+        )
+
+
+@dataclass
+class TileData:
+    """A tile's results, shaped like its block, per model in `MODELS` order. Each field fills
+    the result file's variable of that name (`cylsweep.store.layout`)."""
+
+    fit: np.ndarray  # (bD, bA, bP, channel)
+    fit_reason: np.ndarray  # (bD, bA, bP, channel)
+    t_fit: np.ndarray  # (bD, bA, bP)
+    solver_pass: np.ndarray  # (bD, bA, bP)
+    t_e: np.ndarray  # (model, bD, bA, bP)
+    status: np.ndarray  # (model, bD, bA, bP)
+    num_steps: np.ndarray  # (model, bD, bA, bP)
+    trajectories: np.ndarray  # (model, bD, bA, bP, sample, channel), the job's store dtype
+
+
+@dataclass
+class TileStats:
+    """How a tile's window was solved; each field is the file's `tile_<field>` variable."""
+
+    lockstep_efficiency: float
+    wall_s: float
+    max_steps: int
+    fallback_points: int
 
 
 @dataclass
 class TileResult:
     tile: Tile
-    data: dict[str, np.ndarray]
-    stats: dict[str, Any]
+    data: TileData
+    stats: TileStats
 
 
 class _Lockstep:
@@ -182,7 +234,7 @@ class Engine:
         points: tuple,
         x0: np.ndarray,
         guess: np.ndarray,
-        out: dict,
+        out: PointResults,
         lockstep: _Lockstep | None,
     ) -> int:
         """Solve the points `rows` with `settings` in rounds of chunks (`cylsweep.engine.pools`),
@@ -212,10 +264,10 @@ class Engine:
         rounds = run_rounds(pool, advance, size, guess[rows])
         res = pool.result()
         fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
-        out["fit"][rows] = np.asarray(fit)
-        out["fit_reason"][rows] = np.asarray(reason)
+        out.fit[rows] = np.asarray(fit)
+        out.fit_reason[rows] = np.asarray(reason)
         for key in ("t_fit", "status", "t_e", "num_steps", "samples"):
-            out[key][rows] = res[key]
+            getattr(out, key)[rows] = res[key]
         return rounds
 
     def solve_points(
@@ -239,15 +291,7 @@ class Engine:
             -1,
         )
         x0 = np.repeat(x_init[:, None, :], 2, axis=1)
-        out = {
-            "fit": np.full((n, 5), np.nan),
-            "fit_reason": np.zeros((n, 5), dtype=np.uint8),
-            "t_fit": np.full(n, np.nan),
-            "status": np.zeros((n, 2), dtype=np.uint8),
-            "t_e": np.full((n, 2), np.nan),
-            "num_steps": np.zeros((n, 2), dtype=np.int64),
-            "samples": np.full((n, 2, plan.job.samples, 5), np.nan),
-        }
+        out = PointResults.empty(n, plan.job.samples)
         # Without lockstep, ranking buys nothing, and a stiff point costs only its primary
         # budget before its fallback: the pilot would cost more than it saves (measured,
         # docs/performance.md).
@@ -262,17 +306,15 @@ class Engine:
         self._solve_pool(
             input_index, primary, plan.settings, self.call_size, points, x0, cost, out, lockstep
         )
-        solver_pass = np.zeros(n, dtype=np.uint8)
         if plan.fallback is not None:
-            exhausted = (out["status"] == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
+            exhausted = (out.status == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
             self._solve_pool(
                 input_index, redo, plan.fallback, self.fallback_size, points, x0, cost, out, None
             )
-            solver_pass[redo] = 1
-        return PointResults(
-            data=out, solver_pass=solver_pass, lockstep_efficiency=lockstep.efficiency
-        )
+            out.solver_pass[redo] = 1
+        out.lockstep_efficiency = lockstep.efficiency
+        return out
 
     def solve(self, tile: Tile) -> TileResult:
         """Solve one tile on its own (a window of one)."""
@@ -294,17 +336,17 @@ class Engine:
         for tile in window:
             rows = slice(start, start + tile.size)
             start += tile.size
-            data = {k: v[rows] for k, v in res.data.items()}
-            stats = {
-                "lockstep_efficiency": res.lockstep_efficiency,
-                "wall_s": wall * tile.size / total,
-                "max_steps": int(data["num_steps"].max()),
-                "fallback_points": int(res.solver_pass[rows].sum()),
-            }
-            out.append(TileResult(tile, self._shape(tile, data, res.solver_pass[rows]), stats))
+            mine = res.rows(rows)
+            stats = TileStats(
+                lockstep_efficiency=res.lockstep_efficiency,
+                wall_s=wall * tile.size / total,
+                max_steps=int(mine.num_steps.max()),
+                fallback_points=int(mine.solver_pass.sum()),
+            )
+            out.append(TileResult(tile, self._shape(tile, mine), stats))
         return out
 
-    def _shape(self, tile: Tile, data: dict[str, np.ndarray], solver_pass: np.ndarray) -> dict:
+    def _shape(self, tile: Tile, res: PointResults) -> TileData:
         """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
         plan = self.plan
         shape = tile.shape
@@ -315,16 +357,16 @@ class Engine:
             x = np.moveaxis(x, 1, 0)[order]
             return x.reshape((2, *shape, *x.shape[2:]))
 
-        return {
-            "fit": data["fit"].reshape((*shape, -1)),
-            "fit_reason": data["fit_reason"].reshape((*shape, -1)),
-            "t_fit": data["t_fit"].reshape(shape),
-            "solver_pass": solver_pass.reshape(shape),
-            "t_e": per_model(data["t_e"]),
-            "status": per_model(data["status"]).astype(np.uint8),
-            "num_steps": per_model(data["num_steps"]).astype(np.int64),
-            "trajectories": per_model(data["samples"]).astype(dtype),
-        }
+        return TileData(
+            fit=res.fit.reshape((*shape, -1)),
+            fit_reason=res.fit_reason.reshape((*shape, -1)),
+            t_fit=res.t_fit.reshape(shape),
+            solver_pass=res.solver_pass.reshape(shape),
+            t_e=per_model(res.t_e),
+            status=per_model(res.status).astype(np.uint8),
+            num_steps=per_model(res.num_steps).astype(np.int64),
+            trajectories=per_model(res.samples).astype(dtype),
+        )
 
     def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
         """Solve the windows that hold a tile of `todo` (`Plan.pending_windows`), calling

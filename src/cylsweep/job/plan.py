@@ -7,6 +7,8 @@ that made it.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -19,7 +21,6 @@ from cylsweep.job.grid import Grid, Tile, block_shape, tiles, windows
 from cylsweep.model.equations import MODELS, Formulation, formulation
 from cylsweep.model.inputs import Signal, as_arrays
 from cylsweep.solve.settings import SolverSettings
-from cylsweep.store.writer import Layout, ResultStore, config_hash
 
 FIT_METHOD = (
     "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
@@ -27,6 +28,21 @@ FIT_METHOD = (
     "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), so the "
     "FIT does not depend on the sample count"
 )
+
+
+#: Job keys that say where and how a sweep runs, not what it computes.
+SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
+
+
+def config_hash(resolved: dict[str, Any]) -> str:
+    """SHA-256 of the resolved job, without the keys of `SCHEDULING_KEYS`.
+
+    Where a result lives, and how the work is cut into batches, windows or tasks, is not what
+    is computed (they change the rounding at marginal points, not the computation), so a file
+    resumes under other such settings.
+    """
+    identity = {k: v for k, v in resolved.items() if k not in SCHEDULING_KEYS}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -75,21 +91,6 @@ class Plan:
         """Index into (reference, candidate) for each model of `MODELS`."""
         names = [f.model for f in self.forms]
         return [names.index(m) for m in MODELS]
-
-    def layout(self) -> Layout:
-        job = self.job
-        return Layout(
-            grid=self.grid,
-            tiles=self.tiles,
-            block=self.block,
-            samples=job.samples,
-            times=self.times,
-            input_specs=[spec.model_dump() for spec in job.inputs],
-            axis_spacing={k: getattr(job.grid, k).kind for k in ("D", "A", "P")},
-            trajectories=job.store.trajectories,
-            dtype=job.store.dtype,
-            compression=None if job.store.compression == "none" else job.store.compression,
-        )
 
 
 def plan_job(job: JobConfig) -> Plan:
@@ -148,8 +149,3 @@ def initial_state_of(job: JobConfig) -> str | tuple[float, ...]:
 
 def resolved_yaml(plan: Plan) -> str:
     return yaml.safe_dump(plan.resolved, sort_keys=False)
-
-
-def pending_tiles(plan: Plan, store: ResultStore) -> list[Tile]:
-    done = store.done_mask()
-    return [t for t in plan.tiles if not done[t.region].all()]

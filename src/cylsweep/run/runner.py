@@ -9,23 +9,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cylsweep.analysis.summary import summarize
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import StoreError
-from cylsweep.job import sizing
-from cylsweep.job.plan import FIT_METHOD, Plan, pending_tiles, plan_job
+from cylsweep.job.grid import Tile
+from cylsweep.job.plan import FIT_METHOD, Plan, plan_job
 from cylsweep.job.plan import resolved_yaml as _resolved_yaml
-from cylsweep.run.executors.choice import (
-    Executor,
-    TileFailure,
-    executor_workers,
-    start,
-    window_size_for,
-)
+from cylsweep.run import sizing
+from cylsweep.run.executors.base import Executor, TileFailure
+from cylsweep.run.executors.choice import executor_workers, start, window_size_for
 from cylsweep.store import provenance
 from cylsweep.store.choose import open_store
+from cylsweep.store.layout import Layout
 from cylsweep.store.writer import ResultStore, check_writable
 
 
@@ -109,14 +105,14 @@ def run(
     progress: Progress | None = None,
     executor: Executor | None = None,
     limits: Limits | None = None,
-) -> dict[str, Any]:
+) -> Path:
     """Run or resume `job` on `executor` (default: the one `job.executor` asks for, started
-    here and closed at the end); returns the summary of the finished file.
+    here and closed at the end); returns the path of the file written.
 
     Tiles that fail on every attempt (Dask executor) are listed in the `failed_tiles`
     attribute and the summary; their points stay not done, so `--resume` retries them.
     With `overwrite`, an existing file is replaced only once the new one is complete
-    (`cylsweep.store.choose`); the summary is then of the file written so far.
+    (`cylsweep.store.choose`); until then the path returned is that of the new file.
     """
     progress = progress or Progress()
     output = Path(job.output)
@@ -129,7 +125,7 @@ def run(
         store, replacement = open_store(
             output,
             config_hash=plan.hash,
-            layout=plan.layout(),
+            layout=Layout.of(plan),
             resume=resume,
             overwrite=overwrite,
             attrs=_provenance_attrs(plan, where),
@@ -147,7 +143,14 @@ def run(
     finally:
         if owned:
             executor.close()
-    return summarize(written)
+    return written
+
+
+
+def pending_tiles(plan: Plan, store: ResultStore) -> list[Tile]:
+    """The tiles of `plan` with a point not done in `store`."""
+    done = store.done_mask()
+    return [t for t in plan.tiles if not done[t.region].all()]
 
 
 @dataclass(frozen=True)
@@ -160,7 +163,7 @@ class Limits:
 
 def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
     """Refuse an output path that cannot be created, or a job too big for the disk or the
-    memory (`cylsweep.job.sizing`), before any work."""
+    memory (`cylsweep.run.sizing`), before any work."""
     check_writable(output)  # first: the free space is read from the output's directory
     limits = limits or Limits()
     existing = output.stat().st_size if resume and output.is_file() else 0

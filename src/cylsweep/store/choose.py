@@ -14,7 +14,8 @@ import os
 from pathlib import Path
 
 from cylsweep.errors import StoreError
-from cylsweep.store.writer import Layout, ResultStore, held_elsewhere
+from cylsweep.store.layout import Layout
+from cylsweep.store.writer import ResultStore, held_elsewhere
 
 
 def partial_path(output: Path) -> Path:

@@ -1,11 +1,6 @@
-"""The HDF5 result file of a sweep: layout, provenance, crash-safe writes and resume.
+"""Writing the HDF5 result file of a sweep: creation, crash-safe writes and resume.
 
-The file follows netCDF-4 conventions through HDF5 dimension scales, so that
-`xarray.open_dataset(path, engine="h5netcdf")` shows named dimensions and coordinates:
-
-    model (2), input, D, A, P, channel (5), sample, tile
-
-Every dataset is preallocated at creation and filled tile by tile. A tile's data is written and
+What the file holds is `cylsweep.store.layout`. Every dataset is preallocated at creation and filled tile by tile. A tile's data is written and
 flushed before its points are set in `done`, and `done` is flushed after that; a killed run
 therefore leaves a file whose `done` points are complete, and `--resume` recomputes the rest.
 Nothing is ever unpickled: metadata are plain attributes, JSON or YAML text.
@@ -13,43 +8,36 @@ Nothing is ever unpickled: metadata are plain attributes, JSON or YAML text.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from cylsweep.engine.engine import TileData, TileStats
 from cylsweep.errors import DiskFullError, StoreError
-from cylsweep.job.grid import Grid, Tile
+from cylsweep.job.grid import Tile
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
-from cylsweep.solve.fit import FitReason
-from cylsweep.solve.status import Status, flag_attributes
 from cylsweep.store.disk import MARGIN, Reserve, free_bytes, is_no_space, reserve_path
-
-FORMAT_VERSION = "1"
-STATUS_UNSET = 255
-STRING = h5py.string_dtype(encoding="utf-8")
-
-AXIS_LONG_NAMES = {
-    "D": "D* = D sqrt(L/(M b A_cap))",
-    "A": "A* = A_rod/A_cap",
-    "P": "P* = P/b",
-}
-CHANNEL_UNITS = {"s": "L", "v": "L/T_s", "p_cap": "b", "p_rod": "b", "f": "b A_cap"}
-CHANNEL_NAMES = {
-    "s": "piston displacement",
-    "v": "piston velocity",
-    "p_cap": "cap-side pressure",
-    "p_rod": "rod-side pressure",
-    "f": "driving force",
-}
-
+from cylsweep.store.layout import (
+    AXIS_LONG_NAMES,
+    CHANNEL_UNITS,
+    DONE,
+    FORMAT_VERSION,
+    INPUT_SPEC,
+    STRING,
+    T_U,
+    TILE_STATS_VARIABLES,
+    TILE_VARIABLES,
+    TIME,
+    TRAJECTORIES,
+    UNITS,
+    Layout,
+    stats_field,
+)
 
 #: Files whose HDF5 handle could not be closed after a failed write. The library would try
 #: again at the interpreter's exit and may crash there; `cli.main` exits without that.
@@ -58,37 +46,6 @@ ABANDONED: list[Path] = []
 
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())[:300]
-
-
-#: Job keys that say where and how a sweep runs, not what it computes.
-SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
-
-
-def config_hash(resolved: dict[str, Any]) -> str:
-    """SHA-256 of the resolved job, without the keys of `SCHEDULING_KEYS`.
-
-    Where a result lives, and how the work is cut into batches, windows or tasks, is not what
-    is computed (they change the rounding at marginal points, not the computation), so a file
-    resumes under other such settings.
-    """
-    identity = {k: v for k, v in resolved.items() if k not in SCHEDULING_KEYS}
-    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Everything needed to create the file."""
-
-    grid: Grid
-    tiles: Sequence[Tile]
-    block: tuple[int, int, int]
-    samples: int
-    times: np.ndarray  # (input, sample), T_s units
-    input_specs: list[dict[str, Any]]
-    axis_spacing: dict[str, str]
-    trajectories: bool
-    dtype: str
-    compression: str | None
 
 
 class ResultStore:
@@ -100,8 +57,8 @@ class ResultStore:
         self.reserve = Reserve(path)
         #: Set when a write failed and the file could not be closed whole afterwards.
         self.abandoned = False
-        self._done_points = int(np.count_nonzero(file["done"][...]))
-        self._points = int(np.prod(file["done"].shape))
+        self._done_points = int(np.count_nonzero(file[DONE.name][...]))
+        self._points = int(np.prod(file[DONE.name].shape))
         # Held open for the file's life: a dataset object that h5py drops flushes its chunk
         # cache as it goes, and a failure there is printed and ignored instead of raised.
         self._datasets = {name: file[name] for name in file if isinstance(file[name], h5py.Dataset)}
@@ -142,7 +99,6 @@ class ResultStore:
     @staticmethod
     def _build(f: h5py.File, layout: Layout, attrs: dict[str, Any]) -> None:
         grid = layout.grid
-        n_in = grid.n_inputs
         b_d, b_a, b_p = layout.block
         comp = {} if layout.compression is None else {"compression": layout.compression}
         if layout.compression == "gzip":
@@ -157,7 +113,9 @@ class ResultStore:
 
         scales = {
             "model": coord("model", list(MODELS), STRING, long_name="model"),
-            "input": coord("input", np.arange(n_in), np.int32, long_name="test input index"),
+            "input": coord(
+                "input", np.arange(grid.n_inputs), np.int32, long_name="test input index"
+            ),
             **{
                 name: coord(
                     name,
@@ -175,133 +133,34 @@ class ResultStore:
             ),
             "tile": coord("tile", np.arange(len(layout.tiles)), np.int32, long_name="tile index"),
         }
-
-        def var(name, dims, dtype, fill, chunks=None, long_name="", units=None, **extra):
-            shape = tuple(len(scales[d]) for d in dims)
-            kwargs = {"chunks": chunks} if chunks else {}
-            if chunks:  # a checksum per chunk: damage is an error on reading, not wrong data
-                kwargs |= comp | {"fletcher32": True}
-            ds = f.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, **kwargs)
-            for i, d in enumerate(dims):
+        # A chunk is one tile's block: one model, one input, the block, every channel/sample.
+        chunk_of = {
+            "model": 1,
+            "input": 1,
+            "D": b_d,
+            "A": b_a,
+            "P": b_p,
+            "channel": len(CHANNELS),
+            "sample": layout.samples,
+        }
+        for v in layout.variables():
+            shape = tuple(len(scales[d]) for d in v.dims)
+            kwargs: dict[str, Any] = {}
+            if v.chunked:  # a checksum per chunk: damage is an error on reading, not wrong data
+                kwargs = {"chunks": tuple(chunk_of[d] for d in v.dims), **comp, "fletcher32": True}
+            dtype = layout.dtype if v is TRAJECTORIES else v.dtype
+            ds = f.create_dataset(v.name, shape=shape, dtype=dtype, fillvalue=v.fill, **kwargs)
+            for i, d in enumerate(v.dims):
                 ds.dims[i].attach_scale(scales[d])
-            ds.attrs["long_name"] = long_name
-            if units is not None:
-                ds.attrs["units"] = units
-            for k, v in extra.items():
-                ds.attrs[k] = v
-            return ds
-
-        point = ("input", "D", "A", "P")
-        point_chunks = (1, b_d, b_a, b_p)
-        model_chunks = (1, *point_chunks)
-
-        var("time", ("input", "sample"), np.float64, np.nan, long_name="time t*", units="T_s")
-        f["time"][...] = layout.times
-        var("input_spec", ("input",), STRING, "", long_name="test input (JSON)")
-        f["input_spec"][...] = [json.dumps(s, sort_keys=True) for s in layout.input_specs]
-        var("T_u", ("input",), np.float64, np.nan, long_name="test period T_u*", units="T_s")
-        f["T_u"][...] = layout.times[:, -1]
-        var("channel_units", ("channel",), STRING, "", long_name="scale of each channel")
-        f["channel_units"][...] = [CHANNEL_UNITS[c] for c in CHANNELS]
-
-        var(
-            "fit",
-            (*point, "channel"),
-            np.float64,
-            np.nan,
-            (*point_chunks, len(CHANNELS)),
-            long_name="FIT of the candidate model against the reference model",
-            units="percent",
-        )
-        var(
-            "fit_reason",
-            (*point, "channel"),
-            np.uint8,
-            255,
-            (*point_chunks, len(CHANNELS)),
-            long_name="why the FIT is what it is",
-            **flag_attributes(FitReason),
-        )
-        var(
-            "t_fit",
-            point,
-            np.float64,
-            np.nan,
-            point_chunks,
-            long_name="T_e: end of the FIT window (earliest t_e of the two models)",
-            units="T_s",
-        )
-        var(
-            "t_e",
-            ("model", *point),
-            np.float64,
-            np.nan,
-            model_chunks,
-            long_name="end of numerical existence t_e",
-            units="T_s",
-        )
-        var(
-            "status",
-            ("model", *point),
-            np.uint8,
-            STATUS_UNSET,
-            model_chunks,
-            long_name="how the solve ended",
-            **flag_attributes(Status),
-        )
-        var(
-            "num_steps",
-            ("model", *point),
-            np.int64,
-            -1,
-            model_chunks,
-            long_name="solver steps (accepted and rejected)",
-        )
-        var(
-            "solver_pass",
-            point,
-            np.uint8,
-            255,
-            point_chunks,
-            long_name="which solver produced the point",
-            flag_values=np.array([0, 1], dtype=np.uint8),
-            flag_meanings="primary stiff_fallback",
-        )
-        if layout.trajectories:
-            var(
-                "trajectories",
-                ("model", *point, "sample", "channel"),
-                layout.dtype,
-                np.nan,
-                (*model_chunks, layout.samples, len(CHANNELS)),
-                long_name="sampled outputs, NaN after t_e",
-                units="see channel_units",
-            )
-        var(
-            "done",
-            point,
-            np.uint8,
-            0,
-            point_chunks,
-            long_name="point written completely (set after its data)",
-        )
-        for name, long_name, dtype, fill in [
-            (
-                "tile_lockstep_efficiency",
-                "useful / paid lane-steps of the primary batches of the tile's window",
-                np.float64,
-                np.nan,
-            ),
-            (
-                "tile_wall_s",
-                "solve time of the tile's window, shared out by point count",
-                np.float64,
-                np.nan,
-            ),
-            ("tile_max_steps", "largest step count in the tile", np.int64, -1),
-            ("tile_fallback_points", "points re-solved by the stiff fallback", np.int64, -1),
-        ]:
-            var(name, ("tile",), dtype, fill, long_name=long_name)
+            ds.attrs["long_name"] = v.long_name
+            if v.units is not None:
+                ds.attrs["units"] = v.units
+            for k, value in v.attrs.items():
+                ds.attrs[k] = value
+        f[TIME.name][...] = layout.times
+        f[INPUT_SPEC.name][...] = [json.dumps(s, sort_keys=True) for s in layout.input_specs]
+        f[T_U.name][...] = layout.times[:, -1]
+        f[UNITS.name][...] = [CHANNEL_UNITS[c] for c in CHANNELS]
         for key, value in attrs.items():
             f.attrs[key] = value
         f.attrs["format_version"] = FORMAT_VERSION
@@ -325,31 +184,29 @@ class ResultStore:
         return store
 
     def done_mask(self) -> np.ndarray:
-        return self._datasets["done"][...].astype(bool)
+        return self._datasets[DONE.name][...].astype(bool)
 
     # --- writing ------------------------------------------------------------------------
 
-    def write_tile(self, tile: Tile, data: dict[str, np.ndarray], stats: dict[str, Any]) -> None:
+    def write_tile(self, tile: Tile, data: TileData, stats: TileStats) -> None:
         """Write one tile's arrays, flush, then mark its points done and flush again.
 
-        `data` holds arrays shaped like the tile region: per-point arrays (bD, bA, bP, ...),
-        per-model arrays (2, bD, bA, bP, ...), in model order `MODELS`. Refuses, before writing,
-        when the disk has less room than the tile's uncompressed bytes (`cylsweep.store.disk`).
+        `data` holds arrays shaped like the tile's block, per model in `MODELS` order; each
+        field fills the `tile` variable of its name (`cylsweep.store.layout`). Refuses, before
+        writing, when the disk has less room than the tile's uncompressed bytes
+        (`cylsweep.store.disk`).
         """
-        self._check_room(sum(np.asarray(v).nbytes for v in data.values()))
+        arrays = {v.name: np.asarray(getattr(data, v.name)) for v in TILE_VARIABLES}
+        self._check_room(sum(a.nbytes for a in arrays.values()))
         f = self._datasets
-        region = tile.region
         try:
-            for name in ("fit", "fit_reason", "t_fit", "solver_pass"):
-                f[name][region] = data[name]
-            for name in ("t_e", "status", "num_steps"):
-                f[name][(slice(None), *region)] = data[name]
-            if "trajectories" in f and "trajectories" in data:
-                f["trajectories"][(slice(None), *region)] = data["trajectories"]
-            for key, value in stats.items():
-                f[f"tile_{key}"][tile.index] = value
+            for v in TILE_VARIABLES:
+                if v.name in f:
+                    f[v.name][v.region(tile)] = arrays[v.name]
+            for v in TILE_STATS_VARIABLES:
+                f[v.name][tile.index] = getattr(stats, stats_field(v))
             self.file.flush()
-            f["done"][region] = 1
+            f[DONE.name][tile.region] = 1
             self.file.flush()
         except (OSError, RuntimeError) as exc:
             self._write_failed(exc)
@@ -435,7 +292,8 @@ def held_elsewhere(path: Path) -> str:
 
 
 #: The datasets a resume reads or writes, besides `done`.
-_RESUMED = ("fit", "fit_reason", "t_fit", "t_e", "status", "num_steps", "solver_pass", "done")
+#: What resume reads back whole: every per-point dataset.
+_RESUMED = tuple(v.name for v in (*TILE_VARIABLES, DONE) if v is not TRAJECTORIES)
 
 
 def _check_whole(f: h5py.File, path: Path) -> None:
@@ -444,15 +302,15 @@ def _check_whole(f: h5py.File, path: Path) -> None:
     The per-point datasets are read back whole (a few dozen bytes a point; each chunk carries a
     Fletcher-32 checksum, so zeroed or overwritten bytes fail the read). The trajectories'
     chunk index is walked and each chunk must lie inside the file, without decompressing the
-    data: reading it all back costs about 30 s per GB here; a damaged trajectory chunk fails
-    its checksum when it is read, rather than giving wrong numbers.
+    data, which would cost far more (docs/performance.md, version 10); a damaged trajectory chunk
+    fails its checksum when it is read, rather than giving wrong numbers.
     """
     try:
         if f.attrs.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"format_version {f.attrs.get('format_version')!r}")
         for name in _RESUMED:
             f[name][...]
-        if "trajectories" in f:
+        if TRAJECTORIES.name in f:
             size = path.stat().st_size
             outside = []
 
@@ -460,7 +318,7 @@ def _check_whole(f: h5py.File, path: Path) -> None:
                 if chunk.byte_offset + chunk.size > size:
                     outside.append(chunk.chunk_offset)
 
-            f["trajectories"].id.chunk_iter(check)
+            f[TRAJECTORIES.name].id.chunk_iter(check)
             if outside:
                 raise ValueError(f"{len(outside)} trajectory chunks lie outside the file")
     except Exception as exc:

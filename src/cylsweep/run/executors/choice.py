@@ -17,82 +17,15 @@ solved by `sweep.Engine.solve_window`, so both executors give the same bits; the
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 from pydantic import ValidationError
 
 from cylsweep.config.job import ExecutorSpec, JobConfig, local_cluster_workers
-from cylsweep.engine.devices import describe, sweep_devices
-from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import ConfigError
-from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-
-
-@dataclass(frozen=True)
-class TileFailure:
-    """A tile given up on after its attempts; its points stay not done."""
-
-    tile: int
-    input: int
-    attempts: int
-    error: str
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "tile": self.tile,
-            "input": self.input,
-            "attempts": self.attempts,
-            "error": self.error,
-        }
-
-
-Write = Callable[[TileResult], None]
-
-
-class Executor(Protocol):
-    """What the runner needs from an executor."""
-
-    kind: str
-
-    def provenance(self) -> dict[str, str]:
-        """`executor`, `cluster` and `devices`, as the result file records them."""
-        ...
-
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        """Solve `todo`, calling `write` in this thread as each tile finishes."""
-        ...
-
-    def close(self) -> None: ...
-
-
-class LocalExecutor:
-    """All local devices, in this process."""
-
-    kind = "local"
-
-    def __init__(self, devices: list[Any] | None = None):
-        self.devices = devices or sweep_devices()
-
-    def provenance(self) -> dict[str, str]:
-        return {"executor": "local", "cluster": "", "devices": describe(self.devices)}
-
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        Engine(plan, self.devices).run(todo, write)
-        return []
-
-    def close(self) -> None:
-        pass
-
-
-def default_workers() -> int:
-    """One worker process per usable core."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+from cylsweep.run.executors.base import Executor, default_workers
+from cylsweep.run.executors.local import LocalExecutor
 
 
 def start(spec: ExecutorSpec, **dask_options: Any) -> Executor:
@@ -187,7 +120,7 @@ def window_size_for(job: JobConfig, workers: int | None) -> JobConfig:
     """
     if workers is None or workers < 2 or "window_size" in job.model_fields_set:
         return job
-    from cylsweep.job.sizing import footprint
+    from cylsweep.run.sizing import footprint
 
     size = -(-footprint(job).points // (WINDOWS_PER_WORKER * workers))
     size = min(job.window_size, max(size, job.tile_size))

@@ -28,7 +28,6 @@ import os
 import time
 import uuid
 from asyncio import CancelledError
-from collections.abc import Callable
 from typing import Any
 
 import yaml
@@ -38,12 +37,12 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers
 from cylsweep.config.loading import parse
 from cylsweep.engine import compilation_cache
-from cylsweep.engine.devices import _backend_started, configure_cpu_devices, describe, sweep_devices
+from cylsweep.engine.devices import backend_started, configure_cpu_devices, describe, sweep_devices
 from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, plan_job, resolved_yaml
-from cylsweep.run.executors.choice import TileFailure, Write, default_workers
+from cylsweep.run.executors.base import TileFailure, Write, default_workers
 
 #: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
 WORKER_DEVICES_ENV = "CYLSWEEP_WORKER_DEVICES"
@@ -55,7 +54,6 @@ XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 LOOPBACK = "127.0.0.1"
 
 #: A test-only hook: called in the worker with each tile index of a window before it is solved.
-Fault = Callable[[int], None]
 
 
 def worker_environment(base: dict[str, str] | None = None) -> dict[str, str]:
@@ -75,7 +73,7 @@ def worker_environment(base: dict[str, str] | None = None) -> dict[str, str]:
 
 def prepare_worker() -> None:
     """Configure JAX in this process, if its backend has not started yet; idempotent."""
-    if not _backend_started():
+    if not backend_started():
         os.environ.update(worker_environment())
         configure_cpu_devices(int(os.environ.get(WORKER_DEVICES_ENV, "1")))
         compilation_cache.enable()  # as in the CLI: on unless CYLSWEEP_COMPILATION_CACHE=off
@@ -84,7 +82,7 @@ def prepare_worker() -> None:
 def prepare_driver() -> None:
     """The driver solves nothing: keep its JAX off the GPU memory that workers on the same
     node need (no effect once JAX's backend has started)."""
-    if not _backend_started():
+    if not backend_started():
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 
@@ -112,16 +110,11 @@ def _engine(config_yaml: str) -> tuple[Plan, Engine]:
     return plan, _ENGINES[plan.hash]
 
 
-def solve_window(
-    config_yaml: str, window_index: int, fault: Fault | None = None
-) -> list[dict[str, Any]]:
+def solve_window(config_yaml: str, window_index: int) -> list[dict[str, Any]]:
     """The task: solve one window of the plan; numpy arrays and plain numbers back, per tile."""
     prepare_worker()
     plan, engine = _engine(config_yaml)
     window = plan.windows[window_index]
-    if fault is not None:
-        for tile in window:
-            fault(tile.index)
     results = engine.solve_window(window)
     finished = time.time()
     return [
@@ -163,14 +156,14 @@ def tls(spec: SecuritySpec | None) -> Security | None:
     )
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}"[:500]
 
 
 class DaskExecutor:
     """Windows of tiles as Dask tasks. `security` overrides `spec.security` (e.g. a dask-jobqueue
-    cluster's own); `fault` is a test hook (see `solve_window`)."""
+    cluster's own)."""
 
     kind = "dask"
 
@@ -179,10 +172,8 @@ class DaskExecutor:
         spec: ExecutorSpec,
         *,
         security: Security | None = None,
-        fault: Fault | None = None,
     ):
         self.spec = spec
-        self.fault = fault
         self.cluster: LocalCluster | None = None
         self.client: Client | None = None
         #: Seconds from a task's end in its worker to the end of its tile's write, per tile.
@@ -205,7 +196,7 @@ class DaskExecutor:
         except (OSError, TimeoutError, ValueError) as exc:
             self.close()
             raise ExecutorError(
-                f"cannot use the Dask scheduler at {address}: {_one_line(exc)}"
+                f"cannot use the Dask scheduler at {address}: {one_line(exc)}"
             ) from None
         self.address = address
         self.devices = devices
@@ -229,7 +220,6 @@ class DaskExecutor:
                 solve_window,
                 text,
                 w,
-                self.fault,
                 key=f"cylsweep-window-{w}-{run_id}",
                 retries=self.spec.retries,
                 pure=False,
@@ -248,7 +238,7 @@ class DaskExecutor:
                 outputs = future.result()
             except (Exception, CancelledError) as exc:
                 attempts = self.spec.retries + 1
-                error = _one_line(exc)
+                error = one_line(exc)
                 failures += [TileFailure(t.index, t.input, attempts, error) for t in tiles]
             else:
                 results = {out["tile"]: out for out in outputs}

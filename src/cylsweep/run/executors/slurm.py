@@ -47,8 +47,8 @@ from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-from cylsweep.run.executors.choice import TileFailure, Write
-from cylsweep.run.executors.dask import DaskExecutor, Fault, _one_line, tls, worker_environment
+from cylsweep.run.executors.base import TileFailure, Write
+from cylsweep.run.executors.dask import DaskExecutor, one_line, tls, worker_environment
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +168,7 @@ class SlurmExecutor(DaskExecutor):
 
     kind = "slurm"
 
-    def __init__(self, spec: ExecutorSpec, *, fault: Fault | None = None):
+    def __init__(self, spec: ExecutorSpec):
         SLURMCluster = _import_slurm_cluster()
         self.slurm = spec.slurm or SlurmSpec()
         logs = Path(self.slurm.log_directory) if self.slurm.log_directory else None
@@ -197,14 +197,13 @@ class SlurmExecutor(DaskExecutor):
             if isinstance(exc, ExecutorError):
                 raise
             if isinstance(exc, (OSError, RuntimeError, ValueError, TimeoutError)):
-                raise ExecutorError(f"cannot start SLURM workers: {_one_line(exc)}") from None
+                raise ExecutorError(f"cannot start SLURM workers: {one_line(exc)}") from None
             raise
         address = self.slurm_cluster.scheduler_address
         try:
             super().__init__(
                 spec.model_copy(update={"scheduler": address, "kind": "dask"}),
                 security=self.slurm_cluster.security,
-                fault=fault,
             )
         except BaseException:
             self._close_cluster()
@@ -272,7 +271,7 @@ class SlurmExecutor(DaskExecutor):
                     if self.replace_lost_jobs():
                         suspect_until = 0.0
             except Exception as exc:  # never let the watcher die silently
-                log.warning("cylsweep SLURM watcher: %s", _one_line(exc))
+                log.warning("cylsweep SLURM watcher: %s", one_line(exc))
 
     def replace_lost_jobs(self) -> list[str]:
         """Forget the jobs SLURM no longer runs or queues and submit as many new ones."""

@@ -1,0 +1,61 @@
+"""What every executor is: the protocol the runner uses, and what it reports back.
+
+An executor takes the plan and the pending tiles and hands each finished `TileResult` to the
+runner's `write`, in the runner's thread, so the driver stays the only writer of the result
+file whatever the executor.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from cylsweep.engine.engine import TileResult
+from cylsweep.job.grid import Tile
+from cylsweep.job.plan import Plan
+
+
+@dataclass(frozen=True)
+class TileFailure:
+    """A tile given up on after its attempts; its points stay not done."""
+
+    tile: int
+    input: int
+    attempts: int
+    error: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "tile": self.tile,
+            "input": self.input,
+            "attempts": self.attempts,
+            "error": self.error,
+        }
+
+
+Write = Callable[[TileResult], None]
+
+
+class Executor(Protocol):
+    """What the runner needs from an executor."""
+
+    kind: str
+
+    def provenance(self) -> dict[str, str]:
+        """`executor`, `cluster` and `devices`, as the result file records them."""
+        ...
+
+    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+        """Solve `todo`, calling `write` in this thread as each tile finishes."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def default_workers() -> int:
+    """One worker process per usable core."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1

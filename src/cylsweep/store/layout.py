@@ -1,0 +1,259 @@
+"""The result file's table of contents: every variable, its dimensions, type, fill and meaning.
+
+The writer creates the file from this table (`cylsweep.store.writer`), and the readers (the
+analysis, the summary, the benchmark) name variables through it, so a name, a dimension or a
+fill value is written down once. The file follows netCDF-4 conventions through HDF5 dimension
+scales, so that `xarray.open_dataset(path, engine="h5netcdf")` shows named dimensions:
+
+    model (2), input, D, A, P, channel (5), sample, tile
+
+A variable's `source` says where its values come from: `tile` variables are the fields of an
+engine's `TileData` (one block of the grid at a time), `tile_stats` those of its `TileStats`
+(one value per tile, under the name `tile_<field>`), `layout` ones are written at creation,
+and `done` marks the points written completely.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import h5py
+import numpy as np
+
+from cylsweep.job.grid import Grid, Tile
+from cylsweep.job.plan import Plan
+from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.solve.fit import FitReason
+from cylsweep.solve.status import Status, flag_attributes
+
+FORMAT_VERSION = "1"
+STRING = h5py.string_dtype(encoding="utf-8")
+
+#: The fill of `status` where no solve has written yet.
+STATUS_UNSET = 255
+
+POINT = ("input", "D", "A", "P")
+PER_MODEL = ("model", *POINT)
+
+AXIS_LONG_NAMES = {
+    "D": "D* = D sqrt(L/(M b A_cap))",
+    "A": "A* = A_rod/A_cap",
+    "P": "P* = P/b",
+}
+CHANNEL_UNITS = {"s": "L", "v": "L/T_s", "p_cap": "b", "p_rod": "b", "f": "b A_cap"}
+CHANNEL_NAMES = {
+    "s": "piston displacement",
+    "v": "piston velocity",
+    "p_cap": "cap-side pressure",
+    "p_rod": "rod-side pressure",
+    "f": "driving force",
+}
+
+Source = Literal["layout", "tile", "tile_stats", "done"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One dataset of the result file."""
+
+    name: str
+    dims: tuple[str, ...]
+    dtype: Any
+    fill: Any
+    long_name: str
+    source: Source
+    units: str | None = None
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def chunked(self) -> bool:
+        """Written tile by tile: chunked like a tile, compressed and checksummed."""
+        return self.source in ("tile", "done")
+
+    @property
+    def per_model(self) -> bool:
+        return self.dims[0] == "model"
+
+    def region(self, tile: Tile) -> tuple:
+        """The index of `tile`'s block in this variable."""
+        return (slice(None), *tile.region) if self.per_model else tile.region
+
+
+TIME = Variable("time", ("input", "sample"), np.float64, np.nan, "time t*", "layout", "T_s")
+INPUT_SPEC = Variable("input_spec", ("input",), STRING, "", "test input (JSON)", "layout")
+T_U = Variable("T_u", ("input",), np.float64, np.nan, "test period T_u*", "layout", "T_s")
+UNITS = Variable("channel_units", ("channel",), STRING, "", "scale of each channel", "layout")
+FIT = Variable(
+    "fit",
+    (*POINT, "channel"),
+    np.float64,
+    np.nan,
+    "FIT of the candidate model against the reference model",
+    "tile",
+    "percent",
+)
+FIT_REASON = Variable(
+    "fit_reason",
+    (*POINT, "channel"),
+    np.uint8,
+    255,
+    "why the FIT is what it is",
+    "tile",
+    attrs=flag_attributes(FitReason),
+)
+T_FIT = Variable(
+    "t_fit",
+    POINT,
+    np.float64,
+    np.nan,
+    "T_e: end of the FIT window (earliest t_e of the two models)",
+    "tile",
+    "T_s",
+)
+T_E = Variable(
+    "t_e", PER_MODEL, np.float64, np.nan, "end of numerical existence t_e", "tile", "T_s"
+)
+STATUS = Variable(
+    "status",
+    PER_MODEL,
+    np.uint8,
+    STATUS_UNSET,
+    "how the solve ended",
+    "tile",
+    attrs=flag_attributes(Status),
+)
+NUM_STEPS = Variable(
+    "num_steps", PER_MODEL, np.int64, -1, "solver steps (accepted and rejected)", "tile"
+)
+SOLVER_PASS = Variable(
+    "solver_pass",
+    POINT,
+    np.uint8,
+    255,
+    "which solver produced the point",
+    "tile",
+    attrs={"flag_values": np.array([0, 1], dtype=np.uint8), "flag_meanings": "primary stiff_fallback"},
+)
+TRAJECTORIES = Variable(
+    "trajectories",
+    (*PER_MODEL, "sample", "channel"),
+    None,  # the job's `store.dtype`
+    np.nan,
+    "sampled outputs, NaN after t_e",
+    "tile",
+    "see channel_units",
+)
+DONE = Variable(
+    "done", POINT, np.uint8, 0, "point written completely (set after its data)", "done"
+)
+TILE_LOCKSTEP_EFFICIENCY = Variable(
+    "tile_lockstep_efficiency",
+    ("tile",),
+    np.float64,
+    np.nan,
+    "useful / paid lane-steps of the primary batches of the tile's window",
+    "tile_stats",
+)
+TILE_WALL_S = Variable(
+    "tile_wall_s",
+    ("tile",),
+    np.float64,
+    np.nan,
+    "solve time of the tile's window, shared out by point count",
+    "tile_stats",
+)
+TILE_MAX_STEPS = Variable(
+    "tile_max_steps", ("tile",), np.int64, -1, "largest step count in the tile", "tile_stats"
+)
+TILE_FALLBACK_POINTS = Variable(
+    "tile_fallback_points",
+    ("tile",),
+    np.int64,
+    -1,
+    "points re-solved by the stiff fallback",
+    "tile_stats",
+)
+
+#: Every variable but the coordinates, in the order they are created.
+VARIABLES: tuple[Variable, ...] = (
+    TIME,
+    INPUT_SPEC,
+    T_U,
+    UNITS,
+    FIT,
+    FIT_REASON,
+    T_FIT,
+    T_E,
+    STATUS,
+    NUM_STEPS,
+    SOLVER_PASS,
+    TRAJECTORIES,
+    DONE,
+    TILE_LOCKSTEP_EFFICIENCY,
+    TILE_WALL_S,
+    TILE_MAX_STEPS,
+    TILE_FALLBACK_POINTS,
+)
+
+#: What a tile writes: its block of each `tile` variable, then its `tile_stats` entries.
+TILE_VARIABLES = tuple(v for v in VARIABLES if v.source == "tile")
+TILE_STATS_VARIABLES = tuple(v for v in VARIABLES if v.source == "tile_stats")
+
+#: The root attributes a result file carries (besides `format_version`).
+ATTRIBUTES = (
+    "config_hash",
+    "config_yaml",
+    "fit_method",
+    "complete",
+    "failed_tiles",
+    "run_history",
+    "wall_time_s",
+    "trajectories_per_s",
+)
+
+
+def stats_field(variable: Variable) -> str:
+    """The `TileStats` field a `tile_stats` variable holds."""
+    return variable.name.removeprefix("tile_")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Everything needed to create the file."""
+
+    grid: Grid
+    tiles: Sequence[Tile]
+    block: tuple[int, int, int]
+    samples: int
+    times: np.ndarray  # (input, sample), T_s units
+    input_specs: list[dict[str, Any]]
+    axis_spacing: dict[str, str]
+    trajectories: bool
+    dtype: str
+    compression: str | None
+
+    @classmethod
+    def of(cls, plan: Plan) -> Layout:
+        job = plan.job
+        return cls(
+            grid=plan.grid,
+            tiles=plan.tiles,
+            block=plan.block,
+            samples=job.samples,
+            times=plan.times,
+            input_specs=[spec.model_dump() for spec in job.inputs],
+            axis_spacing={k: getattr(job.grid, k).kind for k in ("D", "A", "P")},
+            trajectories=job.store.trajectories,
+            dtype=job.store.dtype,
+            compression=None if job.store.compression == "none" else job.store.compression,
+        )
+
+    def variables(self) -> tuple[Variable, ...]:
+        """The variables of this file: `trajectories` only if the job keeps them."""
+        return tuple(v for v in VARIABLES if v is not TRAJECTORIES or self.trajectories)
+
+
+# `MODELS` and `CHANNELS` give the model and channel coordinates; named here for the writer.
+COORDINATE_VALUES = {"model": MODELS, "channel": CHANNELS}

@@ -1,0 +1,153 @@
+"""The package's layout: no import cycles, layers that import downwards only, no private
+names imported across modules. Read from the source with `ast`, not from a running import."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "src" / "cylsweep"
+
+#: Each subpackage (or top-level module) and the layer it sits in; a module may import from
+#: its own layer's package and from lower layers only.
+LAYERS = {
+    "errors": 0,
+    "runtime": 0,
+    "model": 1,
+    "solve": 2,
+    "config": 3,
+    "job": 4,
+    "engine": 5,
+    "store": 6,
+    "run": 7,
+    "analysis": 8,
+    "experiment": 8,
+    "bench": 9,
+    "cli": 10,
+    "__init__": 10,
+    "__main__": 11,
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = ["cylsweep", *path.relative_to(ROOT).with_suffix("").parts]
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {_module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+
+
+def _imports(path: Path, *, top_level_only: bool) -> list[tuple[str, list[str]]]:
+    """(module, names) of each `from cylsweep... import names` / `import cylsweep...`."""
+    tree = ast.parse(path.read_text())
+    nodes = tree.body if top_level_only else list(ast.walk(tree))
+    out = []
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("cylsweep"):
+            out.append((node.module, [a.name for a in node.names]))
+        elif isinstance(node, ast.Import):
+            out += [(a.name, []) for a in node.names if a.name.startswith("cylsweep")]
+    return out
+
+
+def _targets(module: str, names: list[str]) -> list[str]:
+    """The cylsweep modules an import statement loads (a package's `__init__` included)."""
+    out = []
+    parts = module.split(".")
+    for i in range(2, len(parts) + 1):
+        out.append(".".join(parts[:i]))
+    for name in names:
+        if f"{module}.{name}" in MODULES:
+            out.append(f"{module}.{name}")
+    return [m for m in out if m in MODULES]
+
+
+def _graph() -> dict[str, set[str]]:
+    graph = {}
+    for name, path in MODULES.items():
+        edges = set()
+        for module, names in _imports(path, top_level_only=True):
+            edges.update(_targets(module, names))
+        edges.discard(name)
+        graph[name] = edges
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_module_of_the_package_imports_itself_through_a_cycle():
+    assert _cycles(_graph()) == []
+
+
+def test_the_cycle_check_finds_a_cycle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert _cycles(graph) == [["a", "b", "c"]]
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    return LAYERS[parts[1] if len(parts) > 1 else "__init__"]
+
+
+def test_every_subpackage_has_a_layer():
+    tops = {p.stem if p.is_file() else p.name for p in ROOT.iterdir() if p.name != "__pycache__"}
+    assert tops - set(LAYERS) == set()
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_a_module_imports_only_from_its_own_layer_or_below(name):
+    mine = _layer(name)
+    upward = sorted(
+        {
+            module
+            for module, _ in _imports(MODULES[name], top_level_only=False)
+            if module in MODULES and _layer(module) > mine and not name.startswith(module)
+        }
+    )
+    assert upward == [], f"{name} (layer {mine}) imports upwards"
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_private_name_is_imported_from_another_module(name):
+    private = [
+        f"{module}.{n}"
+        for module, names in _imports(MODULES[name], top_level_only=False)
+        for n in names
+        if n.startswith("_") and module != name
+    ]
+    assert private == []
