@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from cylsweep.cli import build_parser, main
+from cylsweep.cli import main
+from cylsweep.cli.parser import build_parser
 
 COMMANDS = [
     "info",

@@ -25,6 +25,17 @@ from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.solve.status import Status
+from cylsweep.store.layout import (
+    DONE,
+    FIT,
+    FIT_REASON,
+    INPUT_SPEC,
+    SOLVER_PASS,
+    STATUS,
+    T_E,
+    T_FIT,
+    T_U,
+)
 
 #: The channel names an analysis accepts: the five outputs, and their minimum.
 CHANNEL_CHOICES = (*CHANNELS, "min")
@@ -53,18 +64,8 @@ ATTRIBUTES = (
 
 #: The datasets an analysis reads; a file without one of them is refused.
 REQUIRED = (
-    "fit",
-    "fit_reason",
-    "status",
-    "t_e",
-    "t_fit",
-    "done",
-    "solver_pass",
-    "T_u",
-    "D",
-    "A",
-    "P",
-    "input_spec",
+    *(v.name for v in (FIT, FIT_REASON, STATUS, T_E, T_FIT, DONE, SOLVER_PASS, T_U, INPUT_SPEC)),
+    *AXES,
 )
 
 
@@ -194,7 +195,7 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         job = parse(JobConfig, raw, f"{path} (stored config)")
     except (yaml.YAMLError, ConfigError) as exc:
         raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
-    done = f["done"][...]
+    done = f[DONE.name][...]
     if not np.isin(done, (0, 1)).all():
         raise AnalysisError(damaged(path, "done holds values other than 0 and 1"))
     done = done.astype(bool)
@@ -212,15 +213,15 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         A=f["A"][...],
         P=f["P"][...],
         spacing=spacing,
-        input_specs=[json.loads(s) for s in f["input_spec"].asstr()[...]],
-        T_u=f["T_u"][...],
-        fit=f["fit"][...],
-        fit_reason=f["fit_reason"][...],
-        status=f["status"][...],
-        t_e=f["t_e"][...],
-        t_fit=f["t_fit"][...],
+        input_specs=[json.loads(s) for s in f[INPUT_SPEC.name].asstr()[...]],
+        T_u=f[T_U.name][...],
+        fit=f[FIT.name][...],
+        fit_reason=f[FIT_REASON.name][...],
+        status=f[STATUS.name][...],
+        t_e=f[T_E.name][...],
+        t_fit=f[T_FIT.name][...],
         done=done,
-        solver_pass=f["solver_pass"][...],
+        solver_pass=f[SOLVER_PASS.name][...],
     )
 
 

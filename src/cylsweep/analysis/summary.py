@@ -12,14 +12,14 @@ import numpy as np
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.solve.status import Status
-from cylsweep.store.layout import STATUS_UNSET
+from cylsweep.store.layout import DONE, FIT, INPUT_SPEC, STATUS, STATUS_UNSET
 
 
 def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
     i, d, a, p = index
     return {
         "input": int(i),
-        "input_spec": json.loads(f["input_spec"][i]),
+        "input_spec": json.loads(f[INPUT_SPEC.name][i]),
         "D": float(f["D"][d]),
         "A": float(f["A"][a]),
         "P": float(f["P"][p]),
@@ -48,9 +48,9 @@ def fit_statistics(values: np.ndarray) -> dict[str, Any]:
 
 def summarize(path: str | Path) -> dict[str, Any]:
     with h5py.File(path, "r") as f:
-        done = f["done"][...].astype(bool)
-        status = f["status"][...]
-        fit = f["fit"][...]
+        done = f[DONE.name][...].astype(bool)
+        status = f[STATUS.name][...]
+        fit = f[FIT.name][...]
         out: dict[str, Any] = {
             "file": str(path),
             "points": int(done.size),

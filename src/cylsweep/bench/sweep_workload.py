@@ -35,15 +35,21 @@ from cylsweep.config.job import load_job
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import plan_job
 from cylsweep.run.runner import run
+from cylsweep.store.layout import (
+    NUM_STEPS,
+    SOLVER_PASS,
+    TILE_FALLBACK_POINTS,
+    TILE_LOCKSTEP_EFFICIENCY,
+)
 
 
 def file_metrics(path: Path, tiles: list[Tile]) -> dict[str, Any]:
     """Steps, lockstep efficiency and fallback counts read from a finished result file."""
     with h5py.File(path, "r") as f:
-        steps = f["num_steps"][...].astype(np.int64)  # (model, input, D, A, P)
-        solver_pass = f["solver_pass"][...]
-        tile_eff = f["tile_lockstep_efficiency"][...]
-        fallback = f["tile_fallback_points"][...]
+        steps = f[NUM_STEPS.name][...].astype(np.int64)  # (model, input, D, A, P)
+        solver_pass = f[SOLVER_PASS.name][...]
+        tile_eff = f[TILE_LOCKSTEP_EFFICIENCY.name][...]
+        fallback = f[TILE_FALLBACK_POINTS.name][...]
         engine_wall = float(f.attrs.get("wall_time_s", np.nan))
     # A point's useful primary steps: the larger model's count (first segment + continuation).
     per_point = np.where(solver_pass == 0, steps.max(axis=0), 0)

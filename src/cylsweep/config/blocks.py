@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import Field, model_validator
 
-from cylsweep.config.loading import Block, Number, PositiveNumber
+from cylsweep.config.loading import UNION_TAGS, Block, Number, PositiveNumber
 from cylsweep.model.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
 from cylsweep.model.params import Theta
 
@@ -85,6 +85,16 @@ InputBlock = Annotated[
 ]
 
 
+def kind_of(block: type[Block]) -> str:
+    """The `kind` tag of an input block."""
+    (kind,) = get_args(block.model_fields["kind"].annotation)
+    return kind
+
+
+#: Every input kind a file may name.
+INPUT_KINDS = tuple(kind_of(b) for b in (SineInput, ChirpInput, StepInput, TabulatedInput))
+
+
 class MultiSineInput(Block):
     """Equal-amplitude sines with Schroeder phases, dimensional (m, Hz, s)."""
 
@@ -96,3 +106,6 @@ class MultiSineInput(Block):
     def to_signal(self) -> Signal:
         n = len(self.frequencies)
         return MultiSine([self.amplitude] * n, self.frequencies, schroeder_phases(n), self.duration)
+
+
+UNION_TAGS.update((*INPUT_KINDS, kind_of(MultiSineInput)))

@@ -150,6 +150,10 @@ class DurationSpec(Block):
 SolverName = Literal[tuple(SOLVERS)]  # type: ignore[valid-type]
 ModelName = Literal[MODELS]  # type: ignore[valid-type]
 
+#: Where a sweep's tiles are solved (`cylsweep.run.executors`).
+EXECUTOR_KINDS = ("local", "dask", "slurm")
+ExecutorKind = Literal[EXECUTOR_KINDS]  # type: ignore[valid-type]
+
 
 class FallbackSpec(Block):
     """Re-solve points that exceed `after_steps` steps with `method`, an implicit solver."""
@@ -265,7 +269,7 @@ class ExecutorSpec(Block):
     one executor resumes with another.
     """
 
-    kind: Literal["local", "dask", "slurm"] = "local"
+    kind: ExecutorKind = "local"
     cluster: str | None = None
     scheduler: str | None = None
     retries: Integer = Field(default=2, ge=0)

@@ -35,12 +35,14 @@ class Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-_INPUT_KINDS = ("sine", "chirp", "step", "tabulated", "multisine")
+#: The tags of the discriminated unions of the schemas (the input kinds), which pydantic puts in
+#: the key path of an error; each schema module adds its own (`cylsweep.config.blocks`).
+UNION_TAGS: set[str] = set()
 _UNION_BRANCH = re.compile(r"\w+\[.*\]")
 
 
 def _is_branch(part: Any) -> bool:
-    return isinstance(part, str) and (part in _INPUT_KINDS or bool(_UNION_BRANCH.fullmatch(part)))
+    return isinstance(part, str) and (part in UNION_TAGS or bool(_UNION_BRANCH.fullmatch(part)))
 
 
 def _location(loc: tuple[Any, ...]) -> str:

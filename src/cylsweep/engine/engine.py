@@ -34,10 +34,9 @@ from cylsweep.engine.kernels import DeviceQueue, lane_steps, pair_kernel, pilot_
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.job.grid import Tile, padded
 from cylsweep.job.plan import Plan, initial_state_of
-from cylsweep.model.equations import State, outputs
+from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.fit import fit_from_integrals
-from cylsweep.solve.pair import N_CHANNELS
 from cylsweep.solve.settings import Controls, SolverSettings
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import Status
@@ -85,7 +84,11 @@ class PointResults:
 
     def rows(self, rows: slice) -> PointResults:
         return PointResults(
-            **{f.name: getattr(self, f.name)[rows] for f in fields(self) if f.name != "lockstep_efficiency"},
+            **{
+                f.name: getattr(self, f.name)[rows]
+                for f in fields(self)
+                if f.name != "lockstep_efficiency"
+            },
             lockstep_efficiency=self.lockstep_efficiency,
         )
 

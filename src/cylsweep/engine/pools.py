@@ -37,7 +37,7 @@ import numpy as np
 
 from cylsweep.engine.kernels import PairLanes, PilotLanes
 from cylsweep.job.grid import cost_batches
-from cylsweep.solve.pair import N_CHANNELS
+from cylsweep.model.equations import N_CHANNELS
 from cylsweep.solve.status import Ending, Status, status_of
 
 #: What a chunk returns per lane and how a segment's record combines its chunks.

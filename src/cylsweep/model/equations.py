@@ -29,6 +29,7 @@ from cylsweep.model.params import Theta
 
 MODELS = ("conventional", "proposed")
 CHANNELS = ("s", "v", "p_cap", "p_rod", "f")
+N_CHANNELS = len(CHANNELS)
 
 
 class State(NamedTuple):

@@ -146,7 +146,6 @@ def run(
     return written
 
 
-
 def pending_tiles(plan: Plan, store: ResultStore) -> list[Tile]:
     """The tiles of `plan` with a point not done in `store`."""
     done = store.done_mask()

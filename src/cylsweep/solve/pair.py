@@ -28,15 +28,13 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from cylsweep.model.domain import domain_margins
-from cylsweep.model.equations import CHANNELS, Formulation, State, outputs
+from cylsweep.model.equations import N_CHANNELS, Formulation, State, outputs
 from cylsweep.model.inputs import Signal
 from cylsweep.model.params import Theta
 from cylsweep.solve.integrate import integrate
 from cylsweep.solve.settings import Controls
 from cylsweep.solve.single import TRACE_COUNTS
 from cylsweep.solve.status import ending_of
-
-N_CHANNELS = len(CHANNELS)
 
 
 class PairSolution(eqx.Module):

@@ -24,7 +24,6 @@ import numpy as np
 
 from cylsweep.job.grid import Grid, Tile
 from cylsweep.job.plan import Plan
-from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import FitReason
 from cylsweep.solve.status import Status, flag_attributes
 
@@ -134,7 +133,10 @@ SOLVER_PASS = Variable(
     255,
     "which solver produced the point",
     "tile",
-    attrs={"flag_values": np.array([0, 1], dtype=np.uint8), "flag_meanings": "primary stiff_fallback"},
+    attrs={
+        "flag_values": np.array([0, 1], dtype=np.uint8),
+        "flag_meanings": "primary stiff_fallback",
+    },
 )
 TRAJECTORIES = Variable(
     "trajectories",
@@ -145,9 +147,7 @@ TRAJECTORIES = Variable(
     "tile",
     "see channel_units",
 )
-DONE = Variable(
-    "done", POINT, np.uint8, 0, "point written completely (set after its data)", "done"
-)
+DONE = Variable("done", POINT, np.uint8, 0, "point written completely (set after its data)", "done")
 TILE_LOCKSTEP_EFFICIENCY = Variable(
     "tile_lockstep_efficiency",
     ("tile",),
@@ -201,18 +201,6 @@ VARIABLES: tuple[Variable, ...] = (
 TILE_VARIABLES = tuple(v for v in VARIABLES if v.source == "tile")
 TILE_STATS_VARIABLES = tuple(v for v in VARIABLES if v.source == "tile_stats")
 
-#: The root attributes a result file carries (besides `format_version`).
-ATTRIBUTES = (
-    "config_hash",
-    "config_yaml",
-    "fit_method",
-    "complete",
-    "failed_tiles",
-    "run_history",
-    "wall_time_s",
-    "trajectories_per_s",
-)
-
 
 def stats_field(variable: Variable) -> str:
     """The `TileStats` field a `tile_stats` variable holds."""
@@ -253,7 +241,3 @@ class Layout:
     def variables(self) -> tuple[Variable, ...]:
         """The variables of this file: `trajectories` only if the job keeps them."""
         return tuple(v for v in VARIABLES if v is not TRAJECTORIES or self.trajectories)
-
-
-# `MODELS` and `CHANNELS` give the model and channel coordinates; named here for the writer.
-COORDINATE_VALUES = {"model": MODELS, "channel": CHANNELS}
