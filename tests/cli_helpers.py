@@ -9,7 +9,7 @@ import subprocess
 import sys
 from typing import NamedTuple
 
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 
 SYNTH = "configs/synth.yaml"
 COARSE = "results/reference/coarse.h5"

@@ -18,7 +18,7 @@ import sys
 
 import h5py
 
-from cylsweep import cli
+from cylsweep.cli import main as cli
 from cylsweep.store import writer as store
 
 

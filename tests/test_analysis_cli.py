@@ -25,7 +25,7 @@ from browser import chromium_path, is_blank, render
 from cli_helpers import cli
 from cylsweep.analysis.evaluate import PointEvaluator
 from cylsweep.analysis.results import load
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import fit_ratio
 from cylsweep.solve.status import Status

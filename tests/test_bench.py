@@ -16,7 +16,7 @@ from cylsweep.bench.accuracy import channel_errors, gate
 from cylsweep.bench.command import machine
 from cylsweep.bench.measure import measure_steady
 from cylsweep.bench.workloads import BOX, STEADY, STEADY_POINTS, draw_points, solve_steady
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.engine.kernels import DeviceSplit, lane_steps
 from cylsweep.errors import AccuracyError
 from scipy_reference import reference_solve

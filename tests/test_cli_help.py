@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.cli.parser import build_parser
 
 COMMANDS = [

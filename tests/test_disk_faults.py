@@ -19,7 +19,7 @@ import h5py
 import pytest
 
 from cli_helpers import ENV
-from cylsweep import cli
+from cylsweep.cli import main as cli
 from sweep_helpers import (
     KILL_JOB,
     RESULT_ARRAYS,
@@ -237,7 +237,7 @@ def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
 
 HANG = """
 import sys, time
-from cylsweep import cli
+from cylsweep.cli import main as cli
 from cylsweep.store import writer as store
 from cylsweep.analysis import results
 results._read = store._check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cli_helpers import cli_json
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.config.info import load_info_config
 from cylsweep.model.equations import CHANNELS
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.errors import ConfigError, ExperimentError
 from cylsweep.experiment.config import load_synth_config
 from cylsweep.experiment.data import UNITS, Measurement, load, write

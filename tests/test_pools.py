@@ -1,5 +1,5 @@
-"""Lane refill (cylsweep.engine.pools): chunked solves equal uninterrupted ones to the tolerance, the
-host bookkeeping of chunks and segments, the sample times diffrax sees, and the device queue
+"""Lane refill (cylsweep.engine.pools): chunked solves equal uninterrupted ones to the tolerance,
+the host bookkeeping of chunks and segments, the sample times diffrax sees, and the device queue
 that runs the calls."""
 
 from types import SimpleNamespace

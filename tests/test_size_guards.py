@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cylsweep import cli
+from cylsweep.cli import main as cli
 from cylsweep.config.job import load_job
 from cylsweep.job.grid import Grid, Tiles, block_shape
 from cylsweep.run import sizing

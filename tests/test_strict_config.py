@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 from cylsweep.config.info import load_info_config
 from cylsweep.config.job import load_job
 from cylsweep.experiment.config import load_synth_config

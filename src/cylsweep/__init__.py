@@ -2,8 +2,8 @@
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
 which single precision cannot resolve. It first sets the XLA and equinox options its kernels
-need (`cylsweep.runtime.xla_setup`): equinox's runtime checks return NaN instead of raising through a
-host callback, and XLA:CPU hoists a solver's whole loop into one function.
+need (`cylsweep.runtime.xla_setup`): equinox's runtime checks return NaN instead of raising
+through a host callback, and XLA:CPU hoists a solver's whole loop into one function.
 """
 
 from cylsweep.runtime import xla_setup

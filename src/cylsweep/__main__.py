@@ -1,5 +1,5 @@
 import sys
 
-from cylsweep.cli import main
+from cylsweep.cli.main import main
 
 sys.exit(main())

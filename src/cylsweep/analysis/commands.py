@@ -48,7 +48,24 @@ def _key(rf: ResultFile, **extra: Any) -> dict[str, Any]:
 
 
 class Session:
-    """One result file under analysis, with a lazily built evaluator shared by the steps."""
+    """One result file under analysis, with a lazily built evaluator shared by the steps.
+
+    The file is read and checked once, here; the evaluator that re-solves points (for the
+    certificate and the worst-case search) is built on first use, so `fitmap` then `worst`
+    in one session compile the kernels once. Results are cached in `out_dir` under a key
+    of the file's config hash, creation time and points done, so a later step or session
+    on the same file reuses them.
+
+    **Arguments:**
+
+    - `results`: the HDF5 result file of `cylsweep run` (`cylsweep.analysis.results.load`).
+    - `out_dir`: the directory to write into, created when a step writes; by default
+      `results/<file stem>/`.
+    - `overwrite`: let the steps replace files that are not their own earlier outputs.
+
+    **Raises:** `AnalysisError` if the result file cannot be used (see `load`), or
+    `out_dir` exists and is not a directory.
+    """
 
     def __init__(
         self, results: str | Path, out_dir: str | Path | None = None, overwrite: bool = False
@@ -66,9 +83,12 @@ class Session:
         return {stem.with_suffix(f".{ext}"): () for ext in ("png", VECTOR_FORMAT)}
 
     def certify_targets(self) -> dict[Path, tuple[str, ...]]:
+        """The files `certify` writes, each with the JSON keys that mark it as its own."""
         return {self.out_dir / "certificate.json": CACHE_KEYS}
 
     def fitmap_targets(self) -> dict[Path, tuple[str, ...]]:
+        """The files `fitmap` writes (the certificate's included), each with its markers:
+        JSON keys, text a text file begins with, or none for a figure (checked by type)."""
         out = self.certify_targets()
         out[self.out_dir / "fitmap_summary.json"] = FITMAP_SUMMARY_KEYS
         out[self.out_dir / "fitmap_summary.txt"] = FITMAP_TEXT
@@ -78,21 +98,37 @@ class Session:
         return out
 
     def worst_targets(self, channel: str) -> dict[Path, tuple[str, ...]]:
+        """The files `worst` writes for `channel` (the certificate's included), each with
+        the JSON keys that mark it as its own (none for a figure)."""
         out = self.certify_targets()
         out[self.out_dir / f"worst_{channel}.json"] = CACHE_KEYS
         out[self.out_dir / f"worst_{channel}_report.json"] = WORST_REPORT_KEYS
         return out | self._figures(self.out_dir / f"worst_{channel}_responses")
 
     def refuse_foreign(self, targets: dict[Path, tuple[str, ...]], command: str) -> None:
-        """Refuse, unless `overwrite`, to replace a file that is not an output of `command`."""
+        """Refuse, before any work, to replace a file that is not an output of `command`.
+
+        **Arguments:**
+
+        - `targets`: the files the step will write, with their markers (`*_targets`).
+        - `command`: the step's name, for the message.
+
+        **Raises:** `AnalysisError` if a target is a directory, or, unless the session's
+        `overwrite`, an existing target is not an earlier output of `command`.
+        """
         refuse_foreign(targets, self.overwrite, AnalysisError, command)
 
     def writing(self) -> AbstractContextManager[None]:
-        """The context of a step's writes: a failure leaves no new empty directory."""
+        """The context of a step's writes: a failure leaves no new empty directory.
+
+        **Returns:** a context manager; an `OSError` inside it is raised as a one-line
+        `AnalysisError`.
+        """
         return writing_into(self.out_dir, AnalysisError)
 
     @property
     def evaluator(self) -> PointEvaluator:
+        """The `PointEvaluator` of the file's job, built on first use and then shared."""
         if self._evaluator is None:
             self._evaluator = PointEvaluator(self.rf.job)
         return self._evaluator
@@ -100,6 +136,24 @@ class Session:
     # --- certificate -------------------------------------------------------------------
 
     def certify(self, size: int = certificate.DEFAULT_SAMPLE, seed: int = 0) -> dict:
+        """How far the solver could move the FIT: `cylsweep certify`.
+
+        A sample of grid points is re-solved at 100x tighter tolerances and at
+        MATLAB-default-like ones (`cylsweep.analysis.certificate`); the largest change of
+        FIT at the tighter ones is the "numerical FIT uncertainty" every figure states.
+        Written to (and reused from) `certificate.json` in `out_dir`.
+
+        **Arguments:**
+
+        - `size`: random finished grid points to re-solve, besides each input's worst.
+        - `seed`: the seed of that random draw.
+
+        **Returns:** the certificate, a JSON-ready dict (`uncertainty` in %, per
+        tolerance the change statistics, the sample, a `verdict`).
+
+        **Raises:** `AnalysisError` if `size` is negative, a target is foreign (see
+        `refuse_foreign`), or a file cannot be written.
+        """
         if size < 0:
             raise AnalysisError(f"--sample must be >= 0, got {size}")
         self.refuse_foreign(self.certify_targets(), "certify")
@@ -114,6 +168,23 @@ class Session:
     # --- fitmap -----------------------------------------------------------------------
 
     def fitmap(self, sample: int = certificate.DEFAULT_SAMPLE) -> dict[str, Any]:
+        """FIT maps and their summary: `cylsweep fitmap`.
+
+        Certifies first (`certify`, seed 0), so every map carries the numerical uncertainty;
+        then writes a map per input and per channel (and their minimum), PNG and SVG, and
+        `fitmap_summary.json` and `.txt`, into `out_dir`.
+
+        **Arguments:**
+
+        - `sample`: the certificate's sample size (see `certify`).
+
+        **Returns:** the summary: per input and over all, per channel, the share of the
+        space with FIT above 90 %, min, median and max; the uncertainty statement; the
+        figures written.
+
+        **Raises:** `AnalysisError` if a target is foreign (see `refuse_foreign`), `sample`
+        is negative, or a file cannot be written.
+        """
         self.refuse_foreign(self.fitmap_targets(), "fitmap")
         with self.writing():
             cert = self.certify(sample)
@@ -138,6 +209,31 @@ class Session:
         sample: int = certificate.DEFAULT_SAMPLE,
         max_iterations: int = 40,
     ) -> dict[str, Any]:
+        """The lowest FIT of the file, refined off the grid: `cylsweep worst`.
+
+        For each input, a direct search starts from its lowest grid points and re-solves
+        off-grid points; the lowest of all is checked again at tighter and at
+        MATLAB-default-like tolerances, and its responses are drawn densely sampled in
+        the units of `theta`. The search is cached in `worst_<channel>.json`; the report
+        and figure go to `worst_<channel>_report.json` and `worst_<channel>_responses`.
+
+        **Arguments:**
+
+        - `channel`: an output channel of `CHANNELS`, or "min" (the lowest over channels).
+        - `theta`: the dimensional θ whose units the response figure uses (only the
+          drawing, not the search); by default `EXPERIMENT_THETA`.
+        - `sample`: the certificate's sample size (see `certify`).
+        - `max_iterations`: the iteration cap of each input's direct search (its starts
+          advance together).
+
+        **Returns:** a JSON-ready report: the grid and refined worst points (overall and per
+        input), the FIT changes at the other tolerances, the largest displacement error
+        (mm) and when (s), the numerical uncertainty, the figures written.
+
+        **Raises:** `AnalysisError` if `channel` is unknown, a target is foreign (see
+        `refuse_foreign`), the channel's FIT is undefined everywhere, or a file cannot be
+        written.
+        """
         if channel not in CHANNEL_CHOICES:
             raise AnalysisError(
                 f"--channel {channel!r} is unknown; choose one of {', '.join(CHANNEL_CHOICES)}"

@@ -146,7 +146,23 @@ def _require(f: h5py.File, path: Path, names: tuple[str, ...]) -> None:
 
 
 def load(path: str | Path) -> ResultFile:
-    """Open and check a result file of `cylsweep run`."""
+    """Read the per-point arrays of a result file of `cylsweep run`, checked.
+
+    Trajectories are not read. The stored job config is parsed back, and the arrays are
+    checked to fit together, so a damaged file is refused here rather than giving wrong
+    maps. A partial file (an interrupted run) is accepted if one point is done.
+
+    **Arguments:**
+
+    - `path`: the HDF5 file that `cylsweep run` wrote.
+
+    **Returns:** a `ResultFile`, arrays laid out (input, D, A, P[, channel]), per-model
+    arrays with the model axis first in `MODELS` order.
+
+    **Raises:** `AnalysisError` if the file is missing, a directory, not HDF5, not written
+    by `cylsweep run`, damaged (its stored config unreadable, missing datasets, shapes or
+    values that no sweep writes), or has no finished point yet.
+    """
     path = Path(path)
     if not path.exists():
         raise AnalysisError(f"{path}: no such file; give the HDF5 file that `cylsweep run` wrote")

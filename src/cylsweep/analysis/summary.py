@@ -31,7 +31,16 @@ THRESHOLD = 90.0
 
 
 def fit_statistics(values: np.ndarray) -> dict[str, Any]:
-    """How many values are defined and, over those, the share above 90 %, min, median, max."""
+    """Statistics of FIT values over the points where they are defined.
+
+    **Arguments:**
+
+    - `values`: FIT values in %, any shape; NaN (or inf) marks a point without a FIT.
+
+    **Returns:** a dict with `defined`, the count of finite values, and, if that is not 0,
+    `fraction_above_90` (the share of them strictly above `THRESHOLD`, in [0, 1]), `min`,
+    `median` and `max`.
+    """
     values = np.asarray(values, dtype=float)
     defined = np.isfinite(values)
     entry: dict[str, Any] = {"defined": int(defined.sum())}
@@ -47,6 +56,22 @@ def fit_statistics(values: np.ndarray) -> dict[str, Any]:
 
 
 def summarize(path: str | Path) -> dict[str, Any]:
+    """The short summary of a result file, as `cylsweep run` prints it at the end.
+
+    Read straight from the file, finished or not: only the points marked done count. Unlike
+    `cylsweep.analysis.results.load`, nothing is checked, and a file with no point done
+    gives no status counts and undefined FITs.
+
+    **Arguments:**
+
+    - `path`: the HDF5 result file.
+
+    **Returns:** a JSON-ready dict: `file`, `points`, `points_done`; `status`, per model the
+    count of done points per end status; `fit`, per channel and for `min` (the lowest over
+    channels) the `fit_statistics` of the done points and, where any FIT is defined,
+    `where` the lowest one is (input index and spec, D*, A*, P*); `failed_tiles`;
+    `wall_time_s` and `trajectories_per_s` from the file's attributes (NaN if absent).
+    """
     with h5py.File(path, "r") as f:
         done = f[DONE.name][...].astype(bool)
         status = f[STATUS.name][...]
@@ -81,6 +106,16 @@ def summarize(path: str | Path) -> dict[str, Any]:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
+    """The summary of `summarize` as text for a terminal.
+
+    **Arguments:**
+
+    - `summary`: what `summarize` returned.
+
+    **Returns:** lines without a final newline: points done, wall time and throughput;
+    status counts per model; per channel the lowest FIT and where, the median and the share
+    above 90 %; and, if tiles failed, how to retry them.
+    """
     lines = [
         f"{summary['file']}: {summary['points_done']}/{summary['points']} points "
         f"(input x D* x A* x P*), {summary['wall_time_s']:.1f} s, "

@@ -11,11 +11,9 @@ cylsweep's models). The gate fails the run if any of the five channels is over `
 The same errors relative to each channel's peak are reported beside them, and not gated,
 because at the workload's prescribed tolerances no solver meets 1e-6 of the peak: the steady
 states are about 1e-3 (P* between 10^-2.5 and 10^-2), so atol 1e-10 is 1e-7 of them, above
-rtol 1e-8, and the error builds up to about 1e-5 of the peak over the run. Measured on the
-16-point subsample at rtol 1e-8 / atol 1e-10: cylsweep 1.1e-5 (v), the plain vmap baseline
-9.7e-6, scipy 1.6-2.9e-6; at rtol 1e-10 / atol 1e-12 cylsweep reaches 5.7e-7. The force
-channel f = p_cap - A* p_rod, a difference of the pressures, carries about 4.7 times their
-relative error.
+rtol 1e-8, and the error builds up over the run (the measured errors of each solver are in
+bench.json and docs/performance.md). The force channel f = p_cap - A* p_rod, a difference of
+the pressures, carries a multiple of their relative error.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ same input and tolerances, and samples the same 200 times:
 - **plain vmap**: `jax.jit(jax.vmap(diffrax.diffeqsolve))` with the state as one (4,) array,
   Tsit5 + `PIDController(rtol, atol)`, `SaveAt(ts=...)`, otherwise diffrax's defaults (its
   default adjoint included), no events, no stall floor, one device. The vector field is
-  `cylsweep.model.equations.state_rates`, so the two JAX solvers evaluate the same arithmetic and the
-  comparison is one of solver machinery (scalar-tuple state, event, device split), not of
+  `cylsweep.model.equations.state_rates`, so the two JAX solvers evaluate the same arithmetic
+  and the comparison is one of solver machinery (scalar-tuple state, event, device split), not of
   right-hand sides.
 """
 

@@ -226,10 +226,28 @@ def run_bench(
     out_dir: Path = DEFAULT_OUTPUT,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark and write its files into `out_dir`; returns the bench.json object.
+    """Run the benchmark: `cylsweep bench`.
 
-    A failed accuracy gate does not raise here: it is recorded (`accuracy.passed`,
+    Measures, in this order: steady kernel throughput over several batch sizes and device
+    counts (and per coordinate system), the baselines (SciPy, a plain `vmap`, numba where
+    installed) and their ratios to cylsweep, the accuracy of cylsweep and the baselines
+    against reference solves, and a whole sweep (and numba on the sweep's job). Then writes
+    `bench.json`, `bench.md`, `bench.png` and `bench.svg` into `out_dir`. A failed
+    accuracy gate does not raise here: it is recorded (`accuracy.passed`,
     `accuracy.failure`) in files that are written anyway, for the caller to act on.
+
+    **Arguments:**
+
+    - `quick`: the small workloads (`QUICK`) instead of the full ones (`FULL`).
+    - `out_dir`: the directory to write into, created if need be; by default `results/bench`.
+    - `log`: called with each progress line (time since the start, then the step); by
+      default nothing is said.
+
+    **Returns:** the object written to `bench.json` (`schema` "cylsweep-bench/1": machine,
+    steady, accuracy, sweep, targets, total wall time in seconds).
+
+    **Raises:** `BenchError`, before any work, if `out_dir` cannot be created or written,
+    scipy is missing, or the shipped sweep job is not found.
     """
     started = time.perf_counter()
     out_dir = Path(out_dir)

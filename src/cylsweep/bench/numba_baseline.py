@@ -1,7 +1,7 @@
 """The numba baseline: a compiled per-trajectory solver, on both of the benchmark's workloads.
 
 Why: physics.md §7 says that a compiled per-trajectory solver does the whole quick sweep in
-about 5 s on 2 cores, because each trajectory steps on its own and none waits for the slowest
+seconds on 2 cores, because each trajectory steps on its own and none waits for the slowest
 lane of a batch. This baseline measures that claim on the same machine, in the same run, as
 cylsweep's batched solver. The solver (`cylsweep.bench.numba_kernels`) is a scalar
 Dormand–Prince 5(4) with FSAL, diffrax's error norm and factor limits, the 4th-order

@@ -145,7 +145,7 @@ def _dense(theta, y0, y1, h, k1, k3, k4, k5, k6, k7):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _margins_min(y, P):
-    """(smallest margin, its index) over the six margins of `cylsweep.model.domain.domain_margins`."""
+    """(smallest margin, its index) over the six margins of `model.domain.domain_margins`."""
     m = (y[0] + 0.5, 0.5 - y[0], y[2] / P, (P - y[2]) / P, y[3] / P, (P - y[3]) / P)
     best, where = m[0], 0
     for i in range(1, 6):

@@ -1,49 +1,6 @@
-"""The `cylsweep` command: `main` parses the arguments, runs the command and turns every
+"""The `cylsweep` command: `main.main` parses the arguments, runs the command and turns every
 `CylsweepError` into one line and its exit code.
 
 `parser` holds the arguments, `commands` the commands (library calls), `format` how they
 print, `progress` the sweep's progress bar.
 """
-
-from __future__ import annotations
-
-import os
-import sys
-from collections.abc import Sequence
-
-from cylsweep.cli.parser import build_parser
-from cylsweep.errors import CylsweepError
-from cylsweep.runtime import hang_guard, stderr_filter
-from cylsweep.store import writer as store
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command != "bench":  # the benchmark measures compilation, so it never skips it
-        from cylsweep.engine import compilation_cache
-
-        compilation_cache.enable()
-    hang_guard.enable(args.command)
-    try:
-        return args.func(args)
-    except CylsweepError as exc:
-        print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
-        if store.ABANDONED:
-            stderr_filter.exit_now(exc.exit_code)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print(f"cylsweep {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        # Whoever read the output stopped (`| head`). Point stdout at /dev/null so that the
-        # interpreter's own flush at exit does not raise again, and exit as a shell reports a
-        # command ended by SIGPIPE.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 128 + 13
-    finally:
-        hang_guard.disable()
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -25,9 +25,18 @@ class InfoConfig(Block):
     input: InputBlock | None = None
 
 
-# pydantic puts the branch of a union in the key path: a kind of input, or a type such as
-# `literal['paper', 'balanced']` or `tuple[float, float, float, float]`.
-
-
 def load_info_config(path: str | Path) -> InfoConfig:
+    """Read and validate the file of `cylsweep info`.
+
+    **Arguments:**
+
+    - `path`: a YAML file with a `theta` block (dimensional θ) and optionally an `input`
+      block (a dimensional test input); other top-level blocks are ignored, so a job or
+      experiment file may serve.
+
+    **Returns:** the validated `InfoConfig`.
+
+    **Raises:** `ConfigError`, one line naming the file and the key path, if the file cannot
+    be read or parsed, or a value is not valid.
+    """
     return parse(InfoConfig, read_yaml(path), path)

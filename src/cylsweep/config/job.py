@@ -172,7 +172,8 @@ class SolverSpec(Block):
     # batch of lanes with similar remaining cost (cylsweep.engine.pools).
     chunk_steps: Integer = Field(default=500, ge=1)
     # The first chunk of a survivor's second segment spans this many of the first segment's
-    # last step, so that the many survivors that end at once share short calls (cylsweep.engine.pools).
+    # last step, so that the many survivors that end at once share short calls
+    # (cylsweep.engine.pools).
     survivor_probe: Integer = Field(default=16, ge=0)
     fallback: FallbackSpec | None = FallbackSpec()
     # How a batch of points is solved (cylsweep.engine.batching): `map`, one trajectory per hoisted
@@ -360,7 +361,22 @@ class JobConfig(Block):
 
 
 def load_job(path: str | Path) -> tuple[JobConfig, dict[str, Any]]:
-    """A validated job and the raw mapping it came from."""
+    """Read and validate a sweep job file.
+
+    Beyond each block's own checks (`read_yaml`, `parse`), checks that span blocks are run:
+    `models` names both models, `duration.periods` needs sine inputs only, and an explicit
+    `initial_state` lies strictly inside the domain at every grid point.
+
+    **Arguments:**
+
+    - `path`: the job's YAML file; see the README for its keys and defaults.
+
+    **Returns:** `(job, data)`: the validated `JobConfig` and the raw mapping it was read
+    from.
+
+    **Raises:** `ConfigError`, one line naming the file and the key path, if the file cannot
+    be read or parsed, or a value is not valid.
+    """
     data = read_yaml(path)
     job = parse(JobConfig, data, path)
     try:

@@ -35,8 +35,10 @@ class Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-#: The tags of the discriminated unions of the schemas (the input kinds), which pydantic puts in
-#: the key path of an error; each schema module adds its own (`cylsweep.config.blocks`).
+# pydantic puts the branch of a union in the key path: a kind of input (a tag of a
+# discriminated union), or a type such as `literal['paper', 'balanced']` or
+# `tuple[float, float, float, float]`. Each schema module adds its tags to `UNION_TAGS`
+# (`cylsweep.config.blocks`).
 UNION_TAGS: set[str] = set()
 _UNION_BRANCH = re.compile(r"\w+\[.*\]")
 
@@ -129,7 +131,22 @@ _Loader.add_implicit_resolver(
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Parse a YAML mapping, turning every failure into a one-line `ConfigError`."""
+    """Read a YAML file whose top level is a mapping, strictly.
+
+    Safe loading only; a key given twice in one mapping is refused (plain YAML keeps the
+    last), and `1e-8` is read as a float, as YAML 1.2 reads it. Nothing is validated
+    against a schema here; see `parse`.
+
+    **Arguments:**
+
+    - `path`: the file, UTF-8 text.
+
+    **Returns:** the top-level mapping, as a dict.
+
+    **Raises:** `ConfigError`, one line naming the file (and the line where known), if the
+    file is missing or unreadable, not UTF-8, malformed YAML, has a duplicate key or a
+    forbidden character, or its top level is not a mapping.
+    """
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -168,7 +185,20 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def parse(model: type[BaseModel], data: dict[str, Any], source: str | Path) -> Any:
-    """Validate `data` against `model`, as a `ConfigError` naming the key path on failure."""
+    """Validate a mapping read from a file against a configuration schema.
+
+    **Arguments:**
+
+    - `model`: the pydantic schema, e.g. `JobConfig` or `InfoConfig`.
+    - `data`: the mapping, as `read_yaml` returns it.
+    - `source`: the file it came from, named in error messages.
+
+    **Returns:** the validated `model` instance.
+
+    **Raises:** `ConfigError` with `source: key.path: message` for the first problem (an
+    unknown key first, then the others, with a count of the rest), or for a
+    `ParameterError` raised by a validator.
+    """
     try:
         return model.model_validate(data)
     except ValidationError as exc:

@@ -12,6 +12,9 @@ it over a batch of points in one of two ways, chosen per device kind:
   per loop would be serial; lanes in lockstep, refilled between chunks (`cylsweep.engine.pools`),
   are the right shape there.
 
+Calls are padded to the full batch size (`padded`, `cost_batches`), so that every call of a
+job runs on one compiled kernel.
+
 `auto` picks `map` when every device the work runs on is a CPU device, else `vmap`. The point
 function and so the arithmetic of a step are the same either way; what differs is what a
 batch shares (under `vmap` a lane can be affected by its batch, e.g. through diffrax's event
@@ -24,6 +27,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import jax
+import numpy as np
 
 Batching = Literal["map", "vmap"]
 BATCHINGS = ("auto", "map", "vmap")
@@ -67,3 +71,29 @@ def batch_kernel(point: Callable[..., Any], in_axes: tuple, batching: Batching) 
         return jax.lax.map(one, lanes)
 
     return jax.jit(mapped)
+
+
+def padded(values: np.ndarray, size: int, *, front: bool = False) -> np.ndarray:
+    """`values` extended to `size` entries (results of the extra ones are discarded).
+
+    By repeating the last value after them, or with `front`, the first value before them.
+    """
+    if len(values) > size:
+        raise ValueError(f"{len(values)} values do not fit a batch of {size}")
+    if front:
+        return np.concatenate([np.repeat(values[:1], size - len(values)), values])
+    return np.concatenate([values, np.repeat(values[-1:], size - len(values))])
+
+
+def cost_batches(order: np.ndarray, size: int) -> list[np.ndarray]:
+    """Consecutive groups of `size` of indices sorted by rising cost, the partial group first.
+
+    A batch costs what its slowest lane costs, padding included, so the one group that must
+    be padded is the one of the cheapest points. Padded at its front (`padded(front=True)`),
+    the lanes of a call of N x B lanes cut into N device slices of B are then exactly the
+    batches of a one-device run with batch size B, plus slices of padding only, so a sweep
+    gives the same bits on one device and on several.
+    """
+    first = len(order) % size
+    groups = [order[:first]] if first else []
+    return groups + [order[start : start + size] for start in range(first, len(order), size)]

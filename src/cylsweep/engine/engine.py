@@ -1,9 +1,9 @@
 """Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
-pool of points), batched as the devices say (`cylsweep.engine.batching`: `map` on CPU devices, one
-trajectory per loop, where step 1's ranking and the chunks of `cylsweep.engine.pools` buy nothing and
-are skipped; `vmap` on accelerators):
+pool of points), batched as the devices say (`cylsweep.engine.batching`: `map` on CPU devices,
+one trajectory per loop, where step 1's ranking and the chunks of `cylsweep.engine.pools` buy
+nothing and are skipped; `vmap` on accelerators):
 
 1. under `vmap`, a pilot (a capped, loose-tolerance solve of the reference model) ranks the
    tile's points by cost, and flags as stiff those that run out of its cap;
@@ -30,9 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.engine import batching
+from cylsweep.engine.batching import padded
 from cylsweep.engine.kernels import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
-from cylsweep.job.grid import Tile, padded
+from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, initial_state_of
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
@@ -149,9 +150,20 @@ class _Lockstep:
 class Engine:
     """Solves the tiles of a plan on the local devices.
 
-    Within a tile the points are ranked by a pilot solve and solved in batches of similar
-    cost; points the pilot finds stiff (they ran out of its step cap) go straight to the
-    fallback solver, and so do points that exhaust the primary solver's budget.
+    Under `vmap` batching the points of a window are ranked by a pilot solve and solved in
+    batches of similar cost, and points the pilot finds stiff (they ran out of its step cap)
+    go straight to the fallback solver; under `map` there is no pilot. Either way, points
+    that exhaust the primary solver's budget are solved again by the fallback. Without a
+    fallback in the plan, every point is left to the primary solver.
+
+    **Arguments:**
+
+    - `plan`: the resolved job (`cylsweep.job.plan.plan_job`); its `batch_size` is the
+      number of lanes per call, its `batching` ("auto", "map" or "vmap") is resolved for
+      `devices` (`cylsweep.engine.batching.resolve`: "auto" is `map` on CPUs only, else
+      `vmap`).
+    - `devices`: the JAX devices to split each batch across; by default
+      `jax.local_devices()`.
     """
 
     FALLBACK_PER_DEVICE = 4
@@ -276,10 +288,22 @@ class Engine:
     def solve_points(
         self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
     ) -> PointResults:
-        """Solve the pair at arbitrary points (D*, A*, P*) for one input of the plan.
+        """Solve both models at arbitrary points (D*, A*, P*) for one input of the plan.
 
-        Arrays are flat (n,), per-model arrays (n, 2, ...) in (reference, candidate) order;
-        `by_model` reorders them to `MODELS`.
+        The points need not lie on the plan's grid; they start from the job's
+        `initial_state`, and are solved as one pool (pilot, primary, fallback, as in the
+        class docstring).
+
+        **Arguments:**
+
+        - `input_index`: which of the plan's inputs (signals) drives the spool, from 0.
+        - `D`, `A`, `P`: the non-dimensional parameters, arrays of one size (any shape,
+          flattened in C order).
+
+        **Returns:** a `PointResults`: per-point arrays are flat (n, ...), per-model arrays
+        (n, 2, ...) in (reference, candidate) order; `by_model` reorders them to `MODELS`.
+        A point that leaves the domain or runs out of steps is a normal result with its
+        status; nothing is raised for it.
         """
         plan = self.plan
         D, A, P = (np.asarray(x, dtype=float).ravel() for x in (D, A, P))
@@ -324,7 +348,21 @@ class Engine:
         return self.solve_window([tile])[0]
 
     def solve_window(self, window: Sequence[Tile]) -> list[TileResult]:
-        """Solve tiles of one input as one pool of points; one result per tile, in order."""
+        """Solve tiles of one input as one pool of points.
+
+        Solving a window as one pool gives the same batches whichever tiles of it are still
+        to do, so a resumed sweep writes what an uninterrupted one would have.
+
+        **Arguments:**
+
+        - `window`: tiles of the plan's grid, all of the same input (`Plan.windows`).
+
+        **Returns:** one `TileResult` per tile, in the order of `window`: its data shaped
+        like the tile's block, models in `MODELS` order, and its stats (the window's wall
+        time shared out by point count).
+
+        **Raises:** `ValueError` if the tiles are of more than one input.
+        """
         if len({t.input for t in window}) != 1:
             raise ValueError("a window holds tiles of one input")
         started = time.perf_counter()
@@ -372,8 +410,18 @@ class Engine:
         )
 
     def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:
-        """Solve the windows that hold a tile of `todo` (`Plan.pending_windows`), calling
-        `write` for each such tile."""
+        """Solve the windows that hold a tile of `todo`, and hand each tile of `todo` to `write`.
+
+        Each window is solved whole (`Plan.pending_windows`), tiles already done included,
+        but only the tiles of `todo` are written.
+
+        **Arguments:**
+
+        - `todo`: the tiles still to do, e.g. `cylsweep.run.runner.pending_tiles`.
+        - `write`: called with each `TileResult` of `todo`, window by window, as it is solved.
+
+        **Returns:** nothing.
+        """
         for _, window, pending in self.plan.pending_windows(todo):
             wanted = {t.index for t in pending}
             for result in self.solve_window(window):

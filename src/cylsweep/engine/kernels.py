@@ -11,7 +11,7 @@ overlap.
 
 `jax.shard_map` would compile once for all devices, but equinox's closure conversion, which
 the root-finder of diffrax's event uses, rejects the arguments it sees inside shard_map
-(diffrax issue 765, equinox pull request 1261, open as of this writing).
+(diffrax issue 765, equinox pull request 1261).
 
 - `pair_kernel`: one chunk of a segment of the pair solve (see `cylsweep.solve.pair`).
 - `pilot_kernel`: a chunk of the pilot, a cheap, capped solve of the reference model that

@@ -2,8 +2,8 @@
 
 Under `vmap` a batch steps until its slowest lane is done (lockstep), so one long solve makes
 every lane of its batch pay for it. The pool therefore runs each segment of the pair
-(`cylsweep.solve.pair`) in *chunks* of at most `chunk_steps` steps. After each *round* of chunk calls
-the lanes that finished leave the pool, and the unfinished ones are ranked again by their
+(`cylsweep.solve.pair`) in *chunks* of at most `chunk_steps` steps. After each *round* of chunk
+calls the lanes that finished leave the pool, and the unfinished ones are ranked again by their
 expected remaining cost and batched anew (`run_rounds`). A batch then holds lanes of similar
 remaining cost, and after its first rounds a long solve shares its batches with other long
 solves only.
@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from cylsweep.engine.batching import cost_batches
 from cylsweep.engine.kernels import PairLanes, PilotLanes
-from cylsweep.job.grid import cost_batches
 from cylsweep.model.equations import N_CHANNELS
 from cylsweep.solve.status import Ending, Status, status_of
 

@@ -36,9 +36,29 @@ def run_validate(
     out_dir: str | Path | None,
     overwrite: bool = False,
 ) -> dict:
-    """Both models against the data: FIT table, figure and JSON in `out_dir`.
+    """Both models against measured data: `cylsweep validate`.
 
-    Replaces its own earlier outputs there; any other file of those names only if `overwrite`.
+    Each model is simulated from the measured initial state under the measured spool input,
+    and its FIT against the data is tabulated per channel over the time both models exist.
+    Writes `validation.json` and the figure `validation.png`/`.svg` into the output
+    directory, replacing its own earlier outputs there; any other file of those names only
+    if `overwrite`. The targets are checked before the data are read.
+
+    **Arguments:**
+
+    - `config`: a YAML file with a `theta` block, dimensional θ in SI units
+      (`cylsweep.config.info.load_info_config`).
+    - `data_path`: the measured data, CSV, CSV.gz or HDF5 (`cylsweep.experiment.data`).
+    - `out_dir`: the directory to write into; by default
+      `results/experiment/<data file name>/`.
+    - `overwrite`: let it replace files that are not its own earlier outputs.
+
+    **Returns:** the summary written to `validation.json`: per model its end status and
+    FIT table, the samples in the fit, θ, the config, the figures written.
+
+    **Raises:** `ConfigError` if `config` cannot be used; `ExperimentError` if the data
+    cannot be used, the output directory is a file, a target is foreign, or a file cannot
+    be written.
     """
     theta = load_info_config(config).theta.to_theta()
     out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
@@ -80,10 +100,32 @@ def run_identify(
     model: str = "proposed",
     overwrite: bool = False,
 ) -> dict:
-    """Identify θ_free, write `identified.yaml` and `identify.json`, and validate the result.
+    """Estimate some parameters of θ from measured data: `cylsweep identify`.
 
-    An earlier identification there (either file) is replaced only if `overwrite`: the
-    identified config is a file a user may have edited.
+    A least-squares fit of the parameters `free` of one model to the data, starting from
+    the θ of `config`, the others held at their values there. The identified θ is written as
+    `identified.yaml`, a config that `info` and `validate` accept, and the estimates, their
+    standard errors and the FIT of the identified model (on the data and on `crossval_path`)
+    as `identify.json`. Either file existing is refused unless `overwrite`: the identified
+    config is a file a user may have edited. The targets are checked before the work.
+
+    **Arguments:**
+
+    - `config`: a YAML file with a `theta` block, the starting θ (SI units).
+    - `data_path`: the measured data to fit, CSV, CSV.gz or HDF5.
+    - `free`: the θ fields to estimate, comma-separated, e.g. "D,b,C".
+    - `crossval_path`: other measured data on which to report the identified FIT, or None.
+    - `out_dir`: the directory to write into; by default
+      `results/experiment/<data file name>/`.
+    - `model`: the model fitted, "proposed" or "conventional".
+    - `overwrite`: let it replace an existing `identified.yaml` or `identify.json`.
+
+    **Returns:** the summary written to `identify.json`.
+
+    **Raises:** `ConfigError` if `config` cannot be used; `ExperimentError` if `free` names
+    an unknown or repeated field, `model` is unknown, the data cannot be used (or a channel
+    is constant), the output directory is a file, a target exists without `overwrite`, or
+    a file cannot be written.
     """
     theta0 = load_info_config(config).theta.to_theta()
     names = parse_free(free)
@@ -124,9 +166,27 @@ def run_identify(
 def run_synth(
     config: str | Path, output: str | Path, experiment: str | None, overwrite: bool = False
 ) -> dict:
-    """Generate one synthetic experiment of `config` and write it to `output`.
+    """Generate one synthetic experiment and write it as a data file: `cylsweep synth`.
 
-    An existing `output` is replaced only if `overwrite`; it is checked before the work.
+    The measurement is simulated from the θ and the `synth.experiments` entry of `config`
+    (`cylsweep.experiment.synth.generate`), in the format its name asks for. An existing
+    `output` is replaced only if `overwrite`; it is checked before the work.
+
+    **Arguments:**
+
+    - `config`: a YAML file with `theta` and `synth` blocks
+      (`cylsweep.experiment.config.load_synth_config`).
+    - `output`: the data file to write: `.csv`, `.csv.gz` or `.h5`.
+    - `experiment`: the name of the experiment in `synth.experiments`; by default the
+      first.
+    - `overwrite`: let it replace an existing `output`.
+
+    **Returns:** a dict: the `experiment`, the `output` path, its `samples`, `duration_s`
+    and `sample_interval_s`.
+
+    **Raises:** `ConfigError` if `config` cannot be used; `ExperimentError` if `output` is a
+    directory or exists without `overwrite`, the experiment is unknown or its initial state
+    is not valid, or the file cannot be written.
     """
     output = Path(output)
     refuse_existing(output, overwrite, ExperimentError, "data file (.csv, .csv.gz or .h5)")

@@ -7,9 +7,8 @@ nothing here re-states an equation.
 
 A measured input is `inputs.Tabulated` (linear interpolation), with no jump times. Its slope
 changes at every sample, and the controller steps across those kinks with some rejected steps
-(Dopri5 at rtol 1e-8 on a 1 ms chirp: about 1.8 steps per sample, a quarter rejected, with a
-clean spool record; 4.2 per sample, 39 % rejected, with the example's spool noise).
-Declaring every sample a jump time (`ClipStepSizeController(jump_ts=...)`) was tried: it
+(counts in docs/performance.md, "Numbers kept out of the code"). Declaring every sample a
+jump time (`ClipStepSizeController(jump_ts=...)`) was tried: it
 stalled the solve after a few hundred samples (a step clipped to a sliver below the stall
 floor next to a jump time), for Dopri5 and Tsit5 alike, so it is not used.
 """

@@ -54,9 +54,8 @@ RESIDUAL_CHANNELS = ("s", "p_cap", "p_rod")
 OUTSIDE_RESIDUAL = 10.0
 DEFAULT_FREE = ("D", "b", "C")
 #: Tighter than `drive.EXPERIMENT_SETTINGS`: at rtol 1e-8 the adaptive solver's step pattern
-#: makes the cost jitter by about 1e-5 of itself between nearby parameters. LM converged in 6
-#: accepted steps and then spent 30 more rejecting steps on that jitter; at rtol 1e-10 (Tsit5)
-#: it stops after 10 steps with the same estimates (to 2e-6 of their values).
+#: makes the cost jitter between nearby parameters, and Levenberg–Marquardt then spends its
+#: steps rejecting that jitter (docs/performance.md, "Numbers kept out of the code").
 IDENTIFY_SETTINGS = SolverSettings(method="tsit5", rtol=1e-10, atol=1e-12)
 
 

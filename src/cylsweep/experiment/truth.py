@@ -1,7 +1,8 @@
 """The richer synthetic truth: the proposed model plus friction and internal leakage.
 
 This module is the only place where terms outside the paper's nominal models live; it calls the
-pieces of `cylsweep.model.equations` and adds to them, so `models.py` stays exactly eqs. (1) and (8).
+pieces of `cylsweep.model.equations` and adds to them, so that module stays exactly eqs. (1)
+and (8).
 Dimensional SI units, pressure coordinates (s, v, p_cap, p_rod):
 
     M dv/dt = -D v + f - F_fr(v)
@@ -55,8 +56,8 @@ def leakage_flow(p_cap: Any, p_rod: Any, coefficient: Any) -> Any:
 class TruthForm(Formulation):
     """The proposed model with friction and leakage, y = (s, v, p_cap, p_rod) in SI units.
 
-    A `Formulation`, so `cylsweep.solve.single.solve_core` solves it with the same domain event, stall
-    rule and error control as the nominal models.
+    A `Formulation`, so `cylsweep.solve.single.solve_core` solves it with the same domain event,
+    stall rule and error control as the nominal models.
     """
 
     friction: Friction

@@ -5,8 +5,7 @@ last axis (P*) first, so that with the default size a tile is a few whole P* row
 unit of storage chunks and of crash safety: a tile's data is written and flushed before the
 tile is marked done. The unit of work is a *window*, consecutive tiles of one input solved as
 one pool of points, so that the ranking by cost, the batches and the stiff fallback span
-several tiles. Batches are padded to the full batch size, so that every batch of a job runs on
-one compiled kernel.
+several tiles.
 """
 
 from __future__ import annotations
@@ -140,32 +139,6 @@ class Tiles(Sequence[Tile]):
 def tiles(grid: Grid, tile_size: int) -> Tiles:
     """All tiles of the grid, input-major, then in (D, A, P) order."""
     return Tiles(grid, tile_size)
-
-
-def padded(values: np.ndarray, size: int, *, front: bool = False) -> np.ndarray:
-    """`values` extended to `size` entries (results of the extra ones are discarded).
-
-    By repeating the last value after them, or with `front`, the first value before them.
-    """
-    if len(values) > size:
-        raise ValueError(f"{len(values)} values do not fit a batch of {size}")
-    if front:
-        return np.concatenate([np.repeat(values[:1], size - len(values)), values])
-    return np.concatenate([values, np.repeat(values[-1:], size - len(values))])
-
-
-def cost_batches(order: np.ndarray, size: int) -> list[np.ndarray]:
-    """Consecutive groups of `size` of indices sorted by rising cost, the partial group first.
-
-    A batch costs what its slowest lane costs, padding included, so the one group that must
-    be padded is the one of the cheapest points. Padded at its front (`padded(front=True)`),
-    the lanes of a call of N x B lanes cut into N device slices of B are then exactly the
-    batches of a one-device run with batch size B, plus slices of padding only, so a sweep
-    gives the same bits on one device and on several.
-    """
-    first = len(order) % size
-    groups = [order[:first]] if first else []
-    return groups + [order[start : start + size] for start in range(first, len(order), size)]
 
 
 def windows(tiles: Sequence[Tile], max_points: int) -> Iterator[list[Tile]]:

@@ -25,8 +25,8 @@ from cylsweep.solve.settings import SolverSettings
 FIT_METHOD = (
     "continuous: FIT_i = 100 (1 - sqrt(E_i / V_i)) with E_i = ∫(ŷ_i - y_i)^2 dt and V_i the "
     "time-integrated squared deviation of the reference from its mean over [0, T_e]; both "
-    "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), so the "
-    "FIT does not depend on the sample count"
+    "integrals are carried as extra states of one solve of both models (cylsweep.solve.pair), "
+    "so the FIT does not depend on the sample count"
 )
 
 
@@ -35,11 +35,18 @@ SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
 
 
 def config_hash(resolved: dict[str, Any]) -> str:
-    """SHA-256 of the resolved job, without the keys of `SCHEDULING_KEYS`.
+    """The identity of a job in a result file: a hash of what it computes.
 
     Where a result lives, and how the work is cut into batches, windows or tasks, is not what
     is computed (they change the rounding at marginal points, not the computation), so a file
     resumes under other such settings.
+
+    **Arguments:**
+
+    - `resolved`: the resolved job, `JobConfig.model_dump(mode="json")`.
+
+    **Returns:** the SHA-256, as 64 hex digits, of its canonical JSON (keys sorted), without
+    the keys of `SCHEDULING_KEYS`.
     """
     identity = {k: v for k, v in resolved.items() if k not in SCHEDULING_KEYS}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
@@ -94,7 +101,20 @@ class Plan:
 
 
 def plan_job(job: JobConfig) -> Plan:
-    """Resolve a validated job into grid, tiles, signals and solver settings."""
+    """Resolve a validated job into what the engine needs.
+
+    The reference model is the job's `reference`, the candidate the other one, both in the
+    job's `coordinates`. The fallback solver, if any, shares the primary's tolerances, step
+    budget and stall floor; its `after_steps` is capped at `max_steps`.
+
+    **Arguments:**
+
+    - `job`: a validated job (`cylsweep.config.job.load_job`).
+
+    **Returns:** a `Plan`: the grid and its tiles, each input's signal, test period and
+    sample times, the (reference, candidate) formulations, the solver settings and the
+    job's hash (`config_hash`).
+    """
     grid = Grid(
         D=np.asarray(job.grid.D.points()),
         A=np.asarray(job.grid.A.points()),

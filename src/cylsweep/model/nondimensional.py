@@ -10,10 +10,18 @@ from cylsweep.model.params import Theta, scales, to_star
 
 
 def describe(theta: Theta, signal: Signal | None = None) -> dict[str, Any]:
-    """A flat summary: D_star, A_star, P_star, T_s, U_s and the other scales, and the input.
+    """The non-dimensional image of a dimensional set-up, as `cylsweep info` prints it.
 
-    For a sine input the keys `amplitude_star` and `frequency_star` are added; every input
-    also appears field by field under `input_star`.
+    **Arguments:**
+
+    - `theta`: dimensional `Theta`, SI units (scalars).
+    - `signal`: a dimensional test input (time in s, u in m), or None.
+
+    **Returns:** a flat JSON-ready dict: `D_star`, `A_star`, `P_star`; the scales `T_s`
+    (s), `U_s` (m), `velocity_scale` (m/s), `force_scale` (N), `flow_scale` (m^3/s); and,
+    with a `signal`, its `input_kind`, its fields in T_s and U_s under `input_star`, and
+    its default test period `duration_star` (in T_s). For a sine input `amplitude_star`
+    and `frequency_star` are added at the top level.
     """
     sc = scales(theta)
     star = to_star(theta)

@@ -1,8 +1,8 @@
 """Parameters of the cylinder, and the scales of the special non-dimensional representation.
 
 The dimensional parameters are θ = (M, D, L, A_cap, A_rod, b, C, P) in SI units. The special
-non-dimensional representation (Proposition 7 of the seed) keeps three of them,
-θ* = (D*, A*, P*), and sets M = L = A_cap = b = C = 1. Every model in `cylsweep.model.equations` takes a
+non-dimensional representation (Proposition 7 of the seed) keeps three of them, θ* = (D*, A*,
+P*), and sets M = L = A_cap = b = C = 1. Every model in `cylsweep.model.equations` takes a
 `Theta`; the non-dimensional model is the same equations evaluated at `ThetaStar.as_theta()`.
 
 Scales (physics.md §2):
@@ -15,6 +15,7 @@ Scales (physics.md §2):
     A_cap L                              volume
     A_cap L / T_s                        flow
     U_s = A_cap L / (C sqrt(b) T_s)      spool displacement (input)
+
 """
 
 from __future__ import annotations
@@ -202,7 +203,20 @@ class Scales(eqx.Module):
 
 
 def scales(theta: Theta) -> Scales:
-    """The scales of Proposition 7 for dimensional parameters θ."""
+    """The characteristic scales of Proposition 7 for dimensional parameters θ.
+
+    A dimensional quantity is its non-dimensional value times its scale; with these the
+    models depend on θ only through θ* (`to_star`).
+
+    **Arguments:**
+
+    - `theta`: dimensional `Theta`, SI units (arrays give arrays of scales).
+
+    **Returns:** a `Scales`: time T_s = sqrt(M L / (b A_cap)) in s, length L in m, velocity
+    L / T_s, pressure b in Pa, force b A_cap in N, volume A_cap L in m^3, flow A_cap L / T_s
+    and the input scale U_s = A_cap L / (C sqrt(b) T_s), in m (the units of the spool
+    input u).
+    """
     time = jnp.sqrt(theta.M * theta.L / (theta.b * theta.A_cap))
     return Scales(
         time=time,
@@ -217,7 +231,15 @@ def scales(theta: Theta) -> Scales:
 
 
 def to_star(theta: Theta) -> ThetaStar:
-    """θ* = (D*, A*, P*) of dimensional θ."""
+    """The non-dimensional parameters θ* = (D*, A*, P*) of dimensional θ.
+
+    **Arguments:**
+
+    - `theta`: dimensional `Theta`, SI units.
+
+    **Returns:** a `ThetaStar` with D* = D sqrt(L / (M b A_cap)), A* = A_rod / A_cap and
+    P* = P / b.
+    """
     return ThetaStar(
         D=theta.D * jnp.sqrt(theta.L / (theta.M * theta.b * theta.A_cap)),
         A=theta.A_rod / theta.A_cap,
@@ -228,7 +250,24 @@ def to_star(theta: Theta) -> ThetaStar:
 def from_star(
     theta_star: ThetaStar, *, M: float, L: float, A_cap: float, b: float, C: float
 ) -> Theta:
-    """Dimensional θ with the given M, L, A_cap, b, C whose non-dimensional image is θ*."""
+    """Dimensional θ with the given M, L, A_cap, b, C whose non-dimensional image is θ*.
+
+    θ* fixes only three combinations of the eight parameters; the other five are chosen
+    here, and D, A_rod and P follow (the inverse of `to_star`).
+
+    **Arguments:**
+
+    - `theta_star`: the non-dimensional parameters; its fields may be arrays.
+    - `M`: moving mass, kg (a plain number, as are `L`, `A_cap` and `b`).
+    - `L`: stroke, m.
+    - `A_cap`: cap-side piston area, m^2.
+    - `b`: bulk modulus, Pa.
+    - `C`: valve flow gain, m^(5/2)/kg^(1/2).
+
+    **Returns:** a `Theta`, SI units, with `to_star` of it equal to θ*.
+
+    **Raises:** `ParameterError` if a given value is not positive and finite.
+    """
     D = theta_star.D * math.sqrt(M * b * A_cap / L)
     return Theta(
         M=M, D=D, L=L, A_cap=A_cap, A_rod=theta_star.A * A_cap, b=b, C=C, P=theta_star.P * b

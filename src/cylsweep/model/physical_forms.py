@@ -7,8 +7,8 @@ port output is y = g(x)^T ∇H(x). F = J - R with J skew-symmetric and R = diag(
 which gives passivity: dH/dt = -D v^2 + y^T Q.
 
 These forms restate `cylsweep.model.equations` for the study of structure; the solver uses
-`cylsweep.model.equations`. Tests check that both agree at random states. J23 and J24 of the proposed
-model are the corrected ones of physics.md §6.
+`cylsweep.model.equations`. Tests check that both agree at random states. J23 and J24 of the
+proposed model are the corrected ones of physics.md §6.
 """
 
 from __future__ import annotations

@@ -35,6 +35,18 @@ class Progress:
 
 
 def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -> JobConfig:
+    """`job` with the `-o` and `--tile-size` options of `cylsweep run` applied.
+
+    **Arguments:**
+
+    - `job`: a validated job (`cylsweep.config.job.load_job`).
+    - `output`: the result file's path, replacing `job.output`; None keeps the job's.
+    - `tile_size`: points per tile, replacing `job.tile_size`; None keeps the job's.
+
+    **Returns:** a copy of `job` with those keys changed, or `job` itself if neither is given.
+
+    **Raises:** `StoreError` if `tile_size` is below 1.
+    """
     changes: dict[str, Any] = {}
     if output is not None:
         changes["output"] = output
@@ -66,7 +78,23 @@ def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
 
 
 def dry_run(plan: Plan) -> dict[str, Any]:
-    """Size and a rough time estimate from one pilot tile per input; writes nothing."""
+    """What a sweep would need, and a rough time estimate, without writing anything.
+
+    For each input, the middle tile of its tiles is solved twice on the sweep's devices
+    (`cylsweep.engine.devices.sweep_devices`): the second solve, times the input's tile
+    count, estimates the run; what the first took longer estimates the compilation. The
+    cost varies across the grid, so this is an estimate, not a bound. Sizes come from
+    `cylsweep.run.sizing.footprint`.
+
+    **Arguments:**
+
+    - `plan`: the resolved job (`cylsweep.job.plan.plan_job`).
+
+    **Returns:** a JSON-ready dict: `grid` (the D, A, P axis lengths), `points`,
+    `trajectories` (two per point), `tiles`, `tile_block`, `devices`,
+    `file_bytes_uncompressed` (an upper bound on the file size), `memory_bytes`,
+    `estimated_run_s`, `estimated_compile_s` (seconds) and a `note`.
+    """
     devices = sweep_devices()
     engine = Engine(plan, devices)
     per_input = []
@@ -106,13 +134,34 @@ def run(
     executor: Executor | None = None,
     limits: Limits | None = None,
 ) -> Path:
-    """Run or resume `job` on `executor` (default: the one `job.executor` asks for, started
-    here and closed at the end); returns the path of the file written.
+    """Run or resume a sweep job, writing its result file.
 
-    Tiles that fail on every attempt (Dask executor) are listed in the `failed_tiles`
-    attribute and the summary; their points stay not done, so `--resume` retries them.
-    With `overwrite`, an existing file is replaced only once the new one is complete
-    (`cylsweep.store.choose`); until then the path returned is that of the new file.
+    The size guard (`guard_size`) runs before anything starts; the executor is started
+    before the file is opened, so a bad cluster leaves no file. Tiles that fail on every
+    attempt (Dask executor) are listed in the file's `failed_tiles` attribute; their points
+    stay not done, so `--resume` retries them. With `overwrite`, an existing file is
+    replaced only once the new one is complete (`cylsweep.store.choose`).
+
+    **Arguments:**
+
+    - `job`: a validated job (`cylsweep.config.job.load_job`, then `apply_overrides`); its
+      `output` is the result file's path.
+    - `resume`: continue the file at `job.output` (or its interrupted `--overwrite`
+      replacement, `NAME.partial`), solving only the tiles not done; a missing file is
+      created.
+    - `overwrite`: replace an existing file once the new run completes.
+    - `progress`: callbacks for a progress bar; by default none.
+    - `executor`: a started executor to run on, left open; by default the one
+      `job.executor` asks for, started here and closed at the end.
+    - `limits`: `--max-disk` and `--max-memory`; by default what the machine has free.
+
+    **Returns:** the path of the file written: `job.output`, or, when an overwrite did not
+    complete, the `NAME.partial` file that holds the new results.
+
+    **Raises:** `StoreError` if the output cannot be created, the job needs more disk or
+    memory than the limits, the file exists and neither `resume` nor `overwrite` is set, or
+    a file to resume was made by another job (or is in use by another run);
+    `ExecutorError` if the executor cannot start.
     """
     progress = progress or Progress()
     output = Path(job.output)
@@ -161,8 +210,26 @@ class Limits:
 
 
 def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
-    """Refuse an output path that cannot be created, or a job too big for the disk or the
-    memory (`cylsweep.run.sizing`), before any work."""
+    """Refuse, before any work, an output that cannot be created or a job that is too big.
+
+    The sizes are counted from the job's numbers alone (`cylsweep.run.sizing`), so even a
+    huge grid is refused at once; the file size is the uncompressed upper bound.
+
+    **Arguments:**
+
+    - `job`: a validated job.
+    - `output`: the result file's path; its directory must exist and be writable.
+    - `resume`: whether the run continues `output`; if so, the bytes the file holds already
+      count as free disk space.
+    - `limits`: `--max-disk` and `--max-memory` in bytes; None (or a None field): the free
+      space of the output's filesystem and the memory available now.
+
+    **Returns:** nothing.
+
+    **Raises:** `StoreError` if `output` cannot be created (missing or read-only directory,
+    a directory in its place, a name too long), or the job needs more memory or disk than
+    the limits.
+    """
     check_writable(output)  # first: the free space is read from the output's directory
     limits = limits or Limits()
     existing = output.stat().st_size if resume and output.is_file() else 0

@@ -21,7 +21,7 @@ from cylsweep.job.grid import tile_count
 from cylsweep.model.equations import CHANNELS
 from cylsweep.store.disk import free_bytes
 
-#: JAX, XLA and the compiled kernels, measured at about 0.6 GB resident on the quick job.
+#: JAX, XLA and the compiled kernels, with room to spare (docs/performance.md, version 10).
 BASE_MEMORY = 1 << 30
 
 #: Bytes a window holds per trajectory sample and channel: float64 on the device, a float64

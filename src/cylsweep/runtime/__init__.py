@@ -1,1 +1,7 @@
-"""TODO"""
+"""Process-wide plumbing that every command needs and no concept owns.
+
+- `xla_setup`: XLA and equinox options, set before JAX starts.
+- `stderr_filter`: drops jaxlib's false SIGILL lines from stderr.
+- `hang_guard`: a deadline for reading a possibly damaged HDF5 file.
+- `outputs`: writing output files without losing anything (temporary name, then rename).
+"""

@@ -14,10 +14,9 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from cylsweep.runtime import (
-    stderr_filter,  #: Seconds a file's metadata and per-point arrays may take to read (`CYLSWEEP_OPEN_TIMEOUT`).
-)
+from cylsweep.runtime import stderr_filter
 
+#: Seconds a file's metadata and per-point arrays may take to read (`CYLSWEEP_OPEN_TIMEOUT`).
 DEFAULT_SECONDS = 120.0
 
 _command: str | None = None

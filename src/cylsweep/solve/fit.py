@@ -81,9 +81,11 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     - `offset`: the shift c (only used to judge whether the reference is constant).
     - `duration`: T_e.
 
-    All arrays share a shape (..., channels). **Returns:** `(fit, reason)` as `fit_ratio`, as
-    numpy arrays: this runs on the host, on what the sweep's kernels returned (eager JAX ops
-    would compile a small program for every new pool size).
+    `s1`, `s2`, `err` and `offset` share a shape (..., channels); `duration` is (...).
+
+    **Returns:** `(fit, reason)` as `fit_ratio`, as numpy arrays: this runs on the host, on
+    what the sweep's kernels returned (eager JAX ops would compile a small program for every
+    new pool size). A negative or NaN `err` gives `UNRESOLVED_INTEGRAL`, not a FIT.
     """
     s1, s2, err, offset = (np.asarray(x, dtype=float) for x in (s1, s2, err, offset))
     duration = np.asarray(duration)[..., None]
@@ -109,8 +111,15 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
 
 
 def min_over_channels(fit: Any) -> np.ndarray:
-    """The lowest FIT over the last (channel) axis, ignoring undefined channels; NaN where
-    every channel is undefined. The "min" channel of every map, summary and search."""
+    """The lowest FIT over the channels: the "min" channel of every map, summary and search.
+
+    **Arguments:**
+
+    - `fit`: FIT values in %, channels on the last axis; NaN where undefined.
+
+    **Returns:** a numpy array of the shape of `fit` less its last axis: the lowest defined
+    FIT, ignoring undefined channels; NaN where every channel is undefined.
+    """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
         return np.nanmin(np.asarray(fit, dtype=float), axis=-1)

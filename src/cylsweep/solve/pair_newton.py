@@ -1,7 +1,7 @@
 """The Newton systems of an implicit step of the pair, solved by their block structure.
 
-An implicit Runge–Kutta stage of the pair (`cylsweep.solve.pair`) solves (γh J − I) x = b, with J the
-Jacobian of the pair's vector field in its state ((4 reference), (4 candidate), (S1, S2, E)).
+An implicit Runge–Kutta stage of the pair (`cylsweep.solve.pair`) solves (γh J − I) x = b, with J
+the Jacobian of the pair's vector field in its state ((4 reference), (4 candidate), (S1, S2, E)).
 The two models do not interact and the FIT integrals feed nothing back, so the operator is
 
     [[A_ref, 0,      0  ],

@@ -33,14 +33,11 @@ class SolverSettings:
     of each coordinate (L, L/T_s, b, A_cap L): the same meaning for a dimensional θ as for θ*.
     `stall_step` is the step-size floor as a fraction of the test period.
 
-    The defaults keep the error of a single solve below 1e-6 of each channel's peak against a
-    DOP853 reference at rtol 1e-12 (tests/test_reference.py), the force's measured against the
-    peak of its two pressure terms: f = A_cap p_cap - A_rod p_rod can be a thousand times
-    smaller than the pressures, so its error relative to its own peak is the pressures' times
-    that ratio (up to 2.5e-6 at one low-damping point of that test on jax 0.10.1). Tsit5 at
-    rtol 1e-8 gives up to about 2e-5 on the same comparison, and at 1e-10 up to 5e-6; Dopri8
-    at 1e-11 needs about a third of Tsit5's steps for the same accuracy (numbers in
-    docs/performance.md).
+    The defaults are chosen to keep the error of a single solve below 1e-6 of each channel's
+    peak against a DOP853 reference at rtol 1e-12, which tests/test_reference.py checks; the
+    force's error is measured against the peak of its two pressure terms, since
+    f = A_cap p_cap - A_rod p_rod can be far smaller than the pressures. The comparison of
+    solvers and tolerances behind the choice is in docs/performance.md.
     """
 
     method: str = "dopri8"

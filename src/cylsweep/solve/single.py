@@ -63,10 +63,34 @@ def solve_core(
 ) -> Solution:
     """Solve one model from the pressure state x0 at t0 to t1, sampling outputs at ts.
 
-    Unjitted and unbatched: `solve_point` jits it, and the sweep vmaps it. The solver works in
-    the formulation's coordinates divided by `coordinate_scales`. Samples outside [t0, t_e]
-    are NaN (ts may start before t0: those are parked for diffrax and blanked here). `dt0` and
-    `track_last_step` are those of `integrate`.
+    Unjitted and unbatched: `solve_point` jits it, and the sweep vmaps it. The solve stops
+    early where the state crosses the domain's boundary (t_e is the crossing time), at the
+    step floor or at the step budget. `TRACE_COUNTS` counts how often it is traced (each
+    trace under `solve_point` or a sweep kernel is a compile).
+
+    **Arguments:**
+
+    - `form`: the model in its state coordinates (`cylsweep.model.equations.formulation`).
+    - `solver`: the diffrax solver, e.g. `SOLVERS[settings.method]()`.
+    - `max_steps`: the step budget, a static int.
+    - `signal`: the spool input, as arrays (`cylsweep.model.inputs.as_arrays`), in the
+      units of `theta`.
+    - `theta`: the parameters, dimensional `Theta` (arrays are fine; traced).
+    - `x0`: the pressure state (s, v, p_cap, p_rod) at `t0`, in the units of `theta`.
+    - `t0`, `t1`: the start and end times.
+    - `ts`: the sample times; those outside [t0, t_e] give NaN (times before t0 are
+      parked for diffrax and blanked here).
+    - `controls`: tolerances and step floor (`Controls.from_settings`).
+    - `coordinate_scales`: the characteristic size of each of the formulation's
+      coordinates (`form.coordinate_scales`); the solver works in coordinates divided by
+      them, so the tolerances weigh each alike.
+    - `dt0`: the first step; None: diffrax's heuristic.
+    - `track_last_step`: record every accepted step, so that a solve stopped by its step
+      budget ends exactly at its last accepted step and `last_dt` can start its
+      continuation (only with a small `max_steps`; see `integrate`).
+
+    **Returns:** a `Solution`: the five output channels at `ts`, t_e, the `Status` code,
+    step counts, the pressure state at t_e and, with `track_last_step`, the last step.
     """
     TRACE_COUNTS[(form.model, type(form).__name__, type(solver).__name__)] += 1
 
@@ -117,9 +141,20 @@ solve_point = eqx.filter_jit(solve_core)
 def initial_state(kind: str | Sequence[float], theta: Theta) -> State:
     """The initial pressure state x(0).
 
-    - "paper": (0, 0, P/2, A P/2) with A = A_rod/A_cap, as printed in the seed.
-    - "balanced": (0, 0, A P/2, P/2), the state with zero driving force.
-    - four numbers (s, v, p_cap, p_rod) in the units of θ, strictly inside the domain.
+    **Arguments:**
+
+    - `kind`: one of
+        - "paper": (0, 0, P/2, A P/2) with A = A_rod/A_cap, as printed in the seed;
+        - "balanced": (0, 0, A P/2, P/2), the state with zero driving force;
+        - four numbers (s, v, p_cap, p_rod) in the units of `theta`, strictly inside the
+          domain.
+    - `theta`: the parameters (dimensional `Theta`, or the `as_theta()` of a `ThetaStar`);
+      arrays are fine for the named states.
+
+    **Returns:** the `State` (s, v, p_cap, p_rod), in the units of `theta`.
+
+    **Raises:** `ParameterError` if `kind` is an unknown name, not four finite numbers, or
+    a state on or outside the domain's boundary.
     """
     ratio = theta.A_rod / theta.A_cap
     if isinstance(kind, str):

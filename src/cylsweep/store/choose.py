@@ -73,8 +73,30 @@ def open_store(
 ) -> tuple[ResultStore, Replacement | None]:
     """Open or create the file a run writes, refusing what would lose or mix results.
 
-    Returns the store and, when the run replaces an old file, the `Replacement` to commit.
-    The caller has checked that `output` can be created (`runner.guard_size`).
+    With `resume`, an interrupted `--overwrite` (`NAME.partial`) is continued if there is
+    one, else `output` itself, else a new file is created. Without it, an existing `output`
+    is refused unless `overwrite`; then the new results go to `NAME.partial`, and `output`
+    is locked until they replace it. The caller has checked that `output` can be created
+    (`cylsweep.run.runner.guard_size`).
+
+    **Arguments:**
+
+    - `output`: the result file's path.
+    - `config_hash`: the plan's hash; a file is resumed only by the plan that made it.
+    - `layout`: the layout of a file to create (`cylsweep.store.layout.Layout.of`).
+    - `resume`: continue an existing file (or its partial replacement).
+    - `overwrite`: replace an existing file once the new run is complete; a stale partial
+      file is removed and started again.
+    - `attrs`: provenance attributes of a file to create.
+
+    **Returns:** `(store, replacement)`: the open `ResultStore` and, when the run writes a
+    partial file to replace `output`, the `Replacement` to `commit` once every point is done
+    (or `release` otherwise); else None.
+
+    **Raises:** `StoreError` if `output` exists (or a partial file of it does) and neither
+    `resume` nor `overwrite` is set, if a file to resume was written by another config or
+    is damaged, or if a file is in use by another process; `DiskFullError` if there is no
+    room for the disk reserve.
     """
     partial = partial_path(output)
     if resume:

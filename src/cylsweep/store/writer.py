@@ -1,9 +1,10 @@
 """Writing the HDF5 result file of a sweep: creation, crash-safe writes and resume.
 
-What the file holds is `cylsweep.store.layout`. Every dataset is preallocated at creation and filled tile by tile. A tile's data is written and
-flushed before its points are set in `done`, and `done` is flushed after that; a killed run
-therefore leaves a file whose `done` points are complete, and `--resume` recomputes the rest.
-Nothing is ever unpickled: metadata are plain attributes, JSON or YAML text.
+What the file holds is `cylsweep.store.layout`. Every dataset is preallocated at creation and
+filled tile by tile. A tile's data is written and flushed before its points are set in `done`,
+and `done` is flushed after that; a killed run therefore leaves a file whose `done` points are
+complete, and `--resume` recomputes the rest. Nothing is ever unpickled: metadata are plain
+attributes, JSON or YAML text.
 """
 
 from __future__ import annotations
@@ -79,7 +80,24 @@ class ResultStore:
 
     @classmethod
     def create(cls, path: Path, layout: Layout, attrs: dict[str, Any]) -> ResultStore:
-        """Create a new file (the caller has checked that it may)."""
+        """Create a new result file, every dataset preallocated and no point done.
+
+        The caller has checked that the file may be created (`check_writable`) and that it
+        may replace whatever is at `path` (`cylsweep.store.choose.open_store`): an existing
+        file there is truncated.
+
+        **Arguments:**
+
+        - `path`: the file to create.
+        - `layout`: its grid, tiles, sample times, dtype and compression
+          (`cylsweep.store.layout.Layout.of`).
+        - `attrs`: file attributes to set (provenance); `format_version` is added.
+
+        **Returns:** the open `ResultStore`, holding the disk reserve beside the file.
+
+        **Raises:** `DiskFullError` if there is no room for the reserve; the new file is then
+        removed, as it is when building it fails.
+        """
         f = h5py.File(path, "w", libver=("earliest", "v110"))
         try:
             cls._build(f, layout, attrs)
@@ -169,7 +187,23 @@ class ResultStore:
 
     @classmethod
     def open_for_resume(cls, path: Path, expected_hash: str) -> ResultStore:
-        """Open a file to continue it: checked read-only first, so a refusal changes no byte."""
+        """Open an existing result file to continue it.
+
+        The file is checked read-only first, so a refusal changes no byte: it must have been
+        written by the same job (its `config_hash`), have this `format_version`, and read
+        back whole (`_check_whole`).
+
+        **Arguments:**
+
+        - `path`: the file to resume.
+        - `expected_hash`: the resuming plan's `Plan.hash` (`cylsweep.job.plan.config_hash`).
+
+        **Returns:** the `ResultStore`, open for writing and holding the disk reserve.
+
+        **Raises:** `StoreError` if the file was written by another config, is damaged or not
+        an HDF5 result, or is open in another process; `DiskFullError` if there is no room
+        for the reserve.
+        """
         with deadline(path), _open(path, "r") as f:
             found = f.attrs.get("config_hash")
             if found != expected_hash:
@@ -191,10 +225,22 @@ class ResultStore:
     def write_tile(self, tile: Tile, data: TileData, stats: TileStats) -> None:
         """Write one tile's arrays, flush, then mark its points done and flush again.
 
-        `data` holds arrays shaped like the tile's block, per model in `MODELS` order; each
-        field fills the `tile` variable of its name (`cylsweep.store.layout`). Refuses, before
-        writing, when the disk has less room than the tile's uncompressed bytes
-        (`cylsweep.store.disk`).
+        This order is what makes a killed run safe: a point is marked `done` only once its
+        data are on disk, so `--resume` recomputes exactly the points not done.
+
+        **Arguments:**
+
+        - `tile`: the tile of the file's grid that the data belong to.
+        - `data`: its arrays, shaped like the tile's block, per model in `MODELS` order; each
+          field fills the variable of its name (`cylsweep.store.layout`). Trajectories are
+          skipped if the file stores none.
+        - `stats`: how the tile was solved; fills the `tile_<field>` variables.
+
+        **Returns:** nothing.
+
+        **Raises:** `DiskFullError` (the store is then closed) if the disk has less room than
+        the tile's uncompressed bytes plus a margin (`cylsweep.store.disk`), checked before
+        writing, or if a write fails; the points done before it stay safe.
         """
         arrays = {v.name: np.asarray(getattr(data, v.name)) for v in TILE_VARIABLES}
         self._check_room(sum(a.nbytes for a in arrays.values()))

@@ -11,8 +11,8 @@ partition, account, walltime or directive is a one-line error, exit code 2, no f
 
 Lost jobs are replaced by an explicit policy, not by Dask's adaptive scaling: a `SLURMCluster`
 keeps a job that SLURM ended (cancelled, walltime, node failure) in its plan, so neither
-`scale` nor `adapt` submits another one (measured: the scheduler drops the worker within a
-second, and the job's name stays planned for good). A watcher thread of the driver therefore
+`scale` nor `adapt` submits another one (the scheduler drops the worker, and the job's name
+stays planned for good; docs/cluster.md). A watcher thread of the driver therefore
 asks `squeue` about the cluster's jobs whenever a worker leaves the scheduler and every
 `RECHECK_S` seconds; a job that is no longer pending or running is forgotten and a new one
 submitted, so `slurm.jobs` jobs stay queued or running while windows are pending. The lost
