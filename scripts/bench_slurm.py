@@ -37,7 +37,8 @@ def _noop() -> int:
 def one_run(job_path: str, tasks: int) -> dict[str, float]:
     from cylsweep.config.job import load_job
     from cylsweep.run.executors.slurm import SlurmExecutor
-    from cylsweep.run.runner import Progress, apply_overrides, run
+    from cylsweep.run.progress import Progress
+    from cylsweep.run.runner import apply_overrides, run
 
     job, _ = load_job(job_path)
     out_dir = Path(tempfile.mkdtemp(prefix="cylsweep-bench-slurm-"))
@@ -49,7 +50,7 @@ def one_run(job_path: str, tasks: int) -> dict[str, float]:
         result["ready_s"] = time.perf_counter() - t0
         first: list[float] = []
         t1 = time.perf_counter()
-        progress = Progress(advance=lambda n: first.append(time.perf_counter() - t1))
+        progress = Progress(written=lambda n: first.append(time.perf_counter() - t1))
         run(
             apply_overrides(job, str(out_dir / "a.h5"), None),
             resume=False,
@@ -90,7 +91,7 @@ def one_run(job_path: str, tasks: int) -> dict[str, float]:
             resume=False,
             overwrite=False,
             executor=ex,
-            progress=Progress(advance=cancel_once),
+            progress=Progress(written=cancel_once),
         )
         result["cancelled_sweep_s"] = time.perf_counter() - t
         deadline = time.time() + 600

@@ -26,7 +26,8 @@ from cylsweep.job.plan import plan_job
 from cylsweep.run.executors.choice import with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
 from cylsweep.run.executors.local import LocalExecutor
-from cylsweep.run.runner import Progress, apply_overrides, run
+from cylsweep.run.progress import Progress
+from cylsweep.run.runner import apply_overrides, run
 from sweep_helpers import (
     KILL_JOB,
     assert_same_results,
@@ -207,7 +208,7 @@ def test_worker_killed_mid_sweep_the_sweep_finishes_with_local_results(
             resume=False,
             overwrite=False,
             executor=executor,
-            progress=Progress(advance=kill_a_busy_worker),
+            progress=Progress(written=kill_a_busy_worker),
         )
     finally:
         executor.close()

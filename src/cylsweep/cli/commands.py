@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 from cylsweep.cli import format
-from cylsweep.cli.progress import sweep_progress
 from cylsweep.errors import UsageError
+from cylsweep.run.progress import terminal_progress
 
 
 def info(args: argparse.Namespace) -> int:
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(format.dry_run(estimate))
         return 0
-    progress = None if args.quiet else sweep_progress()
+    progress = None if args.quiet else terminal_progress()
     written = run(
         job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
     )

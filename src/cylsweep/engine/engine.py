@@ -15,13 +15,14 @@ nothing and are skipped; `vmap` on accelerators):
 4. each tile of the window is written and flushed, then marked done.
 
 Each batch is split across the local devices (one host device per core on a CPU, see
-`devices.py`) by the kernels of `tile.py`; the driver is the only writer.
+`cylsweep.engine.devices`) by the kernels of `cylsweep.engine.kernels`; the driver is the only
+writer.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -164,12 +165,21 @@ class Engine:
       `vmap`).
     - `devices`: the JAX devices to split each batch across; by default
       `jax.local_devices()`.
+    - `solved`: if given, told how many points each batch of the primary pass finished, as
+      it finishes (progress within a window).
     """
 
     FALLBACK_PER_DEVICE = 4
 
-    def __init__(self, plan: Plan, devices: list[Any] | None = None):
+    def __init__(
+        self,
+        plan: Plan,
+        devices: list[Any] | None = None,
+        solved: Callable[[int], None] | None = None,
+    ):
         self.plan = plan
+        #: Told how many points each batch of the primary pass finished (for progress).
+        self.solved = solved
         self.devices = tuple(devices or jax.local_devices())
         self.queue = DeviceQueue(self.devices)
         self.batching = batching.resolve(plan.batching, self.devices)
@@ -213,14 +223,14 @@ class Engine:
         points: tuple,
         pool: PilotPool | PairPool,
         lockstep: _Lockstep | None,
-    ) -> Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]]:
+    ) -> Callable[[list[np.ndarray]], Iterable[dict[str, np.ndarray]]]:
         """`advance(groups)` for `run_rounds`: one chunk of `kernel` for the pool's points in
         each group, in calls of `size` lanes padded in front, run on the free devices; the
         real lanes' outputs of each call."""
         D, A, P = points
         shared = (self.plan.signals[input_index],)
 
-        def advance(groups: list[np.ndarray]) -> list[dict[str, np.ndarray]]:
+        def advance(groups: list[np.ndarray]) -> Iterator[dict[str, np.ndarray]]:
             calls, masks = [], []
             for group in groups:
                 idx = padded(group, size, front=True)
@@ -230,13 +240,15 @@ class Engine:
                 # under `vmap` it runs beside the others anyway, and is left as it was.
                 idle = None if self.lockstep else ~real
                 calls.append((ThetaStar(D[idx], A[idx], P[idx]), pool.lanes(idx, idle=idle)))
-            out = []
-            for raw, real in zip(self.queue.map(kernel, shared, calls, tail), masks, strict=True):
+            results = self.queue.imap(kernel, shared, calls, tail)  # every call submitted now
+
+            def real_lanes(raw: Any, real: np.ndarray) -> dict[str, np.ndarray]:
                 chunk = lane_arrays(raw)
                 if lockstep is not None:
                     lockstep.add(chunk["num_steps"], real, together=self.lockstep)
-                out.append({k: v[real] for k, v in chunk.items()})
-            return out
+                return {k: v[real] for k, v in chunk.items()}
+
+            return (real_lanes(raw, real) for raw, real in zip(results, masks, strict=True))
 
         return advance
 
@@ -276,7 +288,8 @@ class Engine:
         )
         tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
-        rounds = run_rounds(pool, advance, size, guess[rows])
+        report = self.solved if lockstep is not None else None  # the primary pass only
+        rounds = run_rounds(pool, advance, size, guess[rows], finished=report)
         res = pool.result()
         fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
         out.fit[rows] = np.asarray(fit)

@@ -25,10 +25,11 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.metadata
+import logging
 import os
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,28 @@ import jax
 from cylsweep.model.equations import State
 
 _DIRECTORY: list[Path | None] = [None]
+
+#: Told, once per process and kernel signature, how a kernel is being prepared (for progress).
+_LISTENERS: list[Callable[[str], None]] = []
+_log = logging.getLogger("cylsweep.kernels")
+
+
+@contextlib.contextmanager
+def listening(callback: Callable[[str], None]) -> Iterator[None]:
+    """Call `callback(text)` while this context is open whenever a kernel is first prepared
+    in this process: loaded from the store, or traced and compiled."""
+    _LISTENERS.append(callback)
+    try:
+        yield
+    finally:
+        _LISTENERS.remove(callback)
+
+
+def _announce(text: str) -> None:
+    _log.info(text)
+    for callback in list(_LISTENERS):
+        callback(text)
+
 
 # A kernel may return a `State` (a named tuple), which jax.export serializes only by name.
 jax.export.register_namedtuple_serialization(State, serialized_name="cylsweep.State")
@@ -95,10 +118,13 @@ class StoredKernel:
 
     def __call__(self, *args: Any) -> Any:
         store = directory()
-        if store is None:
-            return self.jitted(*args)
         leaves, treedef = jax.tree.flatten(args)
         signature = (str(treedef), tuple((jax.numpy.shape(x), _dtype(x)) for x in leaves))
+        if store is None:
+            if signature not in self._calls:
+                self._calls[signature] = self.jitted
+                _announce(f"compiling the {self.describe()} (no kernel store)")
+            return self.jitted(*args)
         call = self._calls.get(signature)
         if call is None:
             with self._lock:
@@ -128,9 +154,19 @@ class StoredKernel:
         path = store / self.file_name(signature)
         exported = _read(path)
         if exported is None:
+            _announce(
+                f"compiling the {self.describe()}: traced now, kept for later runs on this machine"
+            )
             exported = self._export(leaves, treedef)
             _write(path, exported.serialize())
+        else:
+            _announce(f"loading the {self.describe()} from the kernel store")
         return jax.jit(exported.call)
+
+    def describe(self) -> str:
+        """'pair kernel (tsit5, map)': what is being prepared, for a person."""
+        words = ", ".join(k for k in self.key if isinstance(k, str))
+        return f"{self.name} kernel" + (f" ({words})" if words else "")
 
     def _export(self, leaves: list, treedef: Any) -> Any:
         jitted, output = self.jitted, self.output

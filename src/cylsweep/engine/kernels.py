@@ -199,6 +199,11 @@ class DeviceQueue:
 
     def map(self, kernel: Any, shared: tuple, calls: list[tuple], tail: tuple) -> list[Any]:
         """[kernel(*shared, *batched, *tail) for batched in calls] as host numpy arrays."""
+        return list(self.imap(kernel, shared, calls, tail))
+
+    def imap(self, kernel: Any, shared: tuple, calls: list[tuple], tail: tuple) -> Any:
+        """`map`, yielding each call's result in order as soon as it and those before it are
+        done; every call is submitted at once."""
 
         def run(batched: tuple) -> Any:
             device = self.free.get()
@@ -209,4 +214,4 @@ class DeviceQueue:
             finally:
                 self.free.put(device)
 
-        return list(self.pool.map(run, calls))
+        return self.pool.map(run, calls)

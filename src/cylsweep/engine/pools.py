@@ -30,7 +30,7 @@ what is left after it is ranked by the step rate the probe measured.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,9 @@ class PilotPool(_Pool):
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.running)
 
+    def is_pending(self, rows: np.ndarray) -> np.ndarray:
+        return self.running[rows]
+
     def lanes(self, rows: np.ndarray, idle: np.ndarray | None = None) -> PilotLanes:
         """The chunks that continue `rows`; lanes where `idle` is True end where they start
         (`_idle`)."""
@@ -192,6 +195,9 @@ class PairPool(_Pool):
 
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.segment > 0)
+
+    def is_pending(self, rows: np.ndarray) -> np.ndarray:
+        return self.segment[rows] > 0
 
     def _starting_survivors(self, rows: np.ndarray) -> np.ndarray:
         """Mask of the `rows` whose second segment has not run a chunk yet."""
@@ -309,16 +315,19 @@ class PairPool(_Pool):
 
 def run_rounds(
     pool: PilotPool | PairPool,
-    advance: Callable[[list[np.ndarray]], list[dict[str, np.ndarray]]],
+    advance: Callable[[list[np.ndarray]], Iterable[dict[str, np.ndarray]]],
     size: int,
     guess: np.ndarray,
+    finished: Callable[[int], None] | None = None,
 ) -> int:
     """Advance every task of `pool` to its end; returns the number of rounds.
 
     Each round ranks the pending points by their `remaining` cost and cuts them with
     `grid.cost_batches` into groups of `size` lanes; `advance(groups)` runs one chunk for the
     points of each group (one call per group, padded to `size`; the pool's `lanes` say where
-    each chunk may stop at the latest) and returns per-lane arrays for each, in order.
+    each chunk may stop at the latest) and returns per-lane arrays for each, in order (it may
+    yield them as they come: each group is absorbed as soon as its chunk is back).
+    `finished(n)`, if given, is told how many tasks each absorbed chunk ended.
     """
     rounds = 0
     while len(pending := pool.pending()):
@@ -326,6 +335,8 @@ def run_rounds(
         groups = list(cost_batches(order, size))
         for group, chunk in zip(groups, advance(groups), strict=True):
             pool.absorb(group, chunk)
+            if finished is not None:
+                finished(int(np.count_nonzero(~pool.is_pending(group))))
         rounds += 1
     return rounds
 

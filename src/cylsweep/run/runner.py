@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from cylsweep.config.job import JobConfig
+from cylsweep.engine import kernel_store
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import StoreError
@@ -19,19 +20,13 @@ from cylsweep.job.plan import resolved_yaml as _resolved_yaml
 from cylsweep.run import sizing
 from cylsweep.run.executors.base import Executor, TileFailure
 from cylsweep.run.executors.choice import executor_workers, start, window_size_for
+from cylsweep.run.progress import Progress
 from cylsweep.store import provenance
 from cylsweep.store.choose import open_store
 from cylsweep.store.layout import Layout
 from cylsweep.store.writer import ResultStore, check_writable
 
-
-@dataclass
-class Progress:
-    """Callbacks the command line wires to a progress bar; all optional."""
-
-    start: Callable[..., None] = lambda total, done, tiles_total=0, tiles_done=0: None
-    advance: Callable[[int], None] = lambda points: None
-    stop: Callable[[], None] = lambda: None
+_log = logging.getLogger("cylsweep.run")
 
 
 def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -> JobConfig:
@@ -254,9 +249,18 @@ def _run_tiles(
 
     def write(result: TileResult) -> None:
         store.write_tile(result.tile, result.data, result.stats)
-        progress.advance(result.tile.size)
+        progress.written(result.tile.size)
 
-    failures = executor.run(plan, todo, write)
+    _log.info(
+        "%s: %d of %d tiles to solve in %d windows on %s",
+        store.path,
+        len(todo),
+        len(plan.tiles),
+        len(plan.pending_windows(todo)),
+        where["devices"],
+    )
+    with kernel_store.listening(progress.note):
+        failures = executor.run(plan, todo, write, progress.solved)
     wall = time.perf_counter() - t0
     progress.stop()
     history = json.loads(store.file.attrs.get("run_history", "[]"))

@@ -64,6 +64,11 @@ class Status(IntEnum):
         return self.name.lower()
 
     @property
+    def flag_meaning(self) -> str:
+        """The label as a CF flag meaning: one word, `left_domain_<boundary>`."""
+        return self.label.replace(":", "_")
+
+    @property
     def is_left_domain(self) -> bool:
         return self.name.startswith("LEFT_DOMAIN_")
 
@@ -111,11 +116,12 @@ def status_of(ending: Any, boundary: Any) -> Any:
 
 
 def flag_attributes(enum: type[IntEnum]) -> dict[str, Any]:
-    """CF flag attributes (`flag_values`, `flag_meanings`) of a code table."""
+    """CF flag attributes (`flag_values`, `flag_meanings`) of a code table: one word per code,
+    in the order of the values."""
     members = list(enum)
     return {
         "flag_values": np.array([int(m) for m in members], dtype=np.uint8),
-        "flag_meanings": " ".join(getattr(m, "label", m.name.lower()) for m in members),
+        "flag_meanings": " ".join(getattr(m, "flag_meaning", m.name.lower()) for m in members),
     }
 
 

@@ -66,6 +66,17 @@ class Variable:
     units: str | None = None
     attrs: dict[str, Any] = field(default_factory=dict)
 
+    def cf_attributes(self, dtype: Any) -> dict[str, Any]:
+        """The variable's attributes: long_name, units, `_FillValue` (numeric variables but
+        `done`, whose 0 is a value; in the variable's dtype, so CF readers mask unwritten
+        values) and its own."""
+        out: dict[str, Any] = {"long_name": self.long_name}
+        if self.units is not None:
+            out["units"] = self.units
+        if self.source != "done" and np.dtype(dtype).kind in "fiu":
+            out["_FillValue"] = np.array(self.fill, dtype=dtype)
+        return out | self.attrs
+
     @property
     def chunked(self) -> bool:
         """Written tile by tile: chunked like a tile, compressed and checksummed."""
@@ -80,10 +91,16 @@ class Variable:
         return (slice(None), *tile.region) if self.per_model else tile.region
 
 
-TIME = Variable("time", ("input", "sample"), np.float64, np.nan, "time t*", "layout", "T_s")
+TIME = Variable(
+    "time", ("input", "sample"), np.float64, np.nan, "time t* (in units of T_s)", "layout", "1"
+)
 INPUT_SPEC = Variable("input_spec", ("input",), STRING, "", "test input (JSON)", "layout")
-T_U = Variable("T_u", ("input",), np.float64, np.nan, "test period T_u*", "layout", "T_s")
-UNITS = Variable("channel_units", ("channel",), STRING, "", "scale of each channel", "layout")
+T_U = Variable(
+    "T_u", ("input",), np.float64, np.nan, "test period T_u* (in units of T_s)", "layout", "1"
+)
+UNITS = Variable(
+    "channel_units", ("channel",), STRING, "", "the scale each channel is in units of", "layout"
+)
 FIT = Variable(
     "fit",
     (*POINT, "channel"),
@@ -107,12 +124,18 @@ T_FIT = Variable(
     POINT,
     np.float64,
     np.nan,
-    "T_e: end of the FIT window (earliest t_e of the two models)",
+    "T_e: end of the FIT window (earliest t_e of the two models, in units of T_s)",
     "tile",
-    "T_s",
+    "1",
 )
 T_E = Variable(
-    "t_e", PER_MODEL, np.float64, np.nan, "end of numerical existence t_e", "tile", "T_s"
+    "t_e",
+    PER_MODEL,
+    np.float64,
+    np.nan,
+    "end of numerical existence t_e (in units of T_s)",
+    "tile",
+    "1",
 )
 STATUS = Variable(
     "status",
@@ -143,9 +166,10 @@ TRAJECTORIES = Variable(
     (*PER_MODEL, "sample", "channel"),
     None,  # the job's `store.dtype`
     np.nan,
-    "sampled outputs, NaN after t_e",
+    "sampled outputs, NaN after t_e (each channel in units of its scale, channel_units)",
     "tile",
-    "see channel_units",
+    "1",
+    attrs={"coordinates": "time"},
 )
 DONE = Variable("done", POINT, np.uint8, 0, "point written completely (set after its data)", "done")
 TILE_LOCKSTEP_EFFICIENCY = Variable(

@@ -170,10 +170,7 @@ class ResultStore:
             ds = f.create_dataset(v.name, shape=shape, dtype=dtype, fillvalue=v.fill, **kwargs)
             for i, d in enumerate(v.dims):
                 ds.dims[i].attach_scale(scales[d])
-            ds.attrs["long_name"] = v.long_name
-            if v.units is not None:
-                ds.attrs["units"] = v.units
-            for k, value in v.attrs.items():
+            for k, value in v.cf_attributes(dtype).items():
                 ds.attrs[k] = value
         f[TIME.name][...] = layout.times
         f[INPUT_SPEC.name][...] = [json.dumps(s, sort_keys=True) for s in layout.input_specs]

@@ -37,6 +37,9 @@ class TileFailure:
 
 Write = Callable[[TileResult], None]
 
+#: Told how many points finished solving, as they finish (executors that can tell).
+Solved = Callable[[int], None]
+
 
 class Executor(Protocol):
     """What the runner needs from an executor."""
@@ -47,8 +50,11 @@ class Executor(Protocol):
         """`executor`, `cluster` and `devices`, as the result file records them."""
         ...
 
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        """Solve `todo`, calling `write` in this thread as each tile finishes."""
+    def run(
+        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+    ) -> list[TileFailure]:
+        """Solve `todo`, calling `write` in this thread as each tile finishes, and `solved`
+        (if the executor can tell, and it is given) as points finish inside a window."""
         ...
 
     def close(self) -> None: ...

@@ -42,7 +42,7 @@ from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, plan_job, resolved_yaml
-from cylsweep.run.executors.base import TileFailure, Write, default_workers
+from cylsweep.run.executors.base import Solved, TileFailure, Write, default_workers
 
 #: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
 WORKER_DEVICES_ENV = "CYLSWEEP_WORKER_DEVICES"
@@ -211,7 +211,9 @@ class DaskExecutor:
         devices = f"{len(self.devices)} workers: " + "; ".join(f"{k} each" for k in kinds)
         return {"executor": "dask", "cluster": cluster, "devices": devices}
 
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
+    def run(
+        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+    ) -> list[TileFailure]:
         assert self.client is not None
         text = resolved_yaml(plan)
         run_id = uuid.uuid4().hex[:8]

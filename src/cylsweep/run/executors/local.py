@@ -11,7 +11,7 @@ from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-from cylsweep.run.executors.base import TileFailure, Write
+from cylsweep.run.executors.base import Solved, TileFailure, Write
 
 
 class LocalExecutor:
@@ -25,8 +25,10 @@ class LocalExecutor:
     def provenance(self) -> dict[str, str]:
         return {"executor": "local", "cluster": "", "devices": describe(self.devices)}
 
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        Engine(plan, self.devices).run(todo, write)
+    def run(
+        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+    ) -> list[TileFailure]:
+        Engine(plan, self.devices, solved=solved).run(todo, write)
         return []
 
     def close(self) -> None:

@@ -47,7 +47,7 @@ from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-from cylsweep.run.executors.base import TileFailure, Write
+from cylsweep.run.executors.base import Solved, TileFailure, Write
 from cylsweep.run.executors.dask import DaskExecutor, one_line, tls, worker_environment
 
 log = logging.getLogger(__name__)
@@ -330,8 +330,10 @@ class SlurmExecutor(DaskExecutor):
         )
         return where
 
-    def run(self, plan: Plan, todo: list[Tile], write: Write) -> list[TileFailure]:
-        failures = super().run(plan, todo, write)
+    def run(
+        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+    ) -> list[TileFailure]:
+        failures = super().run(plan, todo, write, solved)
         if self.gave_up is not None:
             failures = [
                 TileFailure(f.tile, f.input, f.attempts, f"{self.gave_up}; {f.error}")
