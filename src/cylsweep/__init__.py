@@ -31,6 +31,25 @@ from cylsweep.solve.status import Status  # noqa: E402
 
 __version__ = "0.1.0"
 
+#: Imported on first use, so that `import cylsweep` does not load xarray.
+_LAZY = {
+    "open": ("cylsweep.store.dataset", "open_results"),
+    "to_si": ("cylsweep.store.dataset", "to_si"),
+    "sweep": ("cylsweep.run.api", "sweep"),
+    "show": ("cylsweep.analysis.show", "show"),
+    "fit_map": ("cylsweep.analysis.show", "fit_map"),
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'cylsweep' has no attribute {name!r}")
+
+
 __all__ = [
     "CHANNELS",
     "EXPERIMENT_THETA",
@@ -49,7 +68,12 @@ __all__ = [
     "Theta",
     "ThetaStar",
     "__version__",
+    "fit_map",
+    "open",
     "scales",
+    "show",
     "simulate",
+    "sweep",
+    "to_si",
     "to_star",
 ]

@@ -15,6 +15,7 @@ tolerance and not at the other is counted apart (`undefined_changes`), not in th
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -95,8 +96,10 @@ def certify(
     evaluator: PointEvaluator,
     size: int = DEFAULT_SAMPLE,
     seed: int = DEFAULT_SEED,
+    stage: Callable[[str], None] = lambda text: None,
 ) -> dict[str, Any]:
-    """The certificate of a result file (see the module docstring)."""
+    """The certificate of a result file (see the module docstring); `stage` is told what is
+    being re-solved."""
     points = sample_points(rf, size, seed)
     stored = _with_min(np.array([rf.fit[p] for p in points]))
     exists = rf.exists_whole_period()
@@ -125,6 +128,7 @@ def certify(
         },
     }
     for key, tol in (("tighter", tighter(rf.job)), ("matlab", MATLAB_DEFAULTS)):
+        stage(f"certificate: {len(points)} points at {tol.label} tolerances")
         fit, completed = _fits_at(rf, evaluator, points, tol)
         fit = _with_min(fit)
         stats = change_statistics(stored, fit)

@@ -23,6 +23,7 @@ from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
+from cylsweep.run.progress import Steps
 from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
 
 #: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).
@@ -62,14 +63,20 @@ class Session:
     - `out_dir`: the directory to write into, created when a step writes; by default
       `results/<file stem>/`.
     - `overwrite`: let the steps replace files that are not their own earlier outputs.
+    - `progress`: `Steps` hooks told each stage and the points it re-solves (none by default).
 
     **Raises:** `AnalysisError` if the result file cannot be used (see `load`), or
     `out_dir` exists and is not a directory.
     """
 
     def __init__(
-        self, results: str | Path, out_dir: str | Path | None = None, overwrite: bool = False
+        self,
+        results: str | Path,
+        out_dir: str | Path | None = None,
+        overwrite: bool = False,
+        progress: Steps | None = None,
     ):
+        self.progress = progress or Steps()
         self.rf = load(results)
         self.out_dir = Path(out_dir) if out_dir is not None else default_output_dir(Path(results))
         if self.out_dir.exists() and not self.out_dir.is_dir():
@@ -130,7 +137,7 @@ class Session:
     def evaluator(self) -> PointEvaluator:
         """The `PointEvaluator` of the file's job, built on first use and then shared."""
         if self._evaluator is None:
-            self._evaluator = PointEvaluator(self.rf.job)
+            self._evaluator = PointEvaluator(self.rf.job, solved=self.progress.solved)
         return self._evaluator
 
     # --- certificate -------------------------------------------------------------------
@@ -161,7 +168,9 @@ class Session:
             value, _ = cached(
                 self.out_dir / "certificate.json",
                 _key(self.rf, size=size, seed=seed),
-                lambda: certificate.certify(self.rf, self.evaluator, size, seed),
+                lambda: certificate.certify(
+                    self.rf, self.evaluator, size, seed, stage=self.progress.stage
+                ),
             )
         return value
 
@@ -252,6 +261,7 @@ class Session:
             lambda: self._search(channel, max_iterations),
         )
         refined = search["refined_worst"]
+        self.progress.stage(f"worst: responses at the refined worst ({channel})")
         ev_dense = self.evaluator(
             refined["input"],
             [refined["D"]],
@@ -298,13 +308,21 @@ class Session:
             if not rf.done[i].any():
                 continue
             g = grid_worst(rf, channel, i)
-            refined, _ = refine(rf, self.evaluator, channel, i, max_iterations=max_iterations)
+            refined, _ = refine(
+                rf,
+                self.evaluator,
+                channel,
+                i,
+                max_iterations=max_iterations,
+                stage=self.progress.stage,
+            )
             per_input.append({"grid_worst": g, "refined_worst": refined})
         overall = grid_worst(rf, channel)
         best = min(per_input, key=lambda e: e["refined_worst"]["fit"])
         refined = best["refined_worst"]
         checks = {}
         for key, tol in (("tighter", tighter(rf.job)), ("matlab", MATLAB_DEFAULTS)):
+            self.progress.stage(f"worst: the refined worst at {tol.label} tolerances")
             ev = self.evaluator(
                 refined["input"], [refined["D"]], [refined["A"]], [refined["P"]], tolerances=tol
             )

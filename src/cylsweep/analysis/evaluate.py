@@ -8,6 +8,7 @@ from the file, so an analysis never solves a different problem than the sweep di
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -67,9 +68,16 @@ class PointEvaluator:
     behind them are compiled once per process (`cylsweep.engine.kernels`).
     """
 
-    def __init__(self, job: JobConfig, devices: list[Any] | None = None):
+    def __init__(
+        self,
+        job: JobConfig,
+        devices: list[Any] | None = None,
+        solved: Callable[[int], None] | None = None,
+    ):
         self.job = job
         self.devices = devices or sweep_devices()
+        #: Told how many points each call solved (for progress).
+        self.solved = solved
         self._engines: dict[tuple, Engine] = {}
 
     def _engine(self, tol: Tolerances | None, samples: int | None) -> Engine:
@@ -99,9 +107,11 @@ class PointEvaluator:
     ) -> Evaluation:
         """Solve at the points (D[k], A[k], P[k]) of input `input_index`."""
         engine = self._engine(tolerances, samples)
-        p = engine.plan
+        plan = engine.plan
         res = engine.solve_points(input_index, np.asarray(D), np.asarray(A), np.asarray(P))
-        order = p.model_order
+        if self.solved is not None:
+            self.solved(len(res.t_fit))
+        order = plan.model_order
         return Evaluation(
             fit=res.fit,
             fit_reason=res.fit_reason,
@@ -110,6 +120,6 @@ class PointEvaluator:
             t_fit=res.t_fit,
             num_steps=res.by_model("num_steps", order),
             samples=res.by_model("samples", order),
-            times=p.times[input_index],
+            times=plan.times[input_index],
             solver_pass=res.solver_pass,
         )

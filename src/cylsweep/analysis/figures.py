@@ -1,13 +1,14 @@
-"""Shared figure plumbing: a headless backend, one look, and saving PNG plus a vector format."""
+"""Shared figure plumbing: one look, and saving PNG plus a vector format.
+
+Figures are made without pyplot (`matplotlib.figure.Figure`), so a library call never
+touches the backend of a running notebook; the command line selects the headless backend
+itself (`cylsweep.cli.main`).
+"""
 
 from __future__ import annotations
 
 import io
 from pathlib import Path
-
-import matplotlib
-
-matplotlib.use("Agg")  # no display anywhere this runs; must precede pyplot
 
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
@@ -32,9 +33,18 @@ PLAIN = {"parse_math": False}
 VECTOR_FORMAT = "svg"
 
 
+class StyledFigure(Figure):
+    """A `Figure` that draws in the house style, and shows itself as PNG in a notebook
+    whatever the notebook's matplotlib backend."""
+
+    def _repr_png_(self) -> bytes:
+        return png_bytes(self)
+
+
 def new_figure(width: float, height: float) -> Figure:
+    """A figure in the house style, not registered with pyplot (so never shown twice)."""
     with plt.rc_context(STYLE):
-        return plt.figure(figsize=(width, height), layout="constrained")
+        return StyledFigure(figsize=(width, height), layout="constrained")
 
 
 def save(fig: Figure, stem: Path) -> list[Path]:

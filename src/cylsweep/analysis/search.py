@@ -43,10 +43,12 @@ def compass_search(
     step: np.ndarray,
     min_step: np.ndarray,
     max_iterations: int = 40,
+    on_iteration: Callable[[int, float], None] | None = None,
 ) -> SearchResult:
     """Minimise `objective` inside the box [lower, upper] from each row of `starts`.
 
     `objective` maps points (k, n) to values (k,). `step` and `min_step` are per coordinate.
+    `on_iteration(k, best)`, if given, is called after each iteration with the best value.
     """
     x = np.clip(np.atleast_2d(np.asarray(starts, dtype=float)), lower, upper)
     n_starts, dim = x.shape
@@ -76,6 +78,8 @@ def compass_search(
             if np.all(h[s] < min_step):
                 active[s] = False
         history.append(float(fx.min()))
+        if on_iteration is not None:
+            on_iteration(iterations, history[-1])
     best = int(np.argmin(fx))
     return SearchResult(
         x=x[best].copy(),

@@ -8,6 +8,7 @@ minimum over the five), solved by the sweep's own engine at the sweep's toleranc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -155,8 +156,10 @@ def refine(
     input_index: int,
     starts: int = 3,
     max_iterations: int = 40,
+    stage: Callable[[str], None] = lambda text: None,
 ) -> tuple[dict[str, Any], SearchResult]:
-    """Direct search for the lowest FIT of one input, from its lowest grid points."""
+    """Direct search for the lowest FIT of one input, from its lowest grid points; `stage` is
+    told each iteration and the best FIT so far."""
     space = SearchSpace.of(rf)
     values = rf.values(channel)[input_index]
     seeds = separated_minima(values, starts)
@@ -180,6 +183,10 @@ def refine(
         step,
         min_step,
         max_iterations=max_iterations,
+        on_iteration=lambda k, best: stage(
+            f"worst: input {input_index}, iteration {k} of at most {max_iterations}, "
+            f"best FIT {best:.4g} %"
+        ),
     )
     D, A, P = space.from_search(result.x)[0]
     ev = evaluator(input_index, [D], [A], [P])

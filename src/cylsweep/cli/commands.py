@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from cylsweep.cli import format
 from cylsweep.errors import UsageError
-from cylsweep.run.progress import terminal_progress
+from cylsweep.run.progress import Steps, terminal_progress, terminal_steps
 
 
 def info(args: argparse.Namespace) -> int:
@@ -81,12 +83,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _session(args: argparse.Namespace):
+@contextmanager
+def _steps(command: str) -> Iterator[Steps]:
+    """A progress display for the duration of a command's work, gone before it prints."""
+    steps = terminal_steps(command)
+    try:
+        yield steps
+    finally:
+        steps.stop()
+
+
+def _session(args: argparse.Namespace, steps: Steps):
     from cylsweep.analysis.commands import Session
     from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    return Session(args.results, args.output, overwrite=args.overwrite)
+    return Session(args.results, args.output, overwrite=args.overwrite, progress=steps)
 
 
 def _theta_arg(path: str | None):
@@ -100,8 +112,9 @@ def _theta_arg(path: str | None):
 def fitmap(args: argparse.Namespace) -> int:
     from cylsweep.analysis.fitmap import format_summary
 
-    s = _session(args)
-    stats = s.fitmap(sample=args.sample)
+    with _steps("fitmap") as steps:
+        s = _session(args, steps)
+        stats = s.fitmap(sample=args.sample)
     if args.json:
         print(json.dumps(stats, indent=2))
         return 0
@@ -112,9 +125,10 @@ def fitmap(args: argparse.Namespace) -> int:
 
 
 def worst(args: argparse.Namespace) -> int:
-    s = _session(args)
     theta = _theta_arg(args.theta)
-    out = s.worst(channel=args.channel, theta=theta, sample=args.sample)
+    with _steps("worst") as steps:
+        s = _session(args, steps)
+        out = s.worst(channel=args.channel, theta=theta, sample=args.sample)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -123,8 +137,9 @@ def worst(args: argparse.Namespace) -> int:
 
 
 def certify(args: argparse.Namespace) -> int:
-    s = _session(args)
-    cert = s.certify(size=args.sample, seed=args.seed)
+    with _steps("certify") as steps:
+        s = _session(args, steps)
+        cert = s.certify(size=args.sample, seed=args.seed)
     if args.json:
         print(json.dumps(cert, indent=2))
         return 0
@@ -189,15 +204,17 @@ def validate(args: argparse.Namespace) -> int:
 def identify(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_identify
 
-    out = run_identify(
-        args.config,
-        args.data,
-        args.free,
-        args.validate,
-        args.output,
-        args.model,
-        overwrite=args.overwrite,
-    )
+    with _steps("identify") as steps:
+        out = run_identify(
+            args.config,
+            args.data,
+            args.free,
+            args.validate,
+            args.output,
+            args.model,
+            overwrite=args.overwrite,
+            stage=steps.stage,
+        )
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -213,4 +230,74 @@ def synth(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(format.synth(out))
+    return 0
+
+
+def show(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.commands import default_output_dir
+    from cylsweep.analysis.figures import save
+    from cylsweep.analysis.results import load
+    from cylsweep.analysis.show import draw, point, write_csv
+    from cylsweep.errors import AnalysisError
+    from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
+
+    rf = load(args.results)
+    theta = _theta_arg(args.theta)
+    out_dir = Path(args.output) if args.output else default_output_dir(Path(args.results))
+    pt = point(rf, args.D, args.A, args.P, input=args.input, solve=args.solve)
+    stem = out_dir / (
+        f"show_input{pt.input}_D{pt.D:.4g}_A{pt.A:.4g}_P{pt.P:.4g}"
+        + ("_solved" if pt.source == "solved" else "")
+    )
+    targets = {stem.with_suffix(".png"): (), stem.with_suffix(".svg"): ()}
+    if args.csv:
+        targets[stem.with_suffix(".csv")] = ("t_s,",)
+    refuse_foreign(targets, args.overwrite, AnalysisError, "show")
+    with writing_into(out_dir, AnalysisError):
+        files = [str(p) for p in save(draw(pt, rf.input_label(pt.input), theta), stem)]
+        if args.csv:
+            with replacing(stem.with_suffix(".csv")) as tmp:
+                write_csv(pt, tmp, theta)
+            files.append(str(stem.with_suffix(".csv")))
+    out = pt.summary() | {"files": files}
+    print(json.dumps(out, indent=2) if args.json else format.point(out))
+    return 0
+
+
+def compare(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.compare import compare as compare_files
+    from cylsweep.analysis.compare import delta_map, format_comparison
+    from cylsweep.analysis.figures import save
+    from cylsweep.analysis.results import load
+    from cylsweep.errors import AnalysisError
+    from cylsweep.runtime.outputs import refuse_foreign, writing_into
+
+    a, b = load(args.a), load(args.b)
+    out = compare_files(a, b)
+    default = Path("results") / f"compare_{Path(args.a).stem}_{Path(args.b).stem}"
+    out_dir = Path(args.output) if args.output else default
+    stems = [out_dir / f"delta_fit_{args.channel}_input{i}" for i in range(a.n_inputs)]
+    targets = {s.with_suffix(ext): () for s in stems for ext in (".png", ".svg")}
+    refuse_foreign(targets, args.overwrite, AnalysisError, "compare")
+    files: list[str] = []
+    with writing_into(out_dir, AnalysisError):
+        for i, stem in enumerate(stems):
+            fig = delta_map(a, b, args.channel, input=i)
+            files += [str(p) for p in save(fig, stem)]
+    out["figures"] = files
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(format_comparison(out))
+        print(f"  figures: {', '.join(files)}")
+    return 0
+
+
+def summary(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.results import load
+    from cylsweep.analysis.summary import format_summary, summarize
+
+    load(args.results)  # a missing, foreign or damaged file is refused in one line here
+    out = summarize(args.results)
+    print(json.dumps(out, indent=2) if args.json else format_summary(out))
     return 0

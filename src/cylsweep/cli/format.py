@@ -128,3 +128,19 @@ def synth(out: dict[str, Any]) -> str:
         f"{out['output']}: experiment {out['experiment']!r}, {out['samples']} samples over "
         f"{out['duration_s']:.4g} s at {1e3 * out['sample_interval_s']:.4g} ms"
     )
+
+
+def point(out: dict[str, Any]) -> str:
+    """One point's responses (`cylsweep show`)."""
+    where = "stored grid point" if out["source"] == "stored" else "solved afresh"
+    fits = ", ".join(f"{c} {v:.3f}" for c, v in out["fit"].items())
+    status = ", ".join(f"{m}: {s} at t_e* = {out['t_e'][m]:.6g}" for m, s in out["status"].items())
+    return "\n".join(
+        [
+            f"(D*, A*, P*) = ({out['D']:.6g}, {out['A']:.6g}, {out['P']:.6g}), input "
+            f"{out['input']} ({where})",
+            f"  FIT [%]: {fits}",
+            f"  {status}",
+            f"  files: {', '.join(out['files'])}",
+        ]
+    )

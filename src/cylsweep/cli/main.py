@@ -12,9 +12,25 @@ from cylsweep.runtime import hang_guard, stderr_filter
 from cylsweep.store import writer as store
 
 
+def _logging(verbosity: int) -> None:
+    """-v: what the command does (INFO), -vv: more (DEBUG), to stderr."""
+    if verbosity:
+        import logging
+
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s: %(message)s", "%H:%M:%S"))
+        root = logging.getLogger("cylsweep")
+        root.addHandler(handler)
+        root.setLevel(logging.DEBUG if verbosity > 1 else logging.INFO)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _logging(getattr(args, "verbose", 0))
+    import matplotlib
+
+    matplotlib.use("Agg")  # figures go to files; never open a window
     if args.command != "bench":  # the benchmark measures compilation, so it never skips it
         from cylsweep.engine import compilation_cache
 

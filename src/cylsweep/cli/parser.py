@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
+from cylsweep import __version__
 from cylsweep.analysis.results import CHANNEL_CHOICES
 from cylsweep.cli import commands
 from cylsweep.config.job import EXECUTOR_KINDS
@@ -17,8 +19,8 @@ OWN_OUTPUTS_HELP = (
 )
 
 
-def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentParser:
-    cmd = sub.add_parser(name, help=help_text)
+def _analysis_parser(add, name: str, help_text: str, func) -> argparse.ArgumentParser:
+    cmd = add(name, help=help_text)
     cmd.add_argument("results", help="HDF5 result file of `cylsweep run`")
     cmd.add_argument(
         "-o", "--output", help="output directory (default results/<file stem>/)", default=None
@@ -35,18 +37,38 @@ def _analysis_parser(sub, name: str, help_text: str, func) -> argparse.ArgumentP
     return cmd
 
 
+def _verbosity() -> argparse.ArgumentParser:
+    """-v, accepted before or after the command."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=argparse.SUPPRESS,
+        help="log what the command does to stderr (-vv: more)",
+    )
+    return common
+
+
 def build_parser() -> argparse.ArgumentParser:
+    common = _verbosity()
     parser = argparse.ArgumentParser(
         prog="cylsweep",
         description="Compare the conventional and the proposed hydraulic-cylinder models.",
+        parents=[common],
     )
+    parser.add_argument("--version", action="version", version=f"cylsweep {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    info = sub.add_parser("info", help="show θ*, the scales and the non-dimensional input")
+
+    def add(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[common], **kwargs)
+
+    info = add("info", help="show θ*, the scales and the non-dimensional input")
     info.add_argument("config", help="YAML file with a theta: block (and optionally input:)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=commands.info)
 
-    run = sub.add_parser("run", help="run a sweep job and write its HDF5 result file")
+    run = add("run", help="run a sweep job and write its HDF5 result file")
     run.add_argument("config", help="YAML job file (see the README)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted result file")
     run.add_argument(
@@ -90,10 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=commands.run)
 
     _analysis_parser(
-        sub, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %%", commands.fitmap
+        add, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %%", commands.fitmap
     )
     worst = _analysis_parser(
-        sub, "worst", "worst FIT on the grid, refined by a direct search", commands.worst
+        add, "worst", "worst FIT on the grid, refined by a direct search", commands.worst
     )
     worst.add_argument(
         "--channel",
@@ -107,14 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the seed's experimental θ)",
     )
     certify = _analysis_parser(
-        sub,
+        add,
         "certify",
         "re-solve a sample at tighter and at MATLAB-like tolerances",
         commands.certify,
     )
     certify.add_argument("--seed", type=int, default=0, help="seed of the random sample")
 
-    report = sub.add_parser("report", help="one self-contained HTML page of a sweep")
+    report = add("report", help="one self-contained HTML page of a sweep")
     report.add_argument("results", help="HDF5 result file of `cylsweep run`")
     report.add_argument(
         "-o", "--output", help="the HTML file (default results/<file stem>/report.html)"
@@ -124,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     report.set_defaults(func=commands.report)
 
-    bench = sub.add_parser("bench", help="throughput of the solver against baselines")
+    bench = add("bench", help="throughput of the solver against baselines")
     bench.add_argument("--quick", action="store_true", help="a smaller run, about a minute")
     bench.add_argument("--json", action="store_true", help="print bench.json to stdout")
     bench.add_argument(
@@ -132,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(func=commands.bench)
 
-    validate = sub.add_parser("validate", help="FIT of both models against measured data")
+    validate = add("validate", help="FIT of both models against measured data")
     validate.add_argument("config", help="YAML file with a theta: block (dimensional, SI)")
     validate.add_argument("--data", required=True, help="measured data: CSV, CSV.gz or HDF5")
     validate.add_argument(
@@ -142,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     validate.set_defaults(func=commands.validate)
 
-    ident = sub.add_parser("identify", help="identify parameters from measured data")
+    ident = add("identify", help="identify parameters from measured data")
     ident.add_argument("config", help="YAML file with a theta: block: the starting point")
     ident.add_argument("--data", required=True, help="identification data: CSV, CSV.gz or HDF5")
     ident.add_argument(
@@ -170,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ident.set_defaults(func=commands.identify)
 
-    synth = sub.add_parser("synth", help="a realistic synthetic experiment from a richer truth")
+    synth = add("synth", help="a realistic synthetic experiment from a richer truth")
     synth.add_argument("config", help="YAML file with theta: and synth: blocks")
     synth.add_argument("-o", "--output", required=True, help="data file to write (.csv[.gz]/.h5)")
     synth.add_argument("--experiment", help="name under synth.experiments (default: the first one)")
@@ -181,4 +203,51 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace an existing file at -o (without it, any existing file is refused)",
     )
     synth.set_defaults(func=commands.synth)
+    show = add("show", help="both models' time responses at a point of a result file, as a figure")
+    show.add_argument("results", help="HDF5 result file of `cylsweep run`")
+    show.add_argument("--D", type=float, required=True, help="D* of the point")
+    show.add_argument("--A", type=float, required=True, help="A* of the point")
+    show.add_argument("--P", type=float, required=True, help="P* of the point")
+    show.add_argument("--input", type=int, default=0, help="index of the test input (default 0)")
+    show.add_argument(
+        "--solve",
+        action="store_true",
+        help="solve exactly at the point with the sweep's job (on or off the grid), instead "
+        "of showing the nearest grid point's stored responses",
+    )
+    show.add_argument(
+        "--theta",
+        help="YAML file with a theta: block whose units the figure uses "
+        "(default: the seed's experimental θ)",
+    )
+    show.add_argument(
+        "-o", "--output", help="output directory (default results/<file stem>/)", default=None
+    )
+    show.add_argument("--csv", action="store_true", help="also write the responses as CSV")
+    show.add_argument("--json", action="store_true", help="print one JSON object")
+    show.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
+    show.set_defaults(func=commands.show)
+
+    compare = add(
+        "compare", help="two result files of one grid: ΔFIT maps, status changes, a table"
+    )
+    compare.add_argument("a", help="result file A")
+    compare.add_argument("b", help="result file B (changes are B - A)")
+    compare.add_argument(
+        "-o",
+        "--output",
+        help="output directory for the ΔFIT maps (default results/compare_<A>_<B>/)",
+        default=None,
+    )
+    compare.add_argument(
+        "--channel", choices=CHANNEL_CHOICES, default="min", help="channel of the maps"
+    )
+    compare.add_argument("--json", action="store_true", help="print one JSON object")
+    compare.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
+    compare.set_defaults(func=commands.compare)
+
+    summary = add("summary", help="the summary of a result file, printed again")
+    summary.add_argument("results", help="HDF5 result file of `cylsweep run`")
+    summary.add_argument("--json", action="store_true", help="print one JSON object")
+    summary.set_defaults(func=commands.summary)
     return parser

@@ -378,9 +378,22 @@ def load_job(path: str | Path) -> tuple[JobConfig, dict[str, Any]]:
     be read or parsed, or a value is not valid.
     """
     data = read_yaml(path)
-    job = parse(JobConfig, data, path)
+    return job_from_mapping(data, path), data
+
+
+def job_from_mapping(data: dict[str, Any], source: str | Path) -> JobConfig:
+    """A validated job from a mapping of its keys, as `load_job` validates a file's.
+
+    **Arguments:**
+
+    - `data`: the job's keys and values, as a file would hold them.
+    - `source`: what to name in an error message (a file, or the call that gave the keys).
+
+    **Raises:** `ConfigError`, one line naming `source` and the key path.
+    """
+    job = parse(JobConfig, data, source)
     try:
         job.cross_checks()
     except _KeyedError as exc:
-        raise ConfigError(f"{path}: {'.'.join(exc.loc)}: {exc}") from None
-    return job, data
+        raise ConfigError(f"{source}: {'.'.join(exc.loc)}: {exc}") from None
+    return job

@@ -68,7 +68,9 @@ def check_private(directory: Path) -> None:
         )
 
 
-def enable(path: str | os.PathLike[str] | None = None, *, warn: bool = True) -> Path | None:
+def enable(
+    path: str | os.PathLike[str] | None = None, *, warn: bool = True, filter_stderr: bool = True
+) -> Path | None:
     """Turn on JAX's persistent compilation cache (see the module docstring); returns its
     directory, or None if it is off or unusable.
 
@@ -99,7 +101,7 @@ def enable(path: str | os.PathLike[str] | None = None, *, warn: bool = True) -> 
     jax.config.update("jax_compilation_cache_dir", str(xla))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    if _false_sigill_warning():
+    if filter_stderr and _false_sigill_warning():
         from cylsweep.runtime import stderr_filter
 
         stderr_filter.install()

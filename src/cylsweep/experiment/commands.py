@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +100,7 @@ def run_identify(
     out_dir: str | Path | None,
     model: str = "proposed",
     overwrite: bool = False,
+    stage: Callable[[str], None] = lambda text: None,
 ) -> dict:
     """Estimate some parameters of θ from measured data: `cylsweep identify`.
 
@@ -119,6 +121,7 @@ def run_identify(
       `results/experiment/<data file name>/`.
     - `model`: the model fitted, "proposed" or "conventional".
     - `overwrite`: let it replace an existing `identified.yaml` or `identify.json`.
+    - `stage`: told what is being done (reading, the fit, validation), for progress.
 
     **Returns:** the summary written to `identify.json`.
 
@@ -134,9 +137,15 @@ def run_identify(
     identified, record = out / "identified.yaml", out / "identify.json"
     for target in (identified, record):
         refuse_existing(target, overwrite, ExperimentError, "file")
+    stage(f"reading {data_path}")
     measurement = data.load(data_path)
     crossval = data.load(crossval_path) if crossval_path is not None else None
+    stage(
+        f"Levenberg–Marquardt on {len(measurement.time)} samples, free {', '.join(names)} "
+        "(the first run compiles the model and its Jacobian)"
+    )
     result = identify(theta0, measurement, names, model=model)
+    stage(f"validating the identified θ ({result.iterations} steps)")
     summary = result.summary() | {"config": str(config), "data": str(data_path)}
     summary["fit"] = validate(result.theta, measurement).fit
     if crossval is not None:

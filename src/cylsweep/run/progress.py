@@ -211,3 +211,48 @@ class _Text:
 def auto_progress() -> Progress:
     """The notebook line in a Jupyter kernel, else the terminal bar."""
     return notebook_progress() if in_notebook() else terminal_progress()
+
+
+@dataclass
+class Steps:
+    """Progress of a command made of stages of re-solves (`worst`, `certify`, `identify`).
+
+    `stage(text)` says what is being done now; `solved(points)` counts points solved in it;
+    `stop()` ends the display.
+    """
+
+    stage: Callable[[str], None] = lambda text: None
+    solved: Callable[[int], None] = lambda points: None
+    stop: Callable[[], None] = lambda: None
+
+
+def terminal_steps(command: str) -> Steps:
+    """A spinner on stderr with the stage, the points solved so far and the elapsed time;
+    nothing when stderr is not a terminal (a log, a pipe, a test)."""
+    if not sys.stderr.isatty():
+        return Steps()
+    from rich.console import Console
+    from rich.progress import Progress as Bar
+    from rich.progress import SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    bar = Bar(
+        SpinnerColumn(),
+        TextColumn(f"[bold]{command}[/bold]"),
+        TextColumn("{task.description}"),
+        TextColumn("{task.fields[points]} points solved"),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    task = bar.add_task("", total=None, points=0)
+    count = [0]
+    bar.start()
+
+    def stage(text: str) -> None:
+        bar.update(task, description=text)
+
+    def solved(points: int) -> None:
+        count[0] += int(points)
+        bar.update(task, points=count[0])
+
+    return Steps(stage=stage, solved=solved, stop=bar.stop)

@@ -31,8 +31,6 @@ from asyncio import CancelledError
 from typing import Any
 
 import yaml
-from distributed import Client, LocalCluster, Security, as_completed
-from distributed.diagnostics.plugin import WorkerPlugin
 
 from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers
 from cylsweep.config.loading import parse
@@ -43,6 +41,14 @@ from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, plan_job, resolved_yaml
 from cylsweep.run.executors.base import Solved, TileFailure, Write, default_workers
+
+try:
+    from distributed import Client, LocalCluster, Security, as_completed
+    from distributed.diagnostics.plugin import WorkerPlugin
+except ImportError:  # the `cluster` extra is not installed
+    raise ExecutorError(
+        'the Dask executor needs dask[distributed]: pip install "cylsweep[cluster]"'
+    ) from None
 
 #: Host devices per worker process (a CPU worker's `Engine` splits its batches over them).
 WORKER_DEVICES_ENV = "CYLSWEEP_WORKER_DEVICES"

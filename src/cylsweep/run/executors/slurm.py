@@ -41,14 +41,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-from distributed import Security
-
 from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
 from cylsweep.run.executors.base import Solved, TileFailure, Write
-from cylsweep.run.executors.dask import DaskExecutor, one_line, tls, worker_environment
+from cylsweep.run.executors.dask import (
+    DaskExecutor,
+    Security,
+    one_line,
+    tls,
+    worker_environment,
+)
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,191 @@
+"""Two result files of one grid side by side: how far the FIT moved, and which statuses changed.
+
+The files may differ in anything but their grid and inputs (tolerances, solver, version of
+cylsweep): `compare` refuses two grids that are not the same, point for point. It compares
+the points done in both, and reports per input and channel the largest and median change of
+FIT (B - A), the status transitions per model, and the ten points whose minimum FIT moved
+most. `delta_map` draws the change of one input's FIT over (D*, A*, P*).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cylsweep.analysis.figures import PLAIN, new_figure
+from cylsweep.analysis.fitmap import cell_edges, panel_indices
+from cylsweep.analysis.results import AXES, CHANNEL_CHOICES, ResultFile, load
+from cylsweep.errors import AnalysisError
+from cylsweep.model.equations import MODELS
+from cylsweep.solve.status import Status
+
+
+def _same_grid(a: ResultFile, b: ResultFile) -> None:
+    for axis in AXES:
+        x, y = getattr(a, axis), getattr(b, axis)
+        if x.shape != y.shape or not np.allclose(x, y, rtol=1e-12, atol=0):
+            raise AnalysisError(
+                f"{a.path} and {b.path} have different {axis}* axes ({len(x)} and {len(y)} "
+                "values); compare runs of one grid"
+            )
+    if a.input_specs != b.input_specs:
+        raise AnalysisError(f"{a.path} and {b.path} have different test inputs")
+
+
+def _stats(delta: np.ndarray) -> dict[str, Any]:
+    finite = delta[np.isfinite(delta)]
+    if not finite.size:
+        return {"points": 0, "max_abs": None, "median": None, "max_increase": None}
+    return {
+        "points": int(finite.size),
+        "max_abs": float(np.max(np.abs(finite))),
+        "median": float(np.median(finite)),
+        "max_increase": float(np.max(finite)),
+        "max_decrease": float(np.min(finite)),
+    }
+
+
+def compare(first: str | Path | ResultFile, second: str | Path | ResultFile) -> dict[str, Any]:
+    """How the second file's results differ from the first's, point for point.
+
+    **Arguments:**
+
+    - `first`, `second`: result files of one grid (A and B; changes are B - A).
+
+    **Returns:** a dict: `points_compared` (done in both), `fit` (per input label and
+    channel: points, largest |ΔFIT|, median ΔFIT, largest increase and decrease, in FIT
+    points), `status_changes` (per model, "from -> to" counts), `largest_changes` (the ten
+    points whose minimum FIT moved most).
+
+    **Raises:** `AnalysisError` if the grids or inputs differ, or no point is done in both.
+    """
+    a = first if isinstance(first, ResultFile) else load(first)
+    b = second if isinstance(second, ResultFile) else load(second)
+    _same_grid(a, b)
+    both = a.done & b.done
+    if not both.any():
+        raise AnalysisError(f"{a.path} and {b.path} have no point done in both")
+    fit: dict[str, dict[str, Any]] = {}
+    for i in range(a.n_inputs):
+        fit[a.input_label(i)] = {
+            c: _stats(np.where(both[i], b.values(c)[i] - a.values(c)[i], np.nan))
+            for c in CHANNEL_CHOICES
+        }
+    changes: dict[str, dict[str, int]] = {}
+    for m, model in enumerate(MODELS):
+        moved = both & (a.status[m] != b.status[m])
+        pairs = Counter(
+            f"{Status(int(x)).label} -> {Status(int(y)).label}"
+            for x, y in zip(a.status[m][moved], b.status[m][moved], strict=True)
+        )
+        changes[model] = dict(sorted(pairs.items(), key=lambda kv: -kv[1]))
+    delta_min = np.where(both, b.values("min") - a.values("min"), np.nan)
+    order = np.argsort(-np.nan_to_num(np.abs(delta_min), nan=-1.0), axis=None)[:10]
+    largest = []
+    for flat in order:
+        i, d, k, p = np.unravel_index(flat, delta_min.shape)
+        if not np.isfinite(delta_min[i, d, k, p]):
+            break
+        largest.append(
+            {
+                "input": int(i),
+                "D": float(a.D[d]),
+                "A": float(a.A[k]),
+                "P": float(a.P[p]),
+                "fit_a": float(a.values("min")[i, d, k, p]),
+                "fit_b": float(b.values("min")[i, d, k, p]),
+                "delta": float(delta_min[i, d, k, p]),
+            }
+        )
+    return {
+        "a": str(a.path),
+        "b": str(b.path),
+        "points": int(a.done.size),
+        "points_compared": int(both.sum()),
+        "fit": fit,
+        "status_changes": changes,
+        "largest_changes": largest,
+    }
+
+
+def format_comparison(out: dict[str, Any]) -> str:
+    """The comparison as a table for a terminal."""
+    lines = [
+        f"A = {out['a']}",
+        f"B = {out['b']}",
+        f"{out['points_compared']} of {out['points']} points done in both; ΔFIT = B - A in "
+        "FIT points",
+        f"  {'input':24s} {'channel':7s} {'max |ΔFIT|':>11s} {'median':>10s} "
+        f"{'max +':>10s} {'max -':>10s}",
+    ]
+
+    def num(x: Any) -> str:
+        return "n/a" if x is None else f"{x:.3g}"
+
+    for label, per_channel in out["fit"].items():
+        for channel, s in per_channel.items():
+            lines.append(
+                f"  {label:24s} {channel:7s} {num(s['max_abs']):>11s} {num(s['median']):>10s} "
+                f"{num(s.get('max_increase')):>10s} {num(s.get('max_decrease')):>10s}"
+            )
+    for model, pairs in out["status_changes"].items():
+        text = ", ".join(f"{k}: {v}" for k, v in pairs.items()) or "none"
+        lines.append(f"  status changes, {model}: {text}")
+    return "\n".join(lines)
+
+
+def delta_map(
+    first: str | Path | ResultFile,
+    second: str | Path | ResultFile,
+    channel: str = "min",
+    *,
+    input: int = 0,
+) -> Any:
+    """The change of one input's FIT (B - A) over (D*, A*, P*), as a matplotlib `Figure`."""
+    a = first if isinstance(first, ResultFile) else load(first)
+    b = second if isinstance(second, ResultFile) else load(second)
+    _same_grid(a, b)
+    if channel not in CHANNEL_CHOICES:
+        raise AnalysisError(f"unknown channel {channel!r}; choose one of {CHANNEL_CHOICES}")
+    import matplotlib
+    from matplotlib.colors import TwoSlopeNorm
+
+    both = a.done[input] & b.done[input]
+    delta = np.where(both, b.values(channel)[input] - a.values(channel)[input], np.nan)
+    span = float(np.nanmax(np.abs(delta))) if np.isfinite(delta).any() else 0.0
+    norm = TwoSlopeNorm(vcenter=0.0, vmin=-max(span, 1e-12), vmax=max(span, 1e-12))
+    panels = panel_indices(len(a.P), None)
+    cols = min(4, len(panels))
+    rows = int(np.ceil(len(panels) / cols))
+    fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
+    d_log, a_log = a.is_log("D"), a.is_log("A")
+    d_edges, a_edges = cell_edges(a.D, d_log), cell_edges(a.A, a_log)
+    cmap = matplotlib.colormaps["coolwarm_r"].with_extremes(bad="0.8")
+    mesh = None
+    for k, ax in enumerate(axes.flat):
+        if k >= len(panels):
+            ax.set_visible(False)
+            continue
+        p = panels[k]
+        z = np.ma.masked_invalid(delta[:, :, p].T)
+        mesh = ax.pcolormesh(d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat")
+        ax.set_xscale("log" if d_log else "linear")
+        ax.set_yscale("log" if a_log else "linear")
+        ax.set_title(f"P* = {a.P[p]:.3g}")
+        if k % cols == 0:
+            ax.set_ylabel("A*")
+        if k // cols == rows - 1 or k + cols >= len(panels):
+            ax.set_xlabel("D*")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.9).set_label("ΔFIT [FIT points]")
+    fig.suptitle(
+        f"ΔFIT ({channel}) = B - A, {a.input_label(input)}; largest |ΔFIT| {span:.3g}\n"
+        f"A: {a.path.name}, B: {b.path.name}; grey: not done in both or FIT undefined",
+        fontsize=8,
+        **PLAIN,
+    )
+    return fig

@@ -1,0 +1,103 @@
+"""`cylsweep.sweep`: a sweep from Python, returning its results as an `xarray.Dataset`.
+
+The job is a YAML file, a `JobConfig`, a mapping of its keys, or keyword arguments alone;
+keyword arguments replace top-level keys of the job (`output=`, `grid=`, `inputs=`, ...). The
+same runner as `cylsweep run` writes the result file, so a sweep from a notebook resumes
+from the command line and the other way round.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from cylsweep.config.job import JobConfig, job_from_mapping
+from cylsweep.config.loading import read_yaml
+from cylsweep.engine import compilation_cache
+from cylsweep.engine.devices import configure_cpu_devices
+from cylsweep.run.progress import Progress, auto_progress, in_notebook
+from cylsweep.run.runner import run
+from cylsweep.store.dataset import open_results
+
+
+def prepare_devices() -> int:
+    """One host device per usable core, if JAX has not started yet; returns the count.
+
+    JAX fixes its devices when its backend starts (the first array, or `jax.devices()`), so
+    once another cell has used JAX a sweep runs on the devices that exist then; a warning
+    says so, and how to get one device per core.
+    """
+    import jax
+
+    wanted = configure_cpu_devices()
+    devices = jax.local_devices()
+    cpus = [d for d in devices if d.platform == "cpu"]
+    if cpus and len(cpus) == len(devices) and len(cpus) < wanted:
+        warnings.warn(
+            f"JAX started before cylsweep could give it one device per core: this sweep runs "
+            f"on {len(cpus)} of {wanted} cores. Call cylsweep.sweep (or "
+            "cylsweep.engine.devices.configure_cpu_devices()) before any other JAX work, or "
+            f"set XLA_FLAGS=--xla_force_host_platform_device_count={wanted} before Python "
+            "starts.",
+            stacklevel=3,
+        )
+    return len(devices)
+
+
+def sweep(
+    job: str | Path | JobConfig | Mapping[str, Any] | None = None,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool | Progress = True,
+    trajectories: bool = True,
+    **keys: Any,
+) -> Any:
+    """Run a sweep job and return its results as an `xarray.Dataset`.
+
+    **Arguments:**
+
+    - `job`: a job file (YAML), a `JobConfig`, a mapping of job keys, or None to give the whole
+      job as keyword arguments. See `configs/` and the README for the keys.
+    - `resume`: continue the job's result file if it exists (as `cylsweep run --resume`).
+    - `overwrite`: replace an existing result file once the new one is complete.
+    - `progress`: True for a progress display (a line that updates in a notebook, a bar in a
+      terminal), False for none, or your own `cylsweep.run.progress.Progress` hooks.
+    - `trajectories`: read the sampled outputs into the returned dataset.
+    - `**keys`: top-level job keys that replace the job's, e.g. `output="my.h5"`.
+
+    **Returns:** the result file as `cylsweep.open` gives it (masked by `done`, inputs and
+    time as coordinates); its path is the dataset's `encoding["source"]`.
+
+    **Raises:** `ConfigError` for a bad job, `StoreError` when the result file exists and
+    neither `resume` nor `overwrite` is given, and the other `CylsweepError`s of
+    `cylsweep run`.
+    """
+    config = _job(job, keys)
+    # Compile once per machine, as the command does; in a notebook the kernel's own output
+    # capture stays untouched (jaxlib 0.10 then shows its false SIGILL line on a cache hit).
+    compilation_cache.enable(filter_stderr=not in_notebook())
+    prepare_devices()
+    hooks = progress if isinstance(progress, Progress) else None
+    if hooks is None and progress:
+        hooks = auto_progress()
+    written = run(config, resume=resume, overwrite=overwrite, progress=hooks)
+    return open_results(written, trajectories=trajectories)
+
+
+def _job(job: Any, keys: dict[str, Any]) -> JobConfig:
+    if job is None:
+        data: dict[str, Any] = {}
+        source = "cylsweep.sweep(...)"
+    elif isinstance(job, JobConfig):
+        data = job.model_dump(mode="json")
+        source = "cylsweep.sweep(JobConfig)"
+    elif isinstance(job, Mapping):
+        data = dict(job)
+        source = "cylsweep.sweep({...})"
+    else:
+        data = read_yaml(job)
+        source = str(job)
+    return job_from_mapping({**data, **keys}, source)
