@@ -55,9 +55,9 @@ def alone():
 
 
 def test_the_points_cover_what_the_invariance_is_about(alone):
-    status = alone.data["status"]
+    status = alone.status
     assert (status == 0).any() and (status > 0).any()
-    t_e = alone.data["t_e"]
+    t_e = alone.t_e
     assert (t_e[:, 0] != t_e[:, 1]).any(), "no survivor: every pair ended together"
     assert alone.solver_pass.any() and not alone.solver_pass.all()
 
@@ -72,5 +72,5 @@ def test_same_bits_whatever_the_batch_and_the_neighbours(alone):
     crowd = _solve(5, *mixed[order].T)
     where = np.argsort(order)[len(others) :]  # the rows of POINTS in the crowd
     for key in KEYS:
-        np.testing.assert_array_equal(crowd.data[key][where], alone.data[key], err_msg=key)
+        np.testing.assert_array_equal(getattr(crowd, key)[where], getattr(alone, key), err_msg=key)
     np.testing.assert_array_equal(crowd.solver_pass[where], alone.solver_pass)

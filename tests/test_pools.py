@@ -224,7 +224,7 @@ def _error_per_channel(results, reference):
     """Max over points and samples of |x - x_ref| / (peak of |x_ref| over the samples)."""
     worst = np.zeros(N_CHANNELS)
     for r, ref in zip(results, reference, strict=True):
-        x, x_ref = r.data["trajectories"], ref.data["trajectories"]
+        x, x_ref = r.data.trajectories, ref.data.trajectories
         peak = np.nanmax(np.abs(x_ref), axis=-2, keepdims=True)
         worst = np.fmax(worst, np.nanmax(np.abs(x - x_ref) / peak, axis=(0, 1, 2, 3, 4)))
     return worst
@@ -236,15 +236,15 @@ def test_chunked_solves_agree_with_uninterrupted_ones_to_the_tolerance(chunked_a
     restarts do not make the solve less accurate than the uninterrupted one."""
     short, whole = chunked_and_whole["short"], chunked_and_whole["whole"]
     tight = chunked_and_whole["tight"]
-    assert max(int(r.data["num_steps"].max()) for r in short) > 10 * 60  # many restarts
+    assert max(int(r.data.num_steps.max()) for r in short) > 10 * 60  # many restarts
     boundary_or_stall = {int(Status.STALLED), *range(1, 7)}
     for a, b in zip(whole, short, strict=True):
-        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-6)
-        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-3)
-        flipped = a.data["status"] != b.data["status"]
+        np.testing.assert_allclose(b.data.t_e, a.data.t_e, rtol=1e-6)
+        np.testing.assert_allclose(b.data.fit, a.data.fit, rtol=0, atol=1e-3)
+        flipped = a.data.status != b.data.status
         assert all(
             int(x) in boundary_or_stall and int(y) in boundary_or_stall
-            for x, y in zip(a.data["status"][flipped], b.data["status"][flipped], strict=True)
+            for x, y in zip(a.data.status[flipped], b.data.status[flipped], strict=True)
         )
     error_whole = _error_per_channel(whole, tight)
     error_short = _error_per_channel(short, tight)
@@ -255,8 +255,8 @@ def test_chunked_solves_agree_with_uninterrupted_ones_to_the_tolerance(chunked_a
 def test_chunks_cost_a_few_steps_per_restart(chunked_and_whole):
     """A restart begins with the last accepted step, so it costs (or saves) a few steps."""
     short, whole = chunked_and_whole["short"], chunked_and_whole["whole"]
-    steps_short = sum(int(r.data["num_steps"].sum()) for r in short)
-    steps_whole = sum(int(r.data["num_steps"].sum()) for r in whole)
+    steps_short = sum(int(r.data.num_steps.sum()) for r in short)
+    steps_whole = sum(int(r.data.num_steps.sum()) for r in whole)
     restarts = steps_whole / 60
     assert abs(steps_short - steps_whole) <= 2 * restarts
 

@@ -83,16 +83,16 @@ def test_a_window_gives_the_results_of_its_tiles_solved_alone(tmp_path):
     pooled = engine.solve_window(plan.tiles)
     assert len(plan.tiles) == 9 and [r.tile for r in pooled] == list(plan.tiles)
     for a, b in zip(alone, pooled, strict=True):
-        np.testing.assert_allclose(b.data["fit"], a.data["fit"], rtol=0, atol=1e-4)
-        np.testing.assert_allclose(b.data["t_e"], a.data["t_e"], rtol=1e-7)
-        flipped = a.data["status"] != b.data["status"]
+        np.testing.assert_allclose(b.data.fit, a.data.fit, rtol=0, atol=1e-4)
+        np.testing.assert_allclose(b.data.t_e, a.data.t_e, rtol=1e-7)
+        flipped = a.data.status != b.data.status
         boundary_or_stall = {int(Status.STALLED), *range(1, 7)}
         assert all(
             int(x) in boundary_or_stall and int(y) in boundary_or_stall
-            for x, y in zip(a.data["status"][flipped], b.data["status"][flipped], strict=True)
+            for x, y in zip(a.data.status[flipped], b.data.status[flipped], strict=True)
         )
-        assert a.stats["fallback_points"] == b.stats["fallback_points"]
-        assert abs(a.stats["max_steps"] - b.stats["max_steps"]) <= 0.01 * a.stats["max_steps"]
+        assert a.stats.fallback_points == b.stats.fallback_points
+        assert abs(a.stats.max_steps - b.stats.max_steps) <= 0.01 * a.stats.max_steps
 
 
 def _job(**changes):
