@@ -255,7 +255,7 @@ def run_bench(
     try:
         import scipy  # noqa: F401
     except ImportError:
-        raise BenchError("the baselines need scipy: pip install scipy") from None
+        raise BenchError('the baselines need scipy: pip install "cylsweep[bench]"') from None
     sizes = QUICK if quick else FULL
     sweep_config = _config_path(sizes.sweep_config)
 
