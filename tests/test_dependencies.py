@@ -57,6 +57,7 @@ IMPORT_TO_DIST = {
     "ipykernel": ("ipykernel", None),
     "nbclient": ("nbclient", None),
     "nbformat": ("nbformat", None),
+    "cf_units": ("cf-units", None),
     "pytest": ("pytest", None),
     "hypothesis": ("hypothesis", None),
     "cryptography": ("cryptography", None),

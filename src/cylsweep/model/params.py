@@ -21,7 +21,7 @@ Scales (physics.md §2):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import equinox as eqx
@@ -36,16 +36,18 @@ def _is_concrete(value: Any) -> bool:
     return not isinstance(value, jax.core.Tracer)
 
 
-def _require(condition: Any, message: str) -> None:
+def _require(condition: Any, message: Callable[[], str]) -> None:
+    """Raise `ParameterError(message())` unless `condition` holds everywhere; the message is
+    built only then (formatting a large array on every check would cost more than it)."""
     if not bool(np.all(np.asarray(condition))):
-        raise ParameterError(message)
+        raise ParameterError(message())
 
 
 def _check_positive(name: str, value: Any) -> None:
     if _is_concrete(value):
         array = np.asarray(value, dtype=float)
-        _require(np.isfinite(array), f"{name} must be finite, got {value!r}")
-        _require(array > 0, f"{name} must be positive, got {value!r}")
+        _require(np.isfinite(array), lambda: f"{name} must be finite, got {value!r}")
+        _require(array > 0, lambda: f"{name} must be positive, got {value!r}")
 
 
 THETA_FIELDS = ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")
@@ -93,8 +95,8 @@ class Theta(eqx.Module):
         if _is_concrete(self.A_rod) and _is_concrete(self.A_cap):
             _require(
                 np.asarray(self.A_rod, dtype=float) <= np.asarray(self.A_cap, dtype=float),
-                f"A_rod must not exceed A_cap (A_rod={self.A_rod!r}, A_cap={self.A_cap!r});"
-                " the cap side is the larger side",
+                lambda: f"A_rod must not exceed A_cap (A_rod={self.A_rod!r}, "
+                f"A_cap={self.A_cap!r}); the cap side is the larger side",
             )
 
     @classmethod
@@ -131,7 +133,7 @@ class ThetaStar(eqx.Module):
             array = np.asarray(self.A, dtype=float)
             _require(
                 np.isfinite(array) & (array > 0) & (array <= 1),
-                f"A* must lie in (0, 1], got {self.A!r}",
+                lambda: f"A* must lie in (0, 1], got {self.A!r}",
             )
 
     def as_theta(self) -> Theta:
