@@ -9,6 +9,9 @@ from cylsweep.cli.parser import build_parser
 
 COMMANDS = [
     "info",
+    "show",
+    "compare",
+    "summary",
     "run",
     "fitmap",
     "worst",

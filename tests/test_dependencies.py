@@ -157,11 +157,15 @@ def test_runtime_dependencies_and_extras():
         assert _provides(_requirements(EXTRAS["cluster"]), module), module
     bench = _requirements(EXTRAS["bench"])
     assert _provides(bench, "scipy") and _provides(bench, "numba")
-    # The README's test command installs `.[test]` alone: it must bring every extra's package.
+    # The README's test command installs `.[test]` alone: it must bring every extra's package,
+    # but the notebook's front end (the tests run the notebook with nbclient, without it).
     test = _requirements(EXTRAS["test"])
+    front_end = {"jupyterlab"}
     for name, reqs in EXTRAS.items():
         missing = {
-            d: e for d, e in _requirements(reqs).items() if d not in test or not e <= test[d]
+            d: e
+            for d, e in _requirements(reqs).items()
+            if d not in front_end and (d not in test or not e <= test[d])
         }
         assert not missing, f"the test extra lacks these of the {name} extra: {missing}"
     readme = (ROOT / "README.md").read_text(encoding="utf-8")

@@ -148,6 +148,6 @@ def test_no_private_name_is_imported_from_another_module(name):
         f"{module}.{n}"
         for module, names in _imports(MODULES[name], top_level_only=False)
         for n in names
-        if n.startswith("_") and module != name
+        if n.startswith("_") and not n.endswith("__") and module != name
     ]
     assert private == []

@@ -229,4 +229,4 @@ def write_csv(pt: Point, path: Path, theta: Theta | None = None) -> None:
         out = csv.writer(f)
         out.writerow(header)
         for k, t in enumerate(r.t):
-            out.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in r.y[:, k, :].ravel())])
+            out.writerow([repr(float(t)), *(repr(float(v)) for v in r.y[:, k, :].ravel())])

@@ -95,8 +95,10 @@ class Theta(eqx.Module):
         if _is_concrete(self.A_rod) and _is_concrete(self.A_cap):
             _require(
                 np.asarray(self.A_rod, dtype=float) <= np.asarray(self.A_cap, dtype=float),
-                lambda: f"A_rod must not exceed A_cap (A_rod={self.A_rod!r}, "
-                f"A_cap={self.A_cap!r}); the cap side is the larger side",
+                lambda: (
+                    f"A_rod must not exceed A_cap (A_rod={self.A_rod!r}, "
+                    f"A_cap={self.A_cap!r}); the cap side is the larger side"
+                ),
             )
 
     @classmethod
