@@ -293,3 +293,40 @@ def test_the_local_path_needs_only_runtime_dependencies(local_run):
     imports = _third_party_imports(files, True, {"cylsweep"})
     not_runtime = {m: w for m, w in imports.items() if not _provides(RUNTIME, m)}
     assert not not_runtime, f"the local path imports these from extras only: {not_runtime}"
+
+
+@pytest.mark.parametrize("flags", [["--cluster", "local:2"], ["--executor", "slurm"]])
+def test_a_cluster_run_without_the_cluster_extra_is_one_line(tmp_path, flags):
+    job = tmp_path / "job.yaml"
+    job.write_text(
+        yaml.safe_dump(
+            {
+                "name": "no-extra",
+                "grid": {
+                    "D": {"values": [0.1]},
+                    "A": {"values": [0.8]},
+                    "P": {"values": [0.01]},
+                },
+                "inputs": [{"kind": "sine", "amplitude": 0.01, "frequency": 0.15}],
+                "output": str(tmp_path / "no-extra.h5"),
+            }
+        )
+    )
+    hide = (
+        "import sys\n"
+        "for name in ('distributed', 'dask', 'dask_jobqueue'):\n"
+        "    sys.modules[name] = None  # as if the `cluster` extra were not installed\n"
+        "from cylsweep.cli.main import main\n"
+        f"sys.exit(main(['run', {str(job)!r}, *{flags!r}]))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", hide],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+        timeout=300,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'pip install "cylsweep[cluster]"' in lines[0], lines
+    assert not (tmp_path / "no-extra.h5").exists()

@@ -151,3 +151,50 @@ def test_no_private_name_is_imported_from_another_module(name):
         if n.startswith("_") and not n.endswith("__") and module != name
     ]
     assert private == []
+
+
+def test_a_tiles_typed_results_are_the_result_files_tile_variables_by_name():
+    from dataclasses import fields
+
+    from cylsweep.engine.engine import TileData, TileStats
+    from cylsweep.store.layout import TILE_STATS_VARIABLES, TILE_VARIABLES, stats_field
+
+    assert [f.name for f in fields(TileData)] == [v.name for v in TILE_VARIABLES]
+    assert [f.name for f in fields(TileStats)] == [stats_field(v) for v in TILE_STATS_VARIABLES]
+
+
+def test_every_status_mapping_derives_from_the_one_table():
+    import diffrax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from cylsweep.model.domain import BOUNDARIES
+    from cylsweep.solve.status import Ending, Status, ending_of, status_of
+
+    results = [
+        diffrax.RESULTS.successful,
+        diffrax.RESULTS.event_occurred,
+        diffrax.RESULTS.dt_min_reached,
+        diffrax.RESULTS.max_steps_reached,
+    ]
+    assert [int(ending_of(r)) for r in results] == [
+        Ending.COMPLETED,
+        Ending.EVENT,
+        Ending.STALLED,
+        Ending.MAX_STEPS,
+    ]
+    endings = np.array([Ending.COMPLETED, Ending.STALLED, Ending.MAX_STEPS, Ending.FAILURE])
+    host = status_of(endings, np.zeros(4, dtype=int))
+    assert host.tolist() == [
+        Status.COMPLETED,
+        Status.STALLED,
+        Status.MAX_STEPS,
+        Status.SOLVER_FAILURE,
+    ]
+    # An event's status names the boundary, on the host and in a kernel alike.
+    boundary = np.arange(len(BOUNDARIES))
+    event = np.full(len(BOUNDARIES), int(Ending.EVENT))
+    on_host = status_of(event, boundary)
+    in_kernel = np.asarray(status_of(jnp.asarray(event), jnp.asarray(boundary)))
+    assert on_host.tolist() == in_kernel.tolist()
+    assert [Status(int(s)).label for s in on_host] == [f"left_domain:{b}" for b in BOUNDARIES]
