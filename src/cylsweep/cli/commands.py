@@ -245,9 +245,11 @@ def show(args: argparse.Namespace) -> int:
     theta = _theta_arg(args.theta)
     out_dir = Path(args.output) if args.output else default_output_dir(Path(args.results))
     pt = point(rf, args.D, args.A, args.P, input=args.input, solve=args.solve)
+    # No dots in the stem: the figure's suffix replaces whatever follows the last one.
+    values = zip("DAP", (pt.D, pt.A, pt.P), strict=True)
+    numbers = "_".join(f"{k}{v:.4g}".replace(".", "p") for k, v in values)
     stem = out_dir / (
-        f"show_input{pt.input}_D{pt.D:.4g}_A{pt.A:.4g}_P{pt.P:.4g}"
-        + ("_solved" if pt.source == "solved" else "")
+        f"show_input{pt.input}_{numbers}" + ("_solved" if pt.source == "solved" else "")
     )
     targets = {stem.with_suffix(".png"): (), stem.with_suffix(".svg"): ()}
     if args.csv:
