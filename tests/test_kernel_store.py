@@ -105,3 +105,24 @@ def test_a_different_tolerance_value_reuses_the_kernel(store):
 def test_the_key_follows_the_source():
     digest = kernel_store.source_hash()
     assert len(digest) == 64 and digest == kernel_store.source_hash()
+
+
+def test_one_kernel_runs_without_a_store_then_with_one_and_says_how_it_prepared(store):
+    kernel = _kernel()
+    args = _args(5)
+    heard = []
+    with kernel_store.listening(heard.append):
+        kernel_store.set_directory(None)
+        plain = kernel(*args)
+        kernel(*args)  # the same signature: nothing more to say
+        kernel_store.set_directory(store)
+        stored = kernel(*args)
+    np.testing.assert_array_equal(np.asarray(stored.root), np.asarray(plain.root))
+    assert heard == [
+        "compiling the test-cube-root kernel (newton) (no kernel store)",
+        "compiling the test-cube-root kernel (newton): traced now, kept for later runs on "
+        "this machine",
+    ]
+    with kernel_store.listening(heard.append):
+        _kernel()(*args)
+    assert heard[-1] == "loading the test-cube-root kernel (newton) from the kernel store"

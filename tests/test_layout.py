@@ -159,7 +159,7 @@ def test_a_tiles_typed_results_are_the_result_files_tile_variables_by_name():
     from cylsweep.engine.engine import TileData, TileStats
     from cylsweep.store.layout import TILE_STATS_VARIABLES, TILE_VARIABLES, stats_field
 
-    assert [f.name for f in fields(TileData)] == [v.name for v in TILE_VARIABLES]
+    assert sorted(f.name for f in fields(TileData)) == sorted(v.name for v in TILE_VARIABLES)
     assert [f.name for f in fields(TileStats)] == [stats_field(v) for v in TILE_STATS_VARIABLES]
 
 

@@ -113,7 +113,8 @@ class StoredKernel:
         self.key = key
         self.jitted = jitted
         self.output = output
-        self._calls: dict[tuple, Callable[..., Any]] = {}
+        self._calls: dict[tuple, Callable[..., Any]] = {}  # stored: the exported module's call
+        self._jitted_seen: set[tuple] = set()  # signatures run without a store
         self._lock = threading.Lock()
 
     def __call__(self, *args: Any) -> Any:
@@ -121,8 +122,8 @@ class StoredKernel:
         leaves, treedef = jax.tree.flatten(args)
         signature = (str(treedef), tuple((jax.numpy.shape(x), _dtype(x)) for x in leaves))
         if store is None:
-            if signature not in self._calls:
-                self._calls[signature] = self.jitted
+            if signature not in self._jitted_seen:
+                self._jitted_seen.add(signature)
                 _announce(f"compiling the {self.describe()} (no kernel store)")
             return self.jitted(*args)
         call = self._calls.get(signature)

@@ -98,7 +98,7 @@ _STATUS_OF_ENDING = {
 
 def ending_of(result: Any) -> Any:
     """The `Ending` code (traced int) of a diffrax result."""
-    code = jnp.full(jnp.shape(result), int(Ending.FAILURE))
+    code = jnp.full((), int(Ending.FAILURE))  # one solve's result (a lane under vmap)
     for ending, diffrax_result in _DIFFRAX_RESULT.items():
         code = jnp.where(result == diffrax_result, int(ending), code)
     return code

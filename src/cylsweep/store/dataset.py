@@ -65,7 +65,7 @@ def open_results(path: str | Path, *, trajectories: bool = True) -> Any:
         raise StoreError(f"{path}: no such result file; write one with `cylsweep run CONFIG`")
     drop = [] if trajectories else [TRAJECTORIES.name]
     try:
-        ds = xr.open_dataset(path, engine="h5netcdf", drop_variables=drop)
+        ds = xr.open_dataset(path, engine="h5netcdf", drop_variables=drop, phony_dims="access")
     except (OSError, ValueError) as exc:
         raise StoreError(f"{path} cannot be read as a result file ({exc})") from None
     if DONE.name not in ds or STATUS.name not in ds:
