@@ -25,6 +25,7 @@ from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.solve.status import Status
+from cylsweep.store.dataset import input_label
 from cylsweep.store.layout import (
     DONE,
     FIT,
@@ -127,13 +128,7 @@ class ResultFile:
 
     def input_label(self, i: int) -> str:
         """A short label of input i, such as 'sine f* = 0.002'."""
-        spec = self.input_specs[i]
-        kind = spec.get("kind", "input")
-        if "frequency" in spec:
-            return f"{kind} f* = {spec['frequency']:g}"
-        if "f_start" in spec:
-            return f"{kind} f* = {spec['f_start']:g} to {spec['f_end']:g}"
-        return f"{kind} #{i}"
+        return input_label(self.input_specs[i], i)
 
 
 def _require(f: h5py.File, path: Path, names: tuple[str, ...]) -> None:

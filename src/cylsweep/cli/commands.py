@@ -9,13 +9,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from cylsweep.cli import format
 from cylsweep.errors import UsageError
 from cylsweep.run.progress import Steps, terminal_progress, terminal_steps
+
+
+def _answer(args: argparse.Namespace, out: Any, text: Callable[[Any], str]) -> int:
+    """Print a command's result: one JSON object with --json, else as `text` writes it."""
+    print(json.dumps(out, indent=2) if args.json else text(out))
+    return 0
 
 
 def info(args: argparse.Namespace) -> int:
@@ -194,11 +201,7 @@ def validate(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_validate
 
     out = run_validate(args.config, args.data, args.output, overwrite=args.overwrite)
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    print(format.validate(out))
-    return 0
+    return _answer(args, out, format.validate)
 
 
 def identify(args: argparse.Namespace) -> int:
@@ -215,22 +218,14 @@ def identify(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             stage=steps.stage,
         )
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    print(format.identify(out))
-    return 0
+    return _answer(args, out, format.identify)
 
 
 def synth(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_synth
 
     out = run_synth(args.config, args.output, args.experiment, overwrite=args.overwrite)
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    print(format.synth(out))
-    return 0
+    return _answer(args, out, format.synth)
 
 
 def show(args: argparse.Namespace) -> int:
