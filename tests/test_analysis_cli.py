@@ -287,6 +287,23 @@ def test_certify_json(sweep, capsys):
     assert "numerical FIT uncertainty ≤" in cert["verdict"]
 
 
+def test_certify_reports_its_stages_and_every_point_it_re_solves(sweep, tmp_path):
+    from cylsweep.analysis.commands import Session
+    from cylsweep.run.progress import Steps
+
+    stages, solved = [], []
+    session = Session(sweep.h5, tmp_path, progress=Steps(stage=stages.append, solved=solved.append))
+    cert = session.certify(size=2)
+    points = cert["sample"]["points"]
+    assert stages == [
+        f"certificate: {points} points at 100x tighter tolerances",
+        f"certificate: {points} points at MATLAB-default-like tolerances",
+    ]
+    assert sum(solved) == 2 * points  # each point once per tolerance
+    session.certify(size=2)  # from the cache: nothing re-solved, nothing reported
+    assert sum(solved) == 2 * points and len(stages) == 2
+
+
 # --- report ----------------------------------------------------------------------------------
 
 

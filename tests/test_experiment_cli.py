@@ -63,7 +63,13 @@ def test_validate_on_the_shipped_data(tmp_path, capsys, repo_root):
     assert json.loads((tmp_path / "validation.json").read_text())["fit"] == out["fit"]
 
 
-def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_root):
+def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_root, monkeypatch):
+    from cylsweep.run.progress import Steps
+
+    stages = []
+    monkeypatch.setattr(
+        "cylsweep.cli.commands.terminal_steps", lambda command: Steps(stage=stages.append)
+    )
     config = repo_root / "configs" / "synth.yaml"
     data = repo_root / "results" / "experiment"
     out = cli_json(
@@ -82,6 +88,8 @@ def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_
     )
     assert out["converged"]
     assert out["cost_final"] < out["cost_initial"]
+    assert [s.split(" ")[0] for s in stages] == ["reading", "Levenberg–Marquardt", "validating"]
+    assert f"({out['iterations']} steps)" in stages[-1]
     truth = load_info_config(config).theta
     # Coulomb friction acts on the nominal model like extra viscous damping.
     assert out["estimate"]["D"] > truth.D

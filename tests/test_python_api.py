@@ -44,6 +44,9 @@ def test_keyword_arguments_replace_the_jobs_keys_and_bad_ones_are_one_line(pair,
     assert (tmp_path / "moved.h5").is_file() and not (tmp_path / "from_file.h5").exists()
     assert "trajectories" not in ds
     assert_same_results(read_arrays(tmp_path / "moved.h5"), read_arrays(cli_file))
+    config, _ = load_job(job)  # a JobConfig works as well
+    cs.sweep(config, output=str(tmp_path / "config.h5"), progress=False, trajectories=False)
+    assert_same_results(read_arrays(tmp_path / "config.h5"), read_arrays(cli_file))
     with pytest.raises(cs.CylsweepError) as bad:
         cs.sweep(job, samples="many", progress=False)
     assert "samples" in str(bad.value) and "\n" not in str(bad.value)
