@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep.analysis.figures import PLAIN, new_figure
-from cylsweep.analysis.fitmap import cell_edges, panel_indices
+from cylsweep.analysis.figures import PLAIN
+from cylsweep.analysis.fitmap import PanelGrid, panel_indices
 from cylsweep.analysis.results import AXES, CHANNEL_CHOICES, ResultFile, load
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
@@ -157,29 +157,13 @@ def delta_map(
     delta = np.where(both, b.values(channel)[input] - a.values(channel)[input], np.nan)
     span = float(np.nanmax(np.abs(delta))) if np.isfinite(delta).any() else 0.0
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-max(span, 1e-12), vmax=max(span, 1e-12))
-    panels = panel_indices(len(a.P), None)
-    cols = min(4, len(panels))
-    rows = int(np.ceil(len(panels) / cols))
-    fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
-    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
-    d_log, a_log = a.is_log("D"), a.is_log("A")
-    d_edges, a_edges = cell_edges(a.D, d_log), cell_edges(a.A, a_log)
+    grid = PanelGrid.of(a, panel_indices(len(a.P), None))
+    fig, axes = grid.fig, grid.axes
     cmap = matplotlib.colormaps["coolwarm_r"].with_extremes(bad="0.8")
     mesh = None
-    for k, ax in enumerate(axes.flat):
-        if k >= len(panels):
-            ax.set_visible(False)
-            continue
-        p = panels[k]
+    for ax, p in grid.panels:
         z = np.ma.masked_invalid(delta[:, :, p].T)
-        mesh = ax.pcolormesh(d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat")
-        ax.set_xscale("log" if d_log else "linear")
-        ax.set_yscale("log" if a_log else "linear")
-        ax.set_title(f"P* = {a.P[p]:.3g}")
-        if k % cols == 0:
-            ax.set_ylabel("A*")
-        if k // cols == rows - 1 or k + cols >= len(panels):
-            ax.set_xlabel("D*")
+        mesh = ax.pcolormesh(grid.d_edges, grid.a_edges, z, cmap=cmap, norm=norm, shading="flat")
     if mesh is not None:
         fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.9).set_label("ΔFIT [FIT points]")
     fig.suptitle(

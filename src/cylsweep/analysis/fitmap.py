@@ -10,6 +10,7 @@ centred on 90 % so that the seed's threshold is where the colours turn; a contou
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +118,41 @@ def colour_norm(rf: ResultFile) -> TwoSlopeNorm:
     return TwoSlopeNorm(vmin=vmin, vcenter=THRESHOLD, vmax=100.0)
 
 
+@dataclass
+class PanelGrid:
+    """A figure of D* x A* panels, one per chosen P* index, up to four a row: the axes
+    scaled, titled and labelled, the unused ones hidden; the callers draw into `panels`."""
+
+    fig: Any
+    axes: np.ndarray
+    panels: list[tuple[Any, int]]  # (axes, P* index) of each panel drawn
+    d_edges: np.ndarray
+    a_edges: np.ndarray
+
+    @classmethod
+    def of(cls, rf: ResultFile, panels: list[int]) -> PanelGrid:
+        cols = min(4, len(panels))
+        rows = int(np.ceil(len(panels) / cols))
+        fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
+        axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
+        d_log, a_log = rf.is_log("D"), rf.is_log("A")
+        drawn = []
+        for k, ax in enumerate(axes.flat):
+            if k >= len(panels):
+                ax.set_visible(False)
+                continue
+            p = panels[k]
+            ax.set_xscale("log" if d_log else "linear")
+            ax.set_yscale("log" if a_log else "linear")
+            ax.set_title(f"P* = {rf.P[p]:.3g}")
+            if k % cols == 0:
+                ax.set_ylabel("A*")
+            if k // cols == rows - 1 or k + cols >= len(panels):
+                ax.set_xlabel("D*")
+            drawn.append((ax, p))
+        return cls(fig, axes, drawn, cell_edges(rf.D, d_log), cell_edges(rf.A, a_log))
+
+
 def draw(
     rf: ResultFile,
     input_index: int,
@@ -130,23 +166,14 @@ def draw(
     worst = None
     if np.isfinite(values).any():
         worst = np.unravel_index(int(np.nanargmin(values)), values.shape)
-    panels = panel_indices(len(rf.P), None if worst is None else int(worst[2]))
-    cols = min(4, len(panels))
-    rows = int(np.ceil(len(panels) / cols))
-    fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
-    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
-    d_log, a_log = rf.is_log("D"), rf.is_log("A")
-    d_edges, a_edges = cell_edges(rf.D, d_log), cell_edges(rf.A, a_log)
+    grid = PanelGrid.of(rf, panel_indices(len(rf.P), None if worst is None else int(worst[2])))
+    fig, axes = grid.fig, grid.axes
     cmap = _cmap()
     mesh = None
-    for k, ax in enumerate(axes.flat):
-        if k >= len(panels):
-            ax.set_visible(False)
-            continue
-        p = panels[k]
+    for ax, p in grid.panels:
         z = np.ma.masked_invalid(values[:, :, p].T)  # rows A*, columns D*
         mesh = ax.pcolormesh(
-            d_edges, a_edges, z, cmap=cmap, norm=norm, shading="flat", rasterized=True
+            grid.d_edges, grid.a_edges, z, cmap=cmap, norm=norm, shading="flat", rasterized=True
         )
         if np.isfinite(values[:, :, p]).sum() >= 4 and len(rf.D) > 1 and len(rf.A) > 1:
             with warnings.catch_warnings():
@@ -175,13 +202,6 @@ def draw(
                 linewidths=1.0,
                 zorder=4,
             )
-        ax.set_xscale("log" if d_log else "linear")
-        ax.set_yscale("log" if a_log else "linear")
-        ax.set_title(f"P* = {rf.P[p]:.3g}")
-        if k % cols == 0:
-            ax.set_ylabel("A*")
-        if k // cols == rows - 1 or k + cols >= len(panels):
-            ax.set_xlabel("D*")
     if mesh is not None:
         bar = fig.colorbar(mesh, ax=axes.ravel().tolist(), extend="min", shrink=0.9)
         bar.set_label("FIT [%]")

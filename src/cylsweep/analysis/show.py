@@ -93,22 +93,23 @@ def point(
     requested = (float(D), float(A), float(P))
     if not (requested[0] > 0 and 0 < requested[1] <= 1 and requested[2] > 0):
         raise AnalysisError("a point needs D* > 0, 0 < A* <= 1 and P* > 0")
-    with h5py.File(rf.path, "r") as f:
-        stored = TRAJECTORIES.name in f
-    if solve or not stored:
-        return _solved(rf, input, requested, "solved")
     d, a, p = (
         _nearest(getattr(rf, axis), x, rf.is_log(axis))
         for axis, x in zip(("D", "A", "P"), requested, strict=True)
     )
-    if not rf.done[input, d, a, p]:
-        raise AnalysisError(
-            f"{rf.path}: the grid point nearest to {requested} is not done yet; resume the "
-            "sweep, or solve the point afresh (--solve)"
-        )
     with h5py.File(rf.path, "r") as f:
-        samples = np.asarray(f[TRAJECTORIES.name][:, input, d, a, p], dtype=float)
-        times = np.asarray(f[TIME.name][input], dtype=float)
+        if solve or TRAJECTORIES.name not in f:
+            samples = None
+        elif not rf.done[input, d, a, p]:
+            raise AnalysisError(
+                f"{rf.path}: the grid point nearest to {requested} is not done yet; resume "
+                "the sweep, or solve the point afresh (--solve)"
+            )
+        else:
+            samples = np.asarray(f[TRAJECTORIES.name][:, input, d, a, p], dtype=float)
+            times = np.asarray(f[TIME.name][input], dtype=float)
+    if samples is None:
+        return _solved(rf, input, requested)
     index = (input, d, a, p)
     ev = Evaluation(
         fit=rf.fit[index][None],
@@ -135,7 +136,7 @@ def point(
     )
 
 
-def _solved(rf: ResultFile, input: int, requested: tuple, source: str) -> Point:
+def _solved(rf: ResultFile, input: int, requested: tuple) -> Point:
     from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
@@ -146,7 +147,7 @@ def _solved(rf: ResultFile, input: int, requested: tuple, source: str) -> Point:
         D=D,
         A=A,
         P=P,
-        source=source,
+        source="solved",
         requested=requested,
         fit=ev.fit[0],
         status=[Status(int(c)).label for c in ev.status[0]],

@@ -98,6 +98,31 @@ def _clock(seconds: float) -> str:
     return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
 
 
+def _tracked(
+    tracker: Tracker,
+    begin: Callable[[], None],
+    refresh: Callable[[], None],
+    note: Callable[[str], None],
+    stop: Callable[[], None],
+) -> Progress:
+    """`Progress` hooks that count into `tracker`, then `begin` the display (at start) or
+    `refresh` it (as points come)."""
+
+    def start(total: int, done: int, tiles_total: int = 0, tiles_done: int = 0) -> None:
+        tracker.start(total, done, tiles_total, tiles_done)
+        begin()
+
+    def solved(points: int) -> None:
+        tracker.solved(points)
+        refresh()
+
+    def written(points: int) -> None:
+        tracker.written(points)
+        refresh()
+
+    return Progress(start=start, note=note, solved=solved, written=written, stop=stop)
+
+
 def terminal_progress() -> Progress:
     """A rich progress bar on the terminal (stderr), with a line for each note."""
     from rich.console import Console
@@ -130,24 +155,16 @@ def terminal_progress() -> Progress:
                 eta=eta,
             )
 
-    def start(total, done, tiles_total=0, tiles_done=0):
-        tracker.start(total, done, tiles_total, tiles_done)
+    def begin() -> None:
         bar.start()
-        task.append(bar.add_task("sweep", total=total, completed=done, rate="", tiles="", eta=""))
+        fields = {"rate": "", "tiles": "", "eta": ""}  # the columns read them from the start
+        task.append(bar.add_task("sweep", total=tracker.total, completed=tracker.done, **fields))
         refresh()
 
     def note(text: str) -> None:
         bar.console.print(f"[dim]{text}[/dim]")
 
-    def solved(points: int) -> None:
-        tracker.solved(points)
-        refresh()
-
-    def written(points: int) -> None:
-        tracker.written(points)
-        refresh()
-
-    return Progress(start=start, note=note, solved=solved, written=written, stop=bar.stop)
+    return _tracked(tracker, begin, refresh, note, bar.stop)
 
 
 def in_notebook() -> bool:
@@ -178,24 +195,10 @@ def notebook_progress(display: Callable[..., Any] | None = None) -> Progress:
             handle[0].update(_Text(tracker.line()))
             last[0] = now
 
-    def start(total, done, tiles_total=0, tiles_done=0):
-        tracker.start(total, done, tiles_total, tiles_done)
+    def begin() -> None:
         handle.append(display(_Text(tracker.line()), display_id=True))
 
-    def note(text: str) -> None:
-        print(text)
-
-    def solved(points: int) -> None:
-        tracker.solved(points)
-        show()
-
-    def written(points: int) -> None:
-        tracker.written(points)
-        show()
-
-    return Progress(
-        start=start, note=note, solved=solved, written=written, stop=lambda: show(force=True)
-    )
+    return _tracked(tracker, begin, show, print, lambda: show(force=True))
 
 
 class _Text:

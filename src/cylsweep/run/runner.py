@@ -251,14 +251,15 @@ def _run_tiles(
         store.write_tile(result.tile, result.data, result.stats)
         progress.written(result.tile.size)
 
-    _log.info(
-        "%s: %d of %d tiles to solve in %d windows on %s",
-        store.path,
-        len(todo),
-        len(plan.tiles),
-        len(plan.pending_windows(todo)),
-        where["devices"],
-    )
+    if _log.isEnabledFor(logging.INFO):  # counting the windows walks them all
+        _log.info(
+            "%s: %d of %d tiles to solve in %d windows on %s",
+            store.path,
+            len(todo),
+            len(plan.tiles),
+            len(plan.pending_windows(todo)),
+            where["devices"],
+        )
     with kernel_store.listening(progress.note):
         failures = executor.run(plan, todo, write, progress.solved)
     wall = time.perf_counter() - t0
