@@ -176,10 +176,16 @@ class SolverSpec(Block):
     # (cylsweep.engine.pools).
     survivor_probe: Integer = Field(default=16, ge=0)
     fallback: FallbackSpec | None = FallbackSpec()
-    # How a batch of points is solved (cylsweep.engine.batching): `map`, one trajectory per hoisted
-    # loop (CPU devices); `vmap`, lanes in lockstep with lane refill (accelerators); `auto`
-    # picks by the kind of the devices. chunk_steps and survivor_probe are vmap's only.
-    batching: Literal["auto", "map", "vmap"] = "auto"
+    # How a batch of points is solved (cylsweep.engine.batching): `group`, G points as one
+    # system with a shared step inside one hoisted loop (CPU devices, explicit solvers);
+    # `map`, one trajectory per hoisted loop; `vmap`, lanes in lockstep with lane refill
+    # (accelerators); `auto` picks by the kind of the devices. chunk_steps and
+    # survivor_probe are vmap's only.
+    batching: Literal["auto", "group", "map", "vmap"] = "auto"
+    # Points per group under `group` batching. A point's result depends on its group-mates
+    # within the tolerances, so groups follow from the job alone: from each tile's points,
+    # regrouped by cost at fixed fractions of the test period (cylsweep.engine.group_pool).
+    group_size: Integer = Field(default=16, ge=1, le=256)
 
 
 class StoreSpec(Block):

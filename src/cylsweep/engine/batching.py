@@ -1,7 +1,13 @@
 """How a point function becomes a batch kernel: one trajectory per loop, or vmapped lanes.
 
-Every solve in cylsweep is written for one point (one trajectory, scalar state). A kernel runs
-it over a batch of points in one of two ways, chosen per device kind:
+Every solve in cylsweep is written for one point (one trajectory, scalar state), except the
+grouped pair solve (`cylsweep.solve.group`), written for G points. A kernel runs it over a
+batch in one of three ways, chosen per device kind:
+
+- `group` (CPU devices, explicit solvers): `jax.lax.map` over groups of G points, each group
+  one hoisted loop whose state is (G,) arrays with one shared step: the bookkeeping of a step
+  is paid once for G points and the arithmetic runs on SIMD lanes. The implicit fallback
+  solver stays per point (`map`).
 
 - `map` (CPU devices): `jax.lax.map` over the points, so each trajectory is one scalar diffrax
   loop. XLA:CPU's `SmallWhileLoopHoistingPass` then compiles the whole loop into one function
@@ -15,7 +21,7 @@ it over a batch of points in one of two ways, chosen per device kind:
 Calls are padded to the full batch size (`padded`, `cost_batches`), so that every call of a
 job runs on one compiled kernel.
 
-`auto` picks `map` when every device the work runs on is a CPU device, else `vmap`. The point
+`auto` picks `group` when every device the work runs on is a CPU device, else `vmap`. The point
 function and so the arithmetic of a step are the same either way; what differs is what a
 batch shares (under `vmap` a lane can be affected by its batch, e.g. through diffrax's event
 handling, which `cylsweep.solve.single` guards against).
@@ -29,19 +35,19 @@ from typing import Any, Literal
 import jax
 import numpy as np
 
-Batching = Literal["map", "vmap"]
-BATCHINGS = ("auto", "map", "vmap")
+Batching = Literal["group", "map", "vmap"]
+BATCHINGS = ("auto", "group", "map", "vmap")
 
 
 def resolve(setting: str, devices: Sequence[Any] | None = None) -> Batching:
-    """The batching for `setting` ("auto", "map" or "vmap") on `devices` (default: JAX's
-    default backend's devices)."""
+    """The batching for `setting` ("auto", "group", "map" or "vmap") on `devices` (default:
+    JAX's default backend's devices): "auto" is `group` on CPU devices only, else `vmap`."""
     if setting not in BATCHINGS:
         raise ValueError(f"unknown batching {setting!r}; choose one of {', '.join(BATCHINGS)}")
     if setting != "auto":
         return setting  # type: ignore[return-value]
     platforms = {d.platform for d in devices} if devices else {jax.default_backend()}
-    return "map" if platforms == {"cpu"} else "vmap"
+    return "group" if platforms == {"cpu"} else "vmap"
 
 
 def batch_kernel(point: Callable[..., Any], in_axes: tuple, batching: Batching) -> Any:
@@ -53,7 +59,7 @@ def batch_kernel(point: Callable[..., Any], in_axes: tuple, batching: Batching) 
     """
     if batching == "vmap":
         return jax.jit(jax.vmap(point, in_axes=in_axes))
-    if batching != "map":
+    if batching not in ("map", "group"):
         raise ValueError(f"unknown batching {batching!r}; use 'map' or 'vmap'")
     if any(axis not in (0, None) for axis in in_axes):
         raise ValueError(f"in_axes entries must be 0 or None, got {in_axes!r}")

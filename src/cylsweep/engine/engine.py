@@ -21,6 +21,7 @@ writer.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
@@ -32,14 +33,21 @@ import numpy as np
 
 from cylsweep.engine import batching
 from cylsweep.engine.batching import padded
-from cylsweep.engine.kernels import DeviceQueue, lane_steps, pair_kernel, pilot_kernel
+from cylsweep.engine.group_pool import CHUNK_ENDS, GroupPool
+from cylsweep.engine.kernels import (
+    DeviceQueue,
+    group_kernel,
+    lane_steps,
+    pair_kernel,
+    pilot_kernel,
+)
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, initial_state_of
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.solve.fit import fit_from_integrals
-from cylsweep.solve.settings import Controls, SolverSettings
+from cylsweep.solve.settings import EXPLICIT, Controls, SolverSettings
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import Status
 
@@ -183,6 +191,8 @@ class Engine:
         self.devices = tuple(devices or jax.local_devices())
         self.queue = DeviceQueue(self.devices)
         self.batching = batching.resolve(plan.batching, self.devices)
+        #: How the per-point kernels (the fallback's, and all of them if not grouped) batch.
+        self.point_batching = "map" if self.batching == "group" else self.batching
         self.call_size = plan.job.batch_size
         # Few points go to the fallback: small calls share them out over the devices.
         self.fallback_size = self.FALLBACK_PER_DEVICE
@@ -204,7 +214,7 @@ class Engine:
         """(steps, status) of the pilot at each point: a loose-tolerance solve of the reference
         model, in chunks (`pools.PilotPool`), capped at `PILOT.max_steps` steps in all."""
         plan = self.plan
-        kernel = pilot_kernel(plan.forms[0], self._chunk(PILOT.max_steps), self.batching)
+        kernel = pilot_kernel(plan.forms[0], self._chunk(PILOT.max_steps), self.point_batching)
         t_u = plan.durations[input_index]
         controls = Controls.from_settings(replace(PILOT, stall_step=plan.settings.stall_step), t_u)
         pool = PilotPool(x0[:, 0], t_u, PILOT.max_steps, FIRST_STEP * t_u)
@@ -274,7 +284,7 @@ class Engine:
         t_u = plan.durations[input_index]
         ts = plan.times[input_index]
         budget = self._primary_budget() if settings is plan.settings else settings.max_steps
-        kernel = pair_kernel(plan.forms, settings.method, self._chunk(budget), self.batching)
+        kernel = pair_kernel(plan.forms, settings.method, self._chunk(budget), self.point_batching)
         theta = _theta_of(D, A, P)
         shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
         pool = PairPool(
@@ -298,8 +308,82 @@ class Engine:
             getattr(out, key)[rows] = res[key]
         return rounds
 
+    def grouped(self, settings: SolverSettings) -> bool:
+        """Whether `settings` are solved as groups of points (`cylsweep.solve.group`)."""
+        return self.batching == "group" and settings.method in EXPLICIT
+
+    def _solve_groups(
+        self,
+        input_index: int,
+        points: tuple,
+        x0: np.ndarray,
+        units: list[np.ndarray],
+        out: PointResults,
+        lockstep: _Lockstep,
+    ) -> None:
+        """Solve every point with the primary solver as groups (`engine.group_pool`): chunk
+        by chunk, the groups of each chunk in calls of `batch_size // group_size` groups."""
+        plan = self.plan
+        size = plan.group_size
+        per_call = max(1, self.call_size // size)
+        t_u = plan.durations[input_index]
+        ts = plan.times[input_index]
+        D, A, P = points
+        theta = _theta_of(D, A, P)
+        shift = np.stack([np.asarray(c) for c in outputs(State(*x0[:, 0].T), theta)], -1)
+        pool = GroupPool(x0, units, len(ts), FIRST_STEP * t_u)
+        kernel = group_kernel(plan.forms, plan.settings.method)
+        controls = Controls.from_settings(plan.settings, t_u)
+        budget = float(self._primary_budget())
+        shared = (plan.signals[input_index],)
+        t0 = 0.0
+        for fraction in CHUNK_ENDS:
+            t_stop = t_u if fraction == 1.0 else fraction * t_u
+            tail = (jnp.asarray(ts), t0, t_stop, t_u, budget, controls)
+            groups = pool.groups(size)
+            calls, members = [], []
+            for first in range(0, len(groups), per_call):
+                mine = groups[first : first + per_call]
+                mine = mine + [mine[-1][:0]] * (per_call - len(mine))  # idle groups
+                lanes = [pool.lanes(g if len(g) else groups[0][:1], size) for g in mine]
+                for lane, g in zip(lanes, mine, strict=True):
+                    if not len(g):  # an idle group: every lane ended before it starts
+                        lane[1].alive[:] = False
+                        lane[1].fit_on[:] = False
+                idx = np.stack([lane[0] for lane in lanes])
+                state = jax.tree.map(lambda *xs: np.stack(xs), *[lane[1] for lane in lanes])
+                calls.append((ThetaStar(D[idx], A[idx], P[idx]), state, shift[idx]))
+                members.append(mine)
+            finished = 0
+            for raw, mine in zip(
+                self.queue.imap(kernel, shared, calls, tail), members, strict=True
+            ):
+                chunk = lane_arrays(raw)
+                for k, g in enumerate(mine):
+                    if len(g):
+                        was = pool.state["alive"][g].any(axis=1)
+                        pool.absorb(g, {key: v[k] for key, v in chunk.items()}, t_stop - t0)
+                        finished += int(np.count_nonzero(was & ~pool.state["alive"][g].any(axis=1)))
+                if self.solved is not None and finished:
+                    self.solved(finished)
+                    finished = 0
+            t0 = t_stop
+        res = pool.result()
+        lockstep.useful += float(np.ceil(pool.state["effort"]).sum())
+        lockstep.paid += float(pool.lane_steps)
+        fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
+        out.fit[:] = np.asarray(fit)
+        out.fit_reason[:] = np.asarray(reason)
+        for key in ("t_fit", "status", "t_e", "num_steps", "samples"):
+            getattr(out, key)[:] = res[key]
+
     def solve_points(
-        self, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
+        self,
+        input_index: int,
+        D: np.ndarray,
+        A: np.ndarray,
+        P: np.ndarray,
+        units: list[np.ndarray] | None = None,
     ) -> PointResults:
         """Solve both models at arbitrary points (D*, A*, P*) for one input of the plan.
 
@@ -312,6 +396,9 @@ class Engine:
         - `input_index`: which of the plan's inputs (signals) drives the spool, from 0.
         - `D`, `A`, `P`: the non-dimensional parameters, arrays of one size (any shape,
           flattened in C order).
+        - `units`: under `group` batching, index arrays that partition the points; a group
+          never crosses a unit, so a point's result depends on its unit only (default: one
+          unit of all points). `solve_window` passes one unit per tile.
 
         **Returns:** a `PointResults`: per-point arrays are flat (n, ...), per-model arrays
         (n, 2, ...) in (reference, candidate) order; `by_model` reorders them to `MODELS`.
@@ -343,9 +430,21 @@ class Engine:
                 stiff = pilot_status == int(Status.MAX_STEPS)
         lockstep = _Lockstep()
         primary = np.flatnonzero(~stiff)
-        self._solve_pool(
-            input_index, primary, plan.settings, self.call_size, points, x0, cost, out, lockstep
-        )
+        if self.grouped(plan.settings):
+            units = [np.arange(n)] if units is None else units
+            self._solve_groups(input_index, points, x0, units, out, lockstep)
+        else:
+            self._solve_pool(
+                input_index,
+                primary,
+                plan.settings,
+                self.call_size,
+                points,
+                x0,
+                cost,
+                out,
+                lockstep,
+            )
         if plan.fallback is not None:
             exhausted = (out.status == int(Status.MAX_STEPS)).any(axis=1) & ~stiff
             redo = np.flatnonzero(stiff | exhausted)
@@ -383,7 +482,9 @@ class Engine:
         D, A, P = (
             np.concatenate(axis) for axis in zip(*(t.points(grid) for t in window), strict=True)
         )
-        res = self.solve_points(window[0].input, D, A, P)
+        sizes = np.cumsum([0] + [t.size for t in window])
+        units = [np.arange(a, b) for a, b in itertools.pairwise(sizes)]
+        res = self.solve_points(window[0].input, D, A, P, units=units)
         wall = time.perf_counter() - started
         total = sum(t.size for t in window)
         out, start = [], 0

@@ -34,6 +34,7 @@ from cylsweep.engine.batching import Batching, batch_kernel
 from cylsweep.engine.kernel_store import StoredKernel
 from cylsweep.model.equations import Formulation, State
 from cylsweep.model.params import ThetaStar
+from cylsweep.solve.group import GroupChunk, GroupState, group_pair_core
 from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
 from cylsweep.solve.settings import SOLVERS
@@ -106,6 +107,48 @@ def pair_kernel(
     key = (forms, method, max_steps, batching)
     batched = batch_kernel(one, (*_BATCHED, None, None), batching)
     return StoredKernel("pair", key, batched, PairSolution)
+
+
+@lru_cache(maxsize=32)
+def group_kernel(forms: tuple[Formulation, Formulation], method: str) -> Any:
+    """`kernel(signal, point, state, shift, ts, t0, t_stop, t1, budget, controls)`, a
+    `GroupChunk` of each group: one chunk of the grouped pair solve (`cylsweep.solve.group`).
+
+    The batched arguments (`point`, a `ThetaStar`; `state`, a `GroupState`; `shift`) have a
+    leading axis of groups and a second of G points; each group is one hoisted loop
+    (`jax.lax.map` over the groups). The rest is shared by every group.
+    """
+    solver = SOLVERS[method]()
+
+    def one(
+        signal: Any,
+        point: ThetaStar,
+        state: GroupState,
+        shift: Any,
+        ts: Any,
+        t0: Any,
+        t_stop: Any,
+        t1: Any,
+        budget: Any,
+        controls: Any,
+    ) -> Any:
+        return group_pair_core(
+            forms,
+            solver,
+            signal,
+            point.as_theta(),
+            state,
+            shift,
+            ts,
+            t0,
+            t_stop,
+            t1,
+            budget,
+            controls,
+        )
+
+    batched = batch_kernel(one, (None, 0, 0, 0, None, None, None, None, None, None), "group")
+    return StoredKernel("group", (forms, method), batched, GroupChunk)
 
 
 @lru_cache(maxsize=32)

@@ -71,7 +71,8 @@ class Plan:
     fallback_after: int | None
     chunk_steps: int
     survivor_probe: int
-    batching: str  # auto | map | vmap, resolved per device kind by the engine
+    batching: str  # auto | group | map | vmap, resolved per device kind by the engine
+    group_size: int
 
     @property
     def windows(self) -> list[list[Tile]]:
@@ -160,6 +161,7 @@ def plan_job(job: JobConfig) -> Plan:
         chunk_steps=s.chunk_steps,
         survivor_probe=s.survivor_probe,
         batching=s.batching,
+        group_size=s.group_size,
     )
 
 

@@ -24,6 +24,9 @@ SOLVERS = {
     "kvaerno5": diffrax.Kvaerno5,
 }
 
+#: The explicit solvers: those that `cylsweep.solve.group` can step as groups of points.
+EXPLICIT = ("tsit5", "dopri5", "dopri8")
+
 
 @dataclass(frozen=True)
 class SolverSettings:
