@@ -22,12 +22,12 @@ def main() -> int:
     from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    from cylsweep.analysis.summary import format_summary
+    from cylsweep.analysis.summary import format_summary, summarize
     from cylsweep.run.runner import apply_overrides, run
 
     job, _ = load_job(CONFIG)
     job = apply_overrides(job, str(ROOT / job.output), None)
-    print(format_summary(run(job, resume=False, overwrite=True)))
+    print(format_summary(summarize(run(job, resume=False, overwrite=True))))
     return 0
 
 

@@ -28,13 +28,14 @@ class _Device:
         self.platform = platform
 
 
-def test_auto_is_map_on_cpu_devices_and_vmap_elsewhere():
-    assert batching.resolve("auto", [_Device("cpu"), _Device("cpu")]) == "map"
+def test_auto_is_group_on_cpu_devices_and_vmap_elsewhere():
+    assert batching.resolve("auto", [_Device("cpu"), _Device("cpu")]) == "group"
     assert batching.resolve("auto", [_Device("gpu")]) == "vmap"
     assert batching.resolve("auto", [_Device("cpu"), _Device("gpu")]) == "vmap"
     assert batching.resolve("vmap", [_Device("cpu")]) == "vmap"
     assert batching.resolve("map", [_Device("gpu")]) == "map"
-    with pytest.raises(ValueError, match="auto, map, vmap"):
+    assert batching.resolve("group", [_Device("cpu")]) == "group"
+    with pytest.raises(ValueError, match="auto, group, map, vmap"):
         batching.resolve("scan")
 
 

@@ -185,7 +185,7 @@ class SolverSpec(Block):
     # Points per group under `group` batching. A point's result depends on its group-mates
     # within the tolerances, so groups follow from the job alone: from each tile's points,
     # regrouped by cost at fixed fractions of the test period (cylsweep.engine.group_pool).
-    group_size: Integer = Field(default=16, ge=1, le=256)
+    group_size: Integer = Field(default=8, ge=1, le=256)
 
 
 class StoreSpec(Block):

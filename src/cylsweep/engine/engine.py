@@ -340,6 +340,10 @@ class Engine:
         for fraction in CHUNK_ENDS:
             t_stop = t_u if fraction == 1.0 else fraction * t_u
             tail = (jnp.asarray(ts), t0, t_stop, t_u, budget, controls)
+            reached = slice(
+                int(np.searchsorted(ts, t0, side="left")),
+                int(np.searchsorted(ts, t_stop, side="right")),
+            )
             groups = pool.groups(size)
             calls, members = [], []
             for first in range(0, len(groups), per_call):
@@ -362,7 +366,9 @@ class Engine:
                 for k, g in enumerate(mine):
                     if len(g):
                         was = pool.state["alive"][g].any(axis=1)
-                        pool.absorb(g, {key: v[k] for key, v in chunk.items()}, t_stop - t0)
+                        pool.absorb(
+                            g, {key: v[k] for key, v in chunk.items()}, t_stop - t0, reached
+                        )
                         finished += int(np.count_nonzero(was & ~pool.state["alive"][g].any(axis=1)))
                 if self.solved is not None and finished:
                     self.solved(finished)

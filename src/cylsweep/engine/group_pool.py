@@ -75,14 +75,16 @@ class GroupPool:
         state["fit_on"][len(group) :] = False
         return idx, GroupState(**state)
 
-    def absorb(self, group: np.ndarray, chunk: dict[str, np.ndarray], span: float) -> None:
-        """Take a group's chunk (per-lane arrays, padding last) that spanned `span` of time."""
+    def absorb(
+        self, group: np.ndarray, chunk: dict[str, np.ndarray], span: float, reached: slice
+    ) -> None:
+        """Take a group's chunk (per-lane arrays, padding last) that spanned `span` of time
+        and the sample times `reached` (the chunk writes those, NaN past a model's end)."""
         n = len(group)
         before = self.state["effort"][group].copy()
         for k in _STATE_FIELDS:
             self.state[k][group] = chunk[k][:n]
-        new = chunk["samples"][:n]
-        self.samples[group] = np.where(np.isfinite(new), new, self.samples[group])
+        self.samples[group, :, reached] = chunk["samples"][:n, :, reached]
         self.rate[group] = (self.state["effort"][group] - before) / span
         self.group_steps += int(chunk["group_steps"])
         self.lane_steps += int(chunk["group_steps"]) * len(chunk["effort"])
