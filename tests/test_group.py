@@ -12,12 +12,12 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy_reference import reference_solve
 
 from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine
 from cylsweep.job.plan import plan_job
 from cylsweep.solve.status import Status
+from scipy_reference import reference_solve
 
 #: Points of the quick job's space, from both ends of each axis and the middle. They cover
 #: completed solves, every kind of exit and stalls at both inputs.
