@@ -195,7 +195,9 @@ def check_refined(sweep, r, g, channel):
     assert r["channel"] == channel and r["input"] == g["input"]
     # The search starts at grid points and moves only to lower values; 1e-9 % allows for the
     # round trip of the grid point through log10 and back.
-    assert r["fit"] <= g["fit"] + 1e-9
+    # The refined search solves points alone; a grid point was solved in its tile's groups,
+    # which moves its FIT within the tolerances (docs/architecture.md, `group`).
+    assert r["fit"] <= g["fit"] + 1e-6
     for axis in ("D", "A", "P"):
         values = getattr(sweep, axis)
         assert values.min() * (1 - 1e-12) <= r[axis] <= values.max() * (1 + 1e-12), axis

@@ -199,11 +199,12 @@ def test_the_first_run_says_it_compiles_and_a_later_run_that_it_loads(tmp_path):
     command = [sys.executable, "-m", "cylsweep", "run", str(path)]
     first = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900)
     assert first.returncode == 0, first.stderr
-    assert "compiling the pair kernel" in first.stderr and "kept for later runs" in first.stderr
+    # On CPU devices the sweep's primary kernel is the grouped pair kernel.
+    assert "compiling the group kernel" in first.stderr and "kept for later runs" in first.stderr
     second = subprocess.run(
         [*command, "--overwrite"], capture_output=True, text=True, env=env, timeout=900
     )
     assert second.returncode == 0, second.stderr
-    assert "loading the pair kernel" in second.stderr
-    assert "compiling the pair kernel" not in second.stderr
+    assert "loading the group kernel" in second.stderr
+    assert "compiling the group kernel" not in second.stderr
     assert POINT_KEYS  # the result itself is compared in the test above

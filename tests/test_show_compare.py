@@ -62,7 +62,9 @@ def test_a_point_solved_afresh_matches_the_stored_grid_point(runs):
     assert solved.source == "solved" and stored.source == "stored"
     assert solved.status == stored.status
     # The FIT is continuous in time, so the dense solve gives the stored values.
-    np.testing.assert_allclose(solved.fit, stored.fit, rtol=0, atol=1e-6)
+    # Solved alone, not in its tile's groups: the same within the tolerances (rtol 1e-8),
+    # a few 1e-6 percentage points.
+    np.testing.assert_allclose(solved.fit, stored.fit, rtol=0, atol=1e-4)
 
 
 def test_show_off_the_grid_snaps_to_the_nearest_point_or_solves_exactly_there(runs, capsys):

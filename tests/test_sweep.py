@@ -39,9 +39,11 @@ def small_sweep(tmp_path_factory):
     stored = kernel_store.directory()
     kernel_store.set_directory(None)  # trace here, not load what another test traced
     try:
-        pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair")
+        pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] in ("pair", "group"))
         job, summary = _run(path)
-        pair_traces = sum(v for k, v in TRACE_COUNTS.items() if k[0] == "pair") - pair_traces
+        pair_traces = (
+            sum(v for k, v in TRACE_COUNTS.items() if k[0] in ("pair", "group")) - pair_traces
+        )
     finally:
         kernel_store.set_directory(stored)
     return job, summary, pair_traces
@@ -98,7 +100,8 @@ def test_chunks_follow_tiles(small_sweep):
 
 def test_one_compile_for_all_tiles(small_sweep):
     _, _, pair_traces = small_sweep
-    assert pair_traces == 1  # 8 tiles and 2 inputs of one kind: one trace, one compile
+    # 8 tiles and 2 inputs of one kind: one trace, one compile (the grouped pair kernel on CPUs)
+    assert pair_traces == 1
 
 
 def test_sweep_points_equal_single_solves(small_sweep):
