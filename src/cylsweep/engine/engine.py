@@ -349,11 +349,7 @@ class Engine:
             for first in range(0, len(groups), per_call):
                 mine = groups[first : first + per_call]
                 mine = mine + [mine[-1][:0]] * (per_call - len(mine))  # idle groups
-                lanes = [pool.lanes(g if len(g) else groups[0][:1], size) for g in mine]
-                for lane, g in zip(lanes, mine, strict=True):
-                    if not len(g):  # an idle group: every lane ended before it starts
-                        lane[1].alive[:] = False
-                        lane[1].fit_on[:] = False
+                lanes = [pool.lanes(g, size) for g in mine]
                 idx = np.stack([lane[0] for lane in lanes])
                 state = jax.tree.map(lambda *xs: np.stack(xs), *[lane[1] for lane in lanes])
                 calls.append((ThetaStar(D[idx], A[idx], P[idx]), state, shift[idx]))
@@ -365,11 +361,8 @@ class Engine:
                 chunk = lane_arrays(raw)
                 for k, g in enumerate(mine):
                     if len(g):
-                        was = pool.state["alive"][g].any(axis=1)
-                        pool.absorb(
-                            g, {key: v[k] for key, v in chunk.items()}, t_stop - t0, reached
-                        )
-                        finished += int(np.count_nonzero(was & ~pool.state["alive"][g].any(axis=1)))
+                        lane = {key: v[k] for key, v in chunk.items()}
+                        finished += pool.absorb(g, lane, t_stop - t0, reached)
                 if self.solved is not None and finished:
                     self.solved(finished)
                     finished = 0

@@ -51,8 +51,7 @@ class GroupPool:
         self.units = [np.asarray(u, dtype=np.int64) for u in units]
         self.samples = np.full((n, 2, samples, N_CHANNELS), np.nan)
         self.rate = np.zeros(n)  # effort per unit time in the point's last chunk
-        self.group_steps = 0  # accepted group steps, each paid by G lanes
-        self.lane_steps = 0
+        self.lane_steps = 0  # accepted group steps, each paid by every lane of its group
 
     def groups(self, size: int) -> list[np.ndarray]:
         """The live points in groups of at most `size`, unit by unit, ranked by cost."""
@@ -65,9 +64,9 @@ class GroupPool:
 
     def lanes(self, group: np.ndarray, size: int) -> tuple[np.ndarray, GroupState]:
         """(index, state) of a group padded to `size` lanes: the padding repeats the group's
-        first point, ended before it starts."""
+        first point (point 0 for an empty group, an idle one), ended before it starts."""
         pad = size - len(group)
-        idx = np.concatenate([group, np.repeat(group[:1], pad)])
+        idx = np.concatenate([group, np.repeat(group[:1] if len(group) else [0], pad)])
         state = {k: v[idx] for k, v in self.state.items()}
         state["alive"] = state["alive"].copy()
         state["alive"][len(group) :] = False
@@ -77,17 +76,19 @@ class GroupPool:
 
     def absorb(
         self, group: np.ndarray, chunk: dict[str, np.ndarray], span: float, reached: slice
-    ) -> None:
+    ) -> int:
         """Take a group's chunk (per-lane arrays, padding last) that spanned `span` of time
-        and the sample times `reached` (the chunk writes those, NaN past a model's end)."""
+        and the sample times `reached` (the chunk writes those, NaN past a model's end);
+        returns how many of its points the chunk ended."""
         n = len(group)
+        was = self.state["alive"][group].any(axis=1)
         before = self.state["effort"][group].copy()
         for k in _STATE_FIELDS:
             self.state[k][group] = chunk[k][:n]
         self.samples[group, :, reached] = chunk["samples"][:n, :, reached]
         self.rate[group] = (self.state["effort"][group] - before) / span
-        self.group_steps += int(chunk["group_steps"])
         self.lane_steps += int(chunk["group_steps"]) * len(chunk["effort"])
+        return int(np.count_nonzero(was & ~self.state["alive"][group].any(axis=1)))
 
     def pending(self) -> bool:
         return bool(self.state["alive"].any())
