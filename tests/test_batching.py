@@ -122,3 +122,40 @@ def test_map_and_vmap_solve_the_steady_points_alike():
     np.testing.assert_allclose(outs[0].num_accepted, outs[1].num_accepted, rtol=0.05)
     peak = np.abs(outs[1].outputs).max(axis=1, keepdims=True)
     assert np.all(np.abs(outs[0].outputs - outs[1].outputs) <= 4e-5 * peak)
+
+
+def test_grouped_steady_points_end_as_they_do_alone():
+    """Six points in groups of 4 (the second padded with idle lanes) against one point per
+    loop: the same statuses, the solution within the solver's global error, each point
+    charged about its own steps, and every lane of a group paying at least its hardest
+    point's steps."""
+    D, A, P = (jnp.asarray(x) for x in draw_points(6))
+    args = (STEADY.signal(), D, A, P, *steady_tail())
+    alone = jax.tree.map(
+        np.asarray, steady_kernel(STEADY.model, STEADY.method, 20000, "pressure", "map")(*args)
+    )
+    grouped = jax.tree.map(
+        np.asarray,
+        steady_kernel(STEADY.model, STEADY.method, 20000, "pressure", "group", 4)(*args),
+    )
+    np.testing.assert_array_equal(grouped.status, alone.status)
+    assert grouped.outputs.shape == alone.outputs.shape
+    peak = np.abs(alone.outputs).max(axis=1, keepdims=True)
+    assert np.all(np.abs(grouped.outputs - alone.outputs) <= 4e-5 * peak)
+    np.testing.assert_allclose(grouped.num_accepted, alone.num_accepted, rtol=0.1)
+    for group in (slice(0, 4), slice(4, 6)):
+        assert len(set(grouped.paid[group])) == 1
+        assert grouped.paid[group][0] >= grouped.num_accepted[group].max()
+
+
+def test_the_grouped_loop_compiles_to_one_function_without_scatter():
+    kernel = steady_kernel(STEADY.model, STEADY.method, STEADY.max_steps, "pressure", "group", 4)
+    D, A, P = (jnp.asarray(x) for x in draw_points(4))
+    lowered = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail())
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        text = lowered.compile().as_text()
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
+    assert "xla_cpu_small_call" in text
+    assert "custom-call" not in text and "scatter(" not in text

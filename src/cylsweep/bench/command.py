@@ -26,7 +26,8 @@ import numpy as np
 from cylsweep.bench import accuracy, baselines, numba_baseline, report
 from cylsweep.bench.measure import measure_steady, peak_rss_mb
 from cylsweep.bench.sweep_workload import measure_sweep
-from cylsweep.bench.workloads import BOX, STEADY, STEADY_SEED, draw_points
+from cylsweep.bench.workloads import BOX, STEADY, STEADY_GROUP_SIZE, STEADY_SEED, draw_points
+from cylsweep.engine import batching
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.kernels import DeviceSplit
 from cylsweep.errors import BenchError
@@ -160,7 +161,8 @@ def _steady(
             kept = out.outputs if kept is None else kept
             log(
                 f"steady: batch {batch:6d} on {len(split_devices)} device(s): "
-                f"{entry['traj_per_s']:9.0f} traj/s, lockstep {entry['lockstep_efficiency']:.3f},"
+                f"{entry['traj_per_s']:9.0f} traj/s ({entry['batching']}), "
+                f"lockstep {entry['lockstep_efficiency']:.3f},"
                 f" compile {entry['compile_s']:.1f} s"
             )
     best = max(runs, key=lambda r: r["traj_per_s"])
@@ -188,6 +190,33 @@ def _steady(
     }
     assert kept is not None
     return section, points, kept
+
+
+#: Group sizes tried on the steady workload under `group` batching (CPU devices).
+GROUP_SIZES = (8, 16, 32, 64)
+
+
+def _group_sizes(
+    steady: dict[str, Any],
+    points: tuple[np.ndarray, ...],
+    sizes: Sizes,
+    log: Callable[[str], None],
+) -> dict[str, Any] | None:
+    """The best steady configuration again at each of `GROUP_SIZES` (None off `group`)."""
+    best = steady["best"]
+    devices = tuple(sweep_devices())[: best["devices"]]
+    if batching.resolve("auto", devices) != "group":
+        return None
+    split = DeviceSplit(devices)
+    out: dict[str, Any] = {"default": STEADY_GROUP_SIZE, "runs": []}
+    for size in GROUP_SIZES:
+        entry, _ = measure_steady(split, points, best["batch"], sizes.repeats, group_size=size)
+        out["runs"].append(entry)
+        log(
+            f"steady, groups of {size:2d}: {entry['traj_per_s']:.0f} traj/s, "
+            f"lockstep {entry['lockstep_efficiency']:.3f}"
+        )
+    return out
 
 
 #: The seed claims the Casimir coordinates (Prop. 8) make the computation faster; the volume
@@ -268,6 +297,7 @@ def run_bench(
     steady, points, kept = _steady(sizes, say)
 
     steady["coordinates"] = _coordinates(steady, points, kept, sizes, say)
+    steady["group_sizes"] = _group_sizes(steady, points, sizes, say)
 
     sub = tuple(x[: sizes.subsample] for x in points)
     base: dict[str, Any] = {"points": sizes.subsample}

@@ -13,8 +13,10 @@ Lockstep efficiency: under vmap every lane of a device's slice steps until the s
 of that slice is done, so a slice of m lanes pays m * max(steps) lane-steps for sum(steps)
 useful ones. The reported efficiency is sum(useful) / sum(paid) over all slices of a pass,
 that is the slice efficiencies averaged with their paid cost as weights. Steps are accepted
-plus rejected steps. Under map batching (CPU devices, `cylsweep.engine.batching`) there is no
-lockstep and the efficiency is 1.
+plus rejected steps. Under group batching (CPU devices, `cylsweep.engine.batching`) a group's
+lanes share its steps: a point's useful steps are its own effort (what it would take alone),
+and every lane pays the group's steps. Under map batching there is no lockstep and the
+efficiency is 1.
 """
 
 from __future__ import annotations
@@ -28,7 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep.bench.workloads import STEADY, KernelOutput, Steady, steady_kernel, steady_tail
+from cylsweep.bench.workloads import (
+    STEADY,
+    STEADY_GROUP_SIZE,
+    KernelOutput,
+    Steady,
+    steady_kernel,
+    steady_tail,
+)
 from cylsweep.engine import batching
 from cylsweep.engine.kernels import DeviceSplit, lane_steps
 from cylsweep.solve.status import Status
@@ -58,6 +67,7 @@ def measure_steady(
     work: Steady = STEADY,
     keep: int = 0,
     coordinates: str = "pressure",
+    group_size: int = STEADY_GROUP_SIZE,
 ) -> tuple[dict[str, Any], KernelOutput]:
     """Time the steady kernel at one batch size on one device split (see the module text).
 
@@ -71,7 +81,8 @@ def measure_steady(
         raise ValueError(f"batch {batch} does not split over {devices} devices")
     calls = math.ceil(n / batch)
     lanes = np.arange(calls * batch) % n
-    kernel = steady_kernel(work.model, work.method, work.max_steps, coordinates)
+    mode = batching.resolve("auto", split.devices)
+    kernel = steady_kernel(work.model, work.method, work.max_steps, coordinates, mode, group_size)
     shared = (work.signal(),)
     tail = steady_tail(work)
 
@@ -103,15 +114,19 @@ def measure_steady(
     steps = np.concatenate(per_call)
     status = np.concatenate([np.asarray(o.status) for o in parts])
     useful = paid = 0.0
-    lockstep = batching.resolve("auto", split.devices) == "vmap"
-    for chunk in per_call:
+    for chunk, out in zip(per_call, parts, strict=True):
         u, p = lane_steps(chunk, devices)
         useful += u
-        paid += p if lockstep else u  # under map each trajectory pays its own steps only
+        if mode == "group":  # every lane pays its group's steps
+            paid += float(np.asarray(out.paid).sum())
+        else:  # under vmap a slice's slowest lane; under map each pays its own
+            paid += p if mode == "vmap" else u
     wall = statistics.median(pass_s)
     trajectories = calls * batch
     entry = {
         "coordinates": coordinates,
+        "batching": mode,
+        "group_size": group_size if mode == "group" else None,
         "batch": batch,
         "devices": devices,
         "calls_per_pass": calls,
@@ -132,7 +147,7 @@ def measure_steady(
 
 
 def _fields(out: KernelOutput) -> tuple:
-    return (out.outputs, out.status, out.num_accepted, out.num_rejected)
+    return (out.outputs, out.status, out.num_accepted, out.num_rejected, out.paid)
 
 
 def median_rate(count: int, seconds: list[float]) -> float:

@@ -13,7 +13,7 @@ takes the first points of the same draw, so its points are a subset of the full 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any
 
 import equinox as eqx
@@ -23,11 +23,13 @@ import numpy as np
 
 from cylsweep.engine.batching import batch_kernel, resolve
 from cylsweep.engine.kernel_store import StoredKernel
-from cylsweep.model.equations import formulation
+from cylsweep.model.equations import N_CHANNELS, formulation
 from cylsweep.model.inputs import Sine, as_arrays
 from cylsweep.model.params import ThetaStar
-from cylsweep.solve.settings import SOLVERS, Controls, SolverSettings
+from cylsweep.solve.group import GroupState, group_core
+from cylsweep.solve.settings import EXPLICIT, SOLVERS, Controls, SolverSettings
 from cylsweep.solve.single import initial_state, solve_core
+from cylsweep.solve.status import status_of
 
 #: Number of points of the steady draw, and its seed.
 STEADY_POINTS = 4096
@@ -104,35 +106,62 @@ def draw_points(n: int = STEADY_POINTS, seed: int = STEADY_SEED) -> tuple[np.nda
 
 
 class KernelOutput(eqx.Module):
-    """One batch of the steady kernel: outputs (B, samples, 5), status and step counts (B,)."""
+    """One batch of the steady kernel: outputs (B, samples, 5), status and step counts (B,).
+
+    `paid` is what each lane paid in steps: under `group` batching every lane of a group pays
+    the group's steps (accepted and rejected), and `num_accepted` is the point's own effort
+    (the steps it would take alone, `cylsweep.solve.group`) with `num_rejected` 0; under
+    `map` and `vmap` it is the lane's own accepted plus rejected steps.
+    """
 
     outputs: Any
     status: Any
     num_accepted: Any
     num_rejected: Any
+    paid: Any
 
 
-@lru_cache(maxsize=8)
+#: Group size of the steady kernel under `group` batching, chosen by measurement
+#: (docs/performance.md, version 12): the steady points cost nearly alike, so a group can be
+#: wider than the sweep's, whose points do not.
+STEADY_GROUP_SIZE = 64
+
+#: The first step of a grouped solve, as a fraction of the test period (as the sweep's).
+FIRST_STEP = 1e-6
+
+
+@lru_cache(maxsize=16)
 def steady_kernel(
     model: str,
     method: str,
     max_steps: int,
     coordinates: str = "pressure",
     batching: str = "auto",
+    group_size: int = STEADY_GROUP_SIZE,
 ) -> Any:
     """`kernel(signal, D, A, P, t1, ts, controls) -> KernelOutput`, batched over D, A, P.
 
-    The sweep's single-model core (`cylsweep.solve.single.solve_core`: domain event, stall floor,
-    `SaveAt(ts)`), batched over points like the sweep's kernels (`cylsweep.engine.batching`; `auto`:
-    `map` on a CPU backend, `vmap` on an accelerator). The initial
-    state is built inside from the point, as the sweep builds it. Coordinate scales are 1:
-    in the special representation (M = L = A_cap = b = 1) every scale of θ* is 1.
-    `coordinates` picks the state the solver integrates (pressure, casimir, volume; see
-    `cylsweep.model.equations.formulation`); the outputs are the same channels in every case.
+    The sweep's single-model solve, batched over points like the sweep's kernels
+    (`cylsweep.engine.batching`; `auto`: `group` on a CPU backend, `vmap` on an accelerator):
+    under `group`, groups of `group_size` consecutive points share one step
+    (`cylsweep.solve.group.group_core` with one model: per-point domain exit, stall and step
+    budget); under `map` and `vmap`, `cylsweep.solve.single.solve_core` (domain event, stall
+    floor, `SaveAt(ts)`) per point. The initial state is built inside from the point, as the
+    sweep builds it. Coordinate scales are 1: in the special representation
+    (M = L = A_cap = b = 1) every scale of θ* is 1. `coordinates` picks the state the solver
+    integrates (pressure, casimir, volume; see `cylsweep.model.equations.formulation`); the
+    outputs are the same channels in every case.
     """
     form = formulation(model, coordinates)
     solver = SOLVERS[method]()
     unit = (1.0, 1.0, 1.0, 1.0)
+    batching = resolve(batching)
+    if batching == "group":
+        if method not in EXPLICIT:
+            raise ValueError(f"group batching needs an explicit solver, not {method}")
+        jitted = jax.jit(partial(_grouped_steady, form, solver, max_steps, group_size))
+        key = (model, method, max_steps, coordinates, batching, group_size)
+        return StoredKernel("steady", key, jitted, KernelOutput)
 
     def point(signal, d, a, p, t1, ts, controls) -> KernelOutput:
         theta = ThetaStar(d, a, p).as_theta()
@@ -145,12 +174,43 @@ def steady_kernel(
             status=out.status,
             num_accepted=out.num_accepted,
             num_rejected=out.num_rejected,
+            paid=out.num_accepted + out.num_rejected,
         )
 
-    batching = resolve(batching)
     jitted = batch_kernel(point, (None, 0, 0, 0, None, None, None), batching)
     key = (model, method, max_steps, coordinates, batching)
     return StoredKernel("steady", key, jitted, KernelOutput)
+
+
+def _grouped_steady(form, solver, max_steps, size, signal, D, A, P, t1, ts, controls):
+    """The steady points in consecutive groups of `size` (the last padded with idle lanes),
+    each group one `group_core` solve of the whole test period; `jax.lax.map` over groups."""
+    n = D.shape[0]
+    groups = -(-n // size)
+    live = (jnp.arange(groups * size) < n).astype(D.dtype).reshape(groups, size)
+
+    def grouped(x):
+        return jnp.pad(x, (0, groups * size - n), mode="edge").reshape(groups, size)
+
+    def one(lane):
+        d, a, p, on = lane
+        theta = ThetaStar(d, a, p).as_theta()
+        x0 = jnp.stack(tuple(initial_state(STEADY.initial, theta)), -1)[:, None, :]
+        start = GroupState.start(x0, on, FIRST_STEP * t1)
+        zeros = jnp.zeros((size, N_CHANNELS), D.dtype)
+        chunk = group_core(
+            (form,), solver, signal, theta, start, zeros, ts, 0.0, t1, t1, max_steps, controls
+        )
+        return KernelOutput(
+            outputs=chunk.samples[:, 0],
+            status=status_of(chunk.ending[:, 0], chunk.boundary[:, 0]),
+            num_accepted=jnp.ceil(chunk.effort).astype(jnp.int32),
+            num_rejected=jnp.zeros(size, jnp.int32),
+            paid=jnp.full(size, chunk.group_steps + chunk.group_rejected, jnp.int32),
+        )
+
+    out = jax.lax.map(one, (grouped(D), grouped(A), grouped(P), live))
+    return jax.tree.map(lambda x: x.reshape(groups * size, *x.shape[2:])[:n], out)
 
 
 def steady_tail(

@@ -34,7 +34,7 @@ from cylsweep.engine.batching import Batching, batch_kernel
 from cylsweep.engine.kernel_store import StoredKernel
 from cylsweep.model.equations import Formulation, State
 from cylsweep.model.params import ThetaStar
-from cylsweep.solve.group import GroupChunk, GroupState, group_pair_core
+from cylsweep.solve.group import GroupChunk, GroupState, group_core
 from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
 from cylsweep.solve.settings import SOLVERS
@@ -132,7 +132,7 @@ def group_kernel(forms: tuple[Formulation, Formulation], method: str) -> Any:
         budget: Any,
         controls: Any,
     ) -> Any:
-        return group_pair_core(
+        return group_core(
             forms,
             solver,
             signal,

@@ -1,4 +1,4 @@
-"""G points of the pair solve as one system: one shared step, every point ending on its own.
+"""G points as one system: one shared step, every point ending on its own.
 
 On a CPU a diffrax loop costs its bookkeeping, not its arithmetic: one step of one 4-state
 trajectory is mostly controller, save and event logic (docs/performance.md, version 12). Here
@@ -27,7 +27,9 @@ on, which one `diffrax.diffeqsolve` of the whole group cannot do:
   its group with a hard one is not charged for the hard one's small steps. This is also the
   point's `num_steps`, and its predicted cost.
 
-A frozen model's rates are zero and its error leaves the norm. The pair's FIT integrals
+A group solves the pair (reference, candidate) of each point, as the sweep does, or one
+model alone (the benchmark's steady workload). A frozen model's rates are zero and its
+error leaves the norm. The pair's FIT integrals
 (`cylsweep.solve.pair`) are not states here: each accepted step adds a Gauss-Legendre
 quadrature of its dense interpolant, per point over the part of the step before the point's
 T_e, which costs `nodes` output evaluations per step instead of 15 extra states in every stage.
@@ -75,13 +77,13 @@ class GroupState(eqx.Module):
     """Where each point of a group stands between chunks (leading axis G), per model
     (reference, candidate) where there are two columns. A chunk takes it and returns it."""
 
-    x: Any  # (G, 2, 4) pressure states; a model that ended keeps its final state
-    alive: Any  # (G, 2) bool: the model still moves
+    x: Any  # (G, M, 4) pressure states; a model that ended keeps its final state
+    alive: Any  # (G, M) bool: the model still moves
     fit_on: Any  # (G,) bool: the FIT integrals still accumulate (no model has ended)
-    t_end: Any  # (G, 2) where an ended model ended
-    ending: Any  # (G, 2) its `Ending` code
-    boundary: Any  # (G, 2) index into `BOUNDARIES` of its smallest margin at t_end
-    steps_at_end: Any  # (G, 2) the point's effort when the model ended
+    t_end: Any  # (G, M) where an ended model ended
+    ending: Any  # (G, M) its `Ending` code
+    boundary: Any  # (G, M) index into `BOUNDARIES` of its smallest margin at t_end
+    steps_at_end: Any  # (G, M) the point's effort when the model ended
     effort: Any  # (G,) steps the point would have taken on its own, estimated (above)
     dt_next: Any  # (G,) the step the point last asked for
     t_fit: Any  # (G,) T_e of the FIT, once it has ended
@@ -91,20 +93,20 @@ class GroupState(eqx.Module):
 
     @classmethod
     def start(cls, x0: Any, live: Any, dt0: Any) -> GroupState:
-        """The state at t = 0 of points starting from `x0` (G, 2, 4); lanes where `live` is
-        0 are padding: ended before they start."""
-        G = x0.shape[0]
+        """The state at t = 0 of points starting from `x0` (G, M, 4), M models per point;
+        lanes where `live` is 0 are padding: ended before they start."""
+        G, M = x0.shape[:2]
         dtype = x0.dtype
-        alive = jnp.broadcast_to((live > 0)[:, None], (G, 2))
+        alive = jnp.broadcast_to((live > 0)[:, None], (G, M))
         zeros5 = jnp.zeros((G, N_CHANNELS), dtype)
         return cls(
             x=x0,
             alive=alive,
             fit_on=live > 0,
-            t_end=jnp.zeros((G, 2), dtype),
-            ending=jnp.full((G, 2), int(Ending.COMPLETED), jnp.int32),
-            boundary=jnp.zeros((G, 2), jnp.int32),
-            steps_at_end=jnp.zeros((G, 2), dtype),
+            t_end=jnp.zeros((G, M), dtype),
+            ending=jnp.full((G, M), int(Ending.COMPLETED), jnp.int32),
+            boundary=jnp.zeros((G, M), jnp.int32),
+            steps_at_end=jnp.zeros((G, M), dtype),
             effort=jnp.zeros(G, dtype),
             dt_next=jnp.full(G, dt0, dtype),
             t_fit=jnp.zeros(G, dtype),
@@ -118,7 +120,7 @@ class GroupChunk(GroupState):
     """What one chunk of a group returns: the `GroupState` at its end (flat, so that a
     serialized kernel returns plain arrays), the samples it reached and the group's steps."""
 
-    samples: Any  # (G, 2, S, 5) outputs at the sample times the chunk reached, else NaN
+    samples: Any  # (G, M, S, 5) outputs at the sample times the chunk reached, else NaN
     group_steps: Any  # () accepted steps of the group
     group_rejected: Any  # () rejected steps of the group
 
@@ -133,26 +135,26 @@ class _Carry(eqx.Module):
     y: Any
     solver_state: Any
     made_jump: Any
-    alive: Any  # (G, 2) bool
+    alive: Any  # (G, M) bool
     fit_on: Any  # (G,) bool
-    t_end: Any  # (G, 2)
-    ending: Any  # (G, 2) int32
-    boundary: Any  # (G, 2) int32
-    steps_at_end: Any  # (G, 2) the point's effort when the model ended
+    t_end: Any  # (G, M)
+    ending: Any  # (G, M) int32
+    boundary: Any  # (G, M) int32
+    steps_at_end: Any  # (G, M) the point's effort when the model ended
     effort: Any  # (G,) steps the point would have taken on its own, estimated (below)
     dt_next: Any
     t_fit: Any
     s1: Any
     s2: Any
     err: Any
-    samples: Any  # (S, 2, 5, G)
+    samples: Any  # (S, M, 5, G)
     next_sample: Any
     steps: Any
     rejected: Any
 
 
-def group_pair_core(
-    forms: tuple[Formulation, Formulation],
+def group_core(
+    forms: tuple[Formulation, ...],
     solver: diffrax.AbstractERK,
     signal: Signal,
     theta: Theta,
@@ -165,12 +167,13 @@ def group_pair_core(
     budget: Any,
     controls: Controls,
 ) -> GroupChunk:
-    """Advance the pair (reference, candidate) of G points as one system from `t0` to
-    `t_stop`, or until every model has ended.
+    """Advance M models of G points as one system from `t0` to `t_stop`, or until every
+    model has ended.
 
     **Arguments:**
 
-    - `forms`: the (reference, candidate) formulations.
+    - `forms`: the formulations: (reference, candidate) for the pair solve, whose FIT
+      integrals are accumulated, or one model alone (no FIT; `shift` is unused).
     - `solver`: an explicit diffrax Runge-Kutta solver (Tsit5, Dopri5, Dopri8).
     - `signal`: the input, shared by the group.
     - `theta`: dimensional parameters, each a (G,) array.
@@ -185,8 +188,11 @@ def group_pair_core(
     **Returns:** a `GroupChunk`: the state at `t_stop` (models still moving there stay
     alive), the samples of the chunk, and the group's step counts.
     """
-    TRACE_COUNTS[("group", forms[0].model, forms[1].model, type(solver).__name__)] += 1
-    ref, cand = forms
+    TRACE_COUNTS[("group", *(f.model for f in forms), type(solver).__name__)] += 1
+    M = len(forms)
+    if M not in (1, 2) or state.x.shape[1] != M:
+        raise ValueError(f"a group solves one model or a pair, got {M} for {state.x.shape}")
+    pair = M == 2
     G = state.x.shape[0]
     S = ts.shape[0]
     dtype = state.x.dtype
@@ -196,20 +202,19 @@ def group_pair_core(
     jumps = signal.jump_times()
 
     def vector_field(t, y, alive):
-        y_ref, y_cand = y
         u = signal(t)
-        return (
-            tuple(jnp.where(alive[:, 0], r, 0.0) for r in ref.rates(y_ref, u, theta)),
-            tuple(jnp.where(alive[:, 1], r, 0.0) for r in cand.rates(y_cand, u, theta)),
+        return tuple(
+            tuple(jnp.where(alive[:, m], r, 0.0) for r in f.rates(y[m], u, theta))
+            for m, f in enumerate(forms)
         )
 
-    def states(y):  # (G, 2, 4) pressure states
+    def states(y):  # (G, M, 4) pressure states
         return jnp.stack(
             [jnp.stack(tuple(f.decode(yi, theta)), -1) for f, yi in zip(forms, y, strict=True)],
             1,
         )
 
-    def channel_outputs(y):  # (G, 2, 5)
+    def channel_outputs(y):  # (G, M, 5)
         return jnp.stack(
             [
                 jnp.stack(outputs(f.decode(yi, theta), theta), -1)
@@ -218,7 +223,7 @@ def group_pair_core(
             1,
         )
 
-    def margins(y):  # (G, 2, 6)
+    def margins(y):  # (G, M, 6)
         return jnp.stack(
             [
                 jnp.stack(domain_margins(f.decode(yi, theta), theta), -1)
@@ -245,12 +250,18 @@ def group_pair_core(
         return jnp.where(jnp.isnan(r), jnp.inf, r)
 
     def end_models(c: _Carry, which, when, y_at, code) -> _Carry:
-        """Freeze the models `which` (G, 2) at times `when` (G, 2) in the states `y_at`; a
-        point's FIT ends with the first of its models to end."""
+        """Freeze the models `which` (G, M) at times `when` (G, M) in the states `y_at`; a
+        point's FIT ends with the first of its models to end. Most steps end nothing, and
+        then the branch skips the work."""
+        return jax.lax.cond(
+            which.any(), lambda c: _end_models(c, which, when, y_at, code), lambda c: c, c
+        )
+
+    def _end_models(c: _Carry, which, when, y_at, code) -> _Carry:
         m = margins(y_at)
         y = tuple(
             tuple(jnp.where(which[:, k], a, b) for a, b in zip(y_at[k], c.y[k], strict=True))
-            for k in range(2)
+            for k in range(M)
         )
         ends_fit = c.fit_on & which.any(axis=1)
         first_end = jnp.min(jnp.where(which, when, jnp.inf), axis=1)
@@ -291,7 +302,7 @@ def group_pair_core(
         def save(state):
             j, buf = state
             y = interp(ts[j])
-            value = jnp.moveaxis(channel_outputs(y), 0, -1)  # (2, 5, G)
+            value = jnp.moveaxis(channel_outputs(y), 0, -1)  # (M, 5, G)
             return j + 1, jax.lax.dynamic_update_slice(
                 buf, value[None], (j, *(jnp.zeros((), j.dtype),) * 3)
             )
@@ -325,7 +336,7 @@ def group_pair_core(
         s1=state.s1,
         s2=state.s2,
         err=state.err,
-        samples=jnp.full((S, 2, N_CHANNELS, G), jnp.nan, dtype),
+        samples=jnp.full((S, M, N_CHANNELS, G), jnp.nan, dtype),
         next_sample=jnp.searchsorted(ts, t0, side="left").astype(jnp.int32),
         steps=jnp.zeros((), jnp.int32),
         rejected=jnp.zeros((), jnp.int32),
@@ -376,7 +387,7 @@ def group_pair_core(
             )
             width = fit_end - c.t
             s1, s2, err = c.s1, c.s2, c.err
-            for node, weight in zip(nodes, weights, strict=True):
+            for node, weight in zip(nodes, weights, strict=True) if pair else ():
                 o = channel_outputs(per_point(interp, c.t + node * width))
                 dev = o[:, 0] - shift
                 w = (weight * width)[:, None]
@@ -406,7 +417,7 @@ def group_pair_core(
                             jnp.where(c.alive[:, k], a, b)
                             for a, b in zip(y1[k], c.y[k], strict=True)
                         )
-                        for k in range(2)
+                        for k in range(M)
                     ),
                     solver_state,
                     jnp.asarray(False) if jumps is None else jnp.any(jumps == t_next),
@@ -416,17 +427,17 @@ def group_pair_core(
             # Each crossing model ends at its crossing, in the state the interpolant gives.
             y_cross = [
                 per_point(interp, jnp.where(crossing[:, m], t_cross[:, m], t_next))
-                for m in range(2)
+                for m in range(M)
             ]
-            y_end = (y_cross[0][0], y_cross[1][1])
+            y_end = tuple(y_cross[m][m] for m in range(M))
             c = end_models(c, crossing, t_cross, y_end, int(Ending.EVENT))
             done = c.alive & (t_next >= t1)
-            c = end_models(c, done, jnp.full((G, 2), t_next), y1, int(Ending.COMPLETED))
+            c = end_models(c, done, jnp.full((G, M), t_next), y1, int(Ending.COMPLETED))
             spent = c.alive & (c.effort >= budget)[:, None]
-            return end_models(c, spent, jnp.full((G, 2), t_next), y1, int(Ending.MAX_STEPS))
+            return end_models(c, spent, jnp.full((G, M), t_next), y1, int(Ending.MAX_STEPS))
 
         def _first_crossings(c: _Carry, interp):
-            """(crossing (G, 2), t_cross (G, 2)): which live models cross the boundary in the
+            """(crossing (G, M), t_cross (G, M)): which live models cross the boundary in the
             step, and where first."""
             at = [c.t + f * (t_next - c.t) for f in CHECKS]
             m = jnp.stack(
@@ -447,7 +458,7 @@ def group_pair_core(
                         jnp.stack(
                             [
                                 jnp.min(margins(per_point(interp, mid[:, mm]))[:, mm], -1)
-                                for mm in range(2)
+                                for mm in range(M)
                             ],
                             1,
                         )
@@ -467,9 +478,9 @@ def group_pair_core(
         # (both, if the other has already ended); the other goes on alone.
         near = jnp.argmin(jnp.min(margins(c.y), -1), 1)
         both = c.alive.all(axis=1)
-        first = jnp.stack([near == 0, near == 1], 1)
+        first = jnp.stack([near == m for m in range(M)], 1)
         stall = stalling[:, None] & c.alive & jnp.where(both[:, None], first, True)
-        c = end_models(c, stall, jnp.broadcast_to(c.t, (G, 2)), c.y, int(Ending.STALLED))
+        c = end_models(c, stall, jnp.broadcast_to(c.t, (G, M)), c.y, int(Ending.STALLED))
         c = jax.lax.cond(accept, on_accept, on_reject, c)
         return eqx.tree_at(lambda c: c.dt, c, dt)
 
@@ -477,9 +488,9 @@ def group_pair_core(
     # Points still moving short of `t_stop` ran out of attempts: they have spent their budget.
     short = carry.alive & (carry.t < t_stop)
     carry = end_models(
-        carry, short, jnp.broadcast_to(carry.t, (G, 2)), carry.y, int(Ending.MAX_STEPS)
+        carry, short, jnp.broadcast_to(carry.t, (G, M)), carry.y, int(Ending.MAX_STEPS)
     )
-    samples = jnp.transpose(carry.samples, (3, 1, 0, 2))  # (G, 2, S, 5)
+    samples = jnp.transpose(carry.samples, (3, 1, 0, 2))  # (G, M, S, 5)
     ended = ~carry.alive
     past = ts[None, None, :, None] > carry.t_end[:, :, None, None]
     samples = jnp.where(ended[:, :, None, None] & past, jnp.nan, samples)
