@@ -1,5 +1,5 @@
-"""Several devices in one process: a sweep split over three simulated host devices writes the
-same results as on one device, bit for bit.
+"""Several devices or slots in one process: a sweep split over three simulated host devices, or
+three slots of one host device, writes the same results as one slot on one device, bit for bit.
 
 The devices are simulated (`jax_num_cpu_devices`), which must be set before JAX starts, so the
 sweeps run in a subprocess. Equality is exact by construction of `tile.DeviceQueue`: the calls
@@ -45,29 +45,32 @@ JOB = {
 # The N-device sweep first: the one-device sweep then reuses device 0's compiled kernels.
 SCRIPT = """
 import sys
-from cylsweep.engine.devices import configure_cpu_devices
-configure_cpu_devices({devices})
 import jax
+jax.config.update("jax_num_cpu_devices", {devices})
 from cylsweep.config.job import load_job
 from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.runner import run
 assert len(jax.local_devices()) == {devices}
-for path, count in ((sys.argv[1], {devices}), (sys.argv[2], 1)):
+many = jax.local_devices() if {devices} > 1 else jax.local_devices() * 3
+for path, slots in ((sys.argv[1], many), (sys.argv[2], jax.local_devices()[:1])):
     job, _ = load_job(path)
-    run(job, resume=False, overwrite=False, executor=LocalExecutor(jax.local_devices()[:count]))
+    run(job, resume=False, overwrite=False, executor=LocalExecutor(slots))
 """
 
 #: Every point's results and trajectories, and the lockstep efficiency of each tile's calls.
 KEYS = (*RESULT_ARRAYS, "trajectories", "tile_lockstep_efficiency")
 
 
-@pytest.mark.parametrize("batching", ["map", "vmap"])
-def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path, batching):
+@pytest.mark.parametrize(
+    "batching, devices",
+    [("group", DEVICES), ("group", 1), ("map", DEVICES), ("vmap", DEVICES)],
+)
+def test_three_devices_or_slots_give_the_one_slot_results_bit_for_bit(tmp_path, batching, devices):
     job = {**JOB, "solver": {**BASE["solver"], "batching": batching}}
     many = write_job(tmp_path, "many", **job)
     one = write_job(tmp_path, "one", **job)
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT.format(devices=DEVICES), str(many), str(one)],
+        [sys.executable, "-c", SCRIPT.format(devices=devices), str(many), str(one)],
         capture_output=True,
         text=True,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
@@ -76,7 +79,8 @@ def test_three_host_devices_give_the_one_device_results_bit_for_bit(tmp_path, ba
     got, ref = read_arrays(tmp_path / "many.h5", KEYS), read_arrays(tmp_path / "one.h5", KEYS)
     got_devices = read_attrs(tmp_path / "many.h5", "devices")["devices"]
     ref_devices = read_attrs(tmp_path / "one.h5", "devices")["devices"]
-    assert got_devices == f"{DEVICES} x cpu (cpu)" and ref_devices == "1 x cpu (cpu)"
+    shared = "" if devices > 1 else " on 1 device"
+    assert got_devices == f"3 x cpu{shared} (cpu)" and ref_devices == "1 x cpu (cpu)"
     assert got["done"].all()
     # the lockstep efficiency too: the same calls, shared out
     assert_same_results(got, ref, keys=KEYS)

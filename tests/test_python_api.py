@@ -133,12 +133,11 @@ def _run_python(code: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_a_sweep_after_jax_started_on_one_device_says_why_it_cannot_use_more():
-    if len(os.sched_getaffinity(0)) < 2:
-        pytest.skip("one core: one device is all a sweep would use")
+def test_a_sweep_after_jax_started_still_runs_one_solve_per_core():
+    """The slots share the host device, so JAX having started first costs no core."""
     ran = _run_python(
         """
-        import warnings
+        import os, warnings
         import jax
         jax.devices()  # JAX's backend starts here, with one CPU device
         import cylsweep
@@ -146,13 +145,12 @@ def test_a_sweep_after_jax_started_on_one_device_says_why_it_cannot_use_more():
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             n = prepare_devices()
-        print(n, [str(w.message) for w in caught])
+        print(n, len(os.sched_getaffinity(0)), len(jax.local_devices()), len(caught))
         """
     )
     assert ran.returncode == 0, ran.stderr
-    count, _, messages = ran.stdout.partition(" ")
-    assert count == "1"
-    assert "JAX started before cylsweep" in messages and "XLA_FLAGS" in messages
+    slots, cores, devices, warned = ran.stdout.split()
+    assert slots == cores and devices == "1" and warned == "0"
 
 
 def test_library_figures_leave_the_matplotlib_backend_alone(tmp_path):

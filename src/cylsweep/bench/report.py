@@ -79,7 +79,7 @@ def markdown(result: dict[str, Any]) -> str:
         f"# cylsweep bench ({result['mode']})",
         "",
         f"{result['created']}, {_num(result['total_wall_s'])} s in all. {m['cpu']}, "
-        f"{m['cores']} cores, {m['device_count']} JAX devices ({m['devices']}). "
+        f"{m['cores']} cores, {m['device_count']} solves at a time ({m['devices']}). "
         f"jax {m['versions'].get('jax')}, diffrax {m['versions'].get('diffrax')}, "
         f"scipy {m['versions'].get('scipy')}, commit {m['git_commit'] or 'unknown'}.",
         "",

@@ -1,9 +1,10 @@
 """Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
-pool of points), batched as the devices say (`cylsweep.engine.batching`: `map` on CPU devices,
-one trajectory per loop, where step 1's ranking and the chunks of `cylsweep.engine.pools` buy
-nothing and are skipped; `vmap` on accelerators):
+pool of points), batched as the devices say (`cylsweep.engine.batching`: on CPU devices
+`group`, G points per loop regrouped by cost at chunk boundaries (`cylsweep.engine.group_pool`),
+or `map`, one trajectory per loop; step 1's ranking buys nothing there and is skipped; `vmap`
+on accelerators):
 
 1. under `vmap`, a pilot (a capped, loose-tolerance solve of the reference model) ranks the
    tile's points by cost, and flags as stiff those that run out of its cap;
@@ -14,9 +15,9 @@ nothing and are skipped; `vmap` on accelerators):
    physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
 4. each tile of the window is written and flushed, then marked done.
 
-Each batch is split across the local devices (one host device per core on a CPU, see
-`cylsweep.engine.devices`) by the kernels of `cylsweep.engine.kernels`; the driver is the only
-writer.
+The calls of a round run on the free slots (on a CPU, one per core, sharing one host device,
+so each kernel is compiled once: `cylsweep.engine.devices`), through the kernels of
+`cylsweep.engine.kernels`; the driver is the only writer.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 
 from cylsweep.engine import batching
 from cylsweep.engine.batching import padded
+from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.group_pool import CHUNK_ENDS, GroupPool
 from cylsweep.engine.kernels import (
     DeviceQueue,
@@ -168,11 +170,11 @@ class Engine:
     **Arguments:**
 
     - `plan`: the resolved job (`cylsweep.job.plan.plan_job`); its `batch_size` is the
-      number of lanes per call, its `batching` ("auto", "map" or "vmap") is resolved for
-      `devices` (`cylsweep.engine.batching.resolve`: "auto" is `map` on CPUs only, else
-      `vmap`).
-    - `devices`: the JAX devices to split each batch across; by default
-      `jax.local_devices()`.
+      number of lanes per call, its `batching` ("auto", "group", "map" or "vmap") is
+      resolved for `devices` (`cylsweep.engine.batching.resolve`: "auto" is `group` on CPUs
+      only, else `vmap`).
+    - `devices`: the slots the calls run on, one call at a time each (a device may appear
+      more than once); by default `cylsweep.engine.devices.sweep_devices()`.
     - `solved`: if given, told how many points each batch of the primary pass finished, as
       it finishes (progress within a window).
     """
@@ -188,7 +190,7 @@ class Engine:
         self.plan = plan
         #: Told how many points each batch of the primary pass finished (for progress).
         self.solved = solved
-        self.devices = tuple(devices or jax.local_devices())
+        self.devices = tuple(devices or sweep_devices())
         self.queue = DeviceQueue(self.devices)
         self.batching = batching.resolve(plan.batching, self.devices)
         #: How the per-point kernels (the fallback's, and all of them if not grouped) batch.

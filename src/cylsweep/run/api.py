@@ -8,7 +8,6 @@ from the command line and the other way round.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -23,27 +22,12 @@ from cylsweep.store.dataset import open_results
 
 
 def prepare_devices() -> int:
-    """One host device per usable core, if JAX has not started yet; returns the count.
+    """The slots a sweep runs on (one solve at a time each): on a CPU one per usable core,
+    whether or not JAX has started, since they share the host device; returns the count."""
+    from cylsweep.engine.devices import sweep_devices
 
-    JAX fixes its devices when its backend starts (the first array, or `jax.devices()`), so
-    once another cell has used JAX a sweep runs on the devices that exist then; a warning
-    says so, and how to get one device per core.
-    """
-    import jax
-
-    wanted = configure_cpu_devices()
-    devices = jax.local_devices()
-    cpus = [d for d in devices if d.platform == "cpu"]
-    if cpus and len(cpus) == len(devices) and len(cpus) < wanted:
-        warnings.warn(
-            f"JAX started before cylsweep could give it one device per core: this sweep runs "
-            f"on {len(cpus)} of {wanted} cores. Call cylsweep.sweep (or "
-            "cylsweep.engine.devices.configure_cpu_devices()) before any other JAX work, or "
-            f"set XLA_FLAGS=--xla_force_host_platform_device_count={wanted} before Python "
-            "starts.",
-            stacklevel=3,
-        )
-    return len(devices)
+    configure_cpu_devices()
+    return len(sweep_devices())
 
 
 def sweep(
