@@ -251,13 +251,15 @@ def group_core(
 
     def end_models(c: _Carry, which, when, y_at, code) -> _Carry:
         """Freeze the models `which` (G, M) at times `when` (G, M) in the states `y_at`; a
-        point's FIT ends with the first of its models to end. Most steps end nothing, and
-        then the branch skips the work."""
+        point's FIT ends with the first of its models to end; `y_at` may be a function that
+        gives the states. Most steps end nothing, and then the branch skips the work."""
         return jax.lax.cond(
             which.any(), lambda c: _end_models(c, which, when, y_at, code), lambda c: c, c
         )
 
     def _end_models(c: _Carry, which, when, y_at, code) -> _Carry:
+        if callable(y_at):  # the states are costly to find: only when a model ends
+            y_at = y_at()
         m = margins(y_at)
         y = tuple(
             tuple(jnp.where(which[:, k], a, b) for a, b in zip(y_at[k], c.y[k], strict=True))
@@ -386,12 +388,19 @@ def group_core(
                 c.fit_on, jnp.minimum(t_next, jnp.min(jnp.where(crossing, t_cross, t_next), 1)), c.t
             )
             width = fit_end - c.t
-            s1, s2, err = c.s1, c.s2, c.err
-            for node, weight in zip(nodes, weights, strict=True) if pair else ():
-                o = channel_outputs(per_point(interp, c.t + node * width))
-                dev = o[:, 0] - shift
-                w = (weight * width)[:, None]
-                s1, s2, err = s1 + w * dev, s2 + w * dev**2, err + w * (o[:, 1] - o[:, 0]) ** 2
+            if pair:
+                # Where every integrating point takes the whole step (nearly every step),
+                # the nodes are common to the group: one evaluation of the interpolant each.
+                whole = jnp.all(jnp.where(c.fit_on, width == h, True))
+                s1, s2, err = jax.lax.cond(
+                    whole,
+                    lambda: _quadrature(c, width, lambda node: interp.evaluate(c.t + node * h)),
+                    lambda: _quadrature(
+                        c, width, lambda node: per_point(interp, c.t + node * width)
+                    ),
+                )
+            else:
+                s1, s2, err = c.s1, c.s2, c.err
             c = eqx.tree_at(
                 lambda c: (
                     c.s1,
@@ -424,17 +433,30 @@ def group_core(
                 ),
             )
             c = save_samples(c, t_next, interp.evaluate)
+
             # Each crossing model ends at its crossing, in the state the interpolant gives.
-            y_cross = [
-                per_point(interp, jnp.where(crossing[:, m], t_cross[:, m], t_next))
-                for m in range(M)
-            ]
-            y_end = tuple(y_cross[m][m] for m in range(M))
+            def y_end():
+                return tuple(
+                    per_point(interp, jnp.where(crossing[:, m], t_cross[:, m], t_next))[m]
+                    for m in range(M)
+                )
+
             c = end_models(c, crossing, t_cross, y_end, int(Ending.EVENT))
             done = c.alive & (t_next >= t1)
             c = end_models(c, done, jnp.full((G, M), t_next), y1, int(Ending.COMPLETED))
             spent = c.alive & (c.effort >= budget)[:, None]
             return end_models(c, spent, jnp.full((G, M), t_next), y1, int(Ending.MAX_STEPS))
+
+        def _quadrature(c: _Carry, width, at):
+            """The FIT integrals plus this step's Gauss-Legendre quadrature over each point's
+            `width`, with the states at a node from `at(node)`."""
+            s1, s2, err = c.s1, c.s2, c.err
+            for node, weight in zip(nodes, weights, strict=True):
+                o = channel_outputs(at(node))
+                dev = o[:, 0] - shift
+                w = (weight * width)[:, None]
+                s1, s2, err = s1 + w * dev, s2 + w * dev**2, err + w * (o[:, 1] - o[:, 0]) ** 2
+            return s1, s2, err
 
         def _first_crossings(c: _Carry, interp):
             """(crossing (G, M), t_cross (G, M)): which live models cross the boundary in the
