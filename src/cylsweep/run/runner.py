@@ -21,6 +21,7 @@ from cylsweep.run import sizing
 from cylsweep.run.executors.base import Executor, TileFailure
 from cylsweep.run.executors.choice import executor_workers, start, window_size_for
 from cylsweep.run.progress import Progress
+from cylsweep.run.tile_writer import TileWriter
 from cylsweep.store import provenance
 from cylsweep.store.choose import open_store
 from cylsweep.store.layout import Layout
@@ -251,6 +252,8 @@ def _run_tiles(
         store.write_tile(result.tile, result.data, result.stats)
         progress.written(result.tile.size)
 
+    writer = TileWriter(write)  # the solve goes on while a tile is compressed and written
+
     if _log.isEnabledFor(logging.INFO):  # counting the windows walks them all
         _log.info(
             "%s: %d of %d tiles to solve in %d windows on %s",
@@ -260,8 +263,11 @@ def _run_tiles(
             len(plan.pending_windows(todo)),
             where["devices"],
         )
-    with kernel_store.listening(progress.note):
-        failures = executor.run(plan, todo, write, progress.solved)
+    try:
+        with kernel_store.listening(progress.note):
+            failures = executor.run(plan, todo, writer.submit, progress.solved)
+    finally:
+        writer.finish()  # every tile handed over is written, also on an error or Ctrl-C
     wall = time.perf_counter() - t0
     progress.stop()
     history = json.loads(store.file.attrs.get("run_history", "[]"))

@@ -120,7 +120,9 @@ class ResultStore:
         b_d, b_a, b_p = layout.block
         comp = {} if layout.compression is None else {"compression": layout.compression}
         if layout.compression == "gzip":
-            comp["compression_opts"] = 4
+            # Byte shuffling, then the fastest deflate: smaller and about twice as fast to
+            # write as deflate level 4 alone on a sweep's trajectories (docs/performance.md).
+            comp.update(compression_opts=1, shuffle=True)
 
         def coord(name, values, dtype, **meta):
             ds = f.create_dataset(name, data=np.asarray(values, dtype=dtype))
