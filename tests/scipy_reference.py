@@ -59,8 +59,13 @@ def _events(P):
     ]
 
 
-def reference_solve(model, D, A, P, x0, amplitude, frequency, t_end, ts, rtol=1e-12, atol=1e-14):
-    """Returns (t_e, outputs over ts[ts <= t_e] as (n, 5), outputs at t_e as (5,), message)."""
+def reference_solve(
+    model, D, A, P, x0, amplitude, frequency, t_end, ts, rtol=1e-12, atol=1e-14, max_step=np.inf
+):
+    """Returns (t_e, outputs over ts[ts <= t_e] as (n, 5), outputs at t_e as (5,), message).
+
+    scipy looks for an event's sign change only at the ends of its steps: a `max_step` short
+    enough finds a dip through a boundary that one long step would step over."""
     sol = solve_ivp(
         rhs(model, D, A, P, amplitude, frequency),
         (0.0, t_end),
@@ -70,6 +75,7 @@ def reference_solve(model, D, A, P, x0, amplitude, frequency, t_end, ts, rtol=1e
         atol=atol,
         dense_output=True,
         events=_events(P),
+        max_step=max_step,
     )
     t_e = float(sol.t[-1])
     inside = ts[ts <= t_e]

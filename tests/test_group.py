@@ -63,18 +63,31 @@ def test_a_point_is_charged_its_own_steps_not_its_groups(solved, input_index):
     assert ratio.min() > 0.33
 
 
-#: (input, model, D*, A*, P*, status, f*): exits inside a step that the quick job's grid
-#: has; the per-point solve (margin checked at step ends only) calls the first completed.
+#: (input, model, D*, A*, P*, status, f*, scipy's max_step): exits inside a step that the
+#: quick job's grid has. The per-point solve (margin checked at step ends only) calls the
+#: first completed and the second stalled at the end of the stroke (t* = 2211); scipy at its
+#: own steps misses the second (min p_cap -8.4e-6 near t* = 1.81), so it is the judge there
+#: with steps of at most 1e-4.
 EXITS = [
-    (0, "conventional", 0.433, 0.395, 0.00658, Status.LEFT_DOMAIN_P_CAP_MIN, 0.002),
+    (0, "conventional", 0.433, 0.395, 0.00658, Status.LEFT_DOMAIN_P_CAP_MIN, 0.002, np.inf),
+    (
+        0,
+        "proposed",
+        0.05336699231206307,
+        0.4818181818181818,
+        0.02310129700083159,
+        Status.LEFT_DOMAIN_P_CAP_MIN,
+        0.002,
+        1e-4,
+    ),
 ]
 
 
-@pytest.mark.parametrize(("input_index", "model", "d", "a", "p", "status", "f"), EXITS)
-def test_an_exit_inside_a_step_is_found(input_index, model, d, a, p, status, f):
-    """At input 0, the conventional model at (0.433, 0.395, 0.00658) dips below p_cap = 0
-    within one step near t* = 1.87 and comes back; the grouped solve checks the margin inside
-    each step and finds the crossing where scipy DOP853 at rtol 1e-12 does."""
+@pytest.mark.parametrize(("input_index", "model", "d", "a", "p", "status", "f", "max_step"), EXITS)
+def test_an_exit_inside_a_step_is_found(input_index, model, d, a, p, status, f, max_step):
+    """At input 0 these models dip below p_cap = 0 within one step (near t* = 1.87 and 1.78)
+    and come back; the grouped solve checks the margin inside each step and finds the
+    crossing where scipy DOP853 at rtol 1e-12 does."""
     engine = _engine("group")
     res = engine.solve_points(input_index, np.array([d]), np.array([a]), np.array([p]))
     column = [form.model for form in engine.plan.forms].index(model)
@@ -83,7 +96,9 @@ def test_an_exit_inside_a_step_is_found(input_index, model, d, a, p, status, f):
     t_u = engine.plan.durations[input_index]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        t_e, _, _, message = reference_solve(model, d, a, p, x0, 0.01, f, t_u, np.array([0.0]))
+        t_e, _, _, message = reference_solve(
+            model, d, a, p, x0, 0.01, f, t_u, np.array([0.0]), max_step=max_step
+        )
     assert "termination event" in message
     assert res.t_e[0, column] == pytest.approx(t_e, rel=1e-6)
 
