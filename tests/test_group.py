@@ -127,3 +127,30 @@ def test_groups_follow_the_units_not_the_calls():
     for key in ("status", "t_e", "num_steps", "fit", "t_fit"):
         np.testing.assert_array_equal(getattr(together, key)[6:], getattr(alone, key), key)
     np.testing.assert_array_equal(together.samples[6:], alone.samples)
+
+
+def test_the_prepared_fallback_kernel_serves_the_first_fallback_call():
+    """`Engine.prepare_fallback` (which `run` starts on its own thread) compiles the very
+    kernel and call shape that the fallback then uses: a point that exhausts the primary
+    budget at input 0 is solved by Kvaerno5 without tracing it again."""
+    from cylsweep.engine import kernel_store
+    from cylsweep.engine.kernels import pair_kernel
+    from cylsweep.solve.single import TRACE_COUNTS
+
+    pair_kernel.cache_clear()  # a kernel built afresh, traced by its first call
+
+    store = kernel_store.directory()
+    kernel_store.set_directory(None)  # traces are counted only without the store
+    try:
+        engine = _engine("group")
+        key = ("pair", "conventional", "proposed", "Kvaerno5")
+        before = TRACE_COUNTS[key]
+        engine.prepare_fallback(0)
+        prepared = TRACE_COUNTS[key]
+        res = engine.solve_points(
+            0, np.array([3.5111917342151275]), np.array([0.05]), np.array([0.001])
+        )
+    finally:
+        kernel_store.set_directory(store)
+    assert res.solver_pass[0] == 1  # it did go to the fallback
+    assert prepared == before + 1 and TRACE_COUNTS[key] == prepared

@@ -23,6 +23,8 @@ so each kernel is compiled once: `cylsweep.engine.devices`), through the kernels
 from __future__ import annotations
 
 import itertools
+import logging
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
@@ -52,6 +54,8 @@ from cylsweep.solve.fit import fit_from_integrals
 from cylsweep.solve.settings import EXPLICIT, Controls, SolverSettings
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import Status
+
+_log = logging.getLogger("cylsweep.engine")
 
 #: The first step of every sweep solve, as a fraction of the test period. The controller grows
 #: it tenfold per step at most, so it costs a few steps; later chunks start with the last
@@ -310,6 +314,56 @@ class Engine:
             getattr(out, key)[rows] = res[key]
         return rounds
 
+    def _initial_states(self, points: tuple) -> np.ndarray:
+        """(n, 2, 4): the job's initial pressure state of both models at each point."""
+        theta = _theta_of(*points)
+        n = len(points[0])
+        x_init = np.stack(
+            [
+                np.asarray(c, dtype=float) * np.ones(n)
+                for c in initial_state(initial_state_of(self.plan.job), theta)
+            ],
+            -1,
+        )
+        return np.repeat(x_init[:, None, :], 2, axis=1)
+
+    def prepare_fallback(self, input_index: int) -> None:
+        """Load or trace, and compile, the fallback's kernel with one call whose lanes are all
+        idle, so that a window's first fallback call finds it ready.
+
+        `run` does this on a thread of its own while the primary pass solves: the fallback's
+        implicit kernel is the slowest to prepare (docs/performance.md, version 12). A
+        failure here is left for the real call to report.
+        """
+        plan = self.plan
+        settings = plan.fallback
+        if settings is None:
+            return
+        size = self.fallback_size
+        points = tuple(
+            np.full(size, float(axis[0])) for axis in (plan.grid.D, plan.grid.A, plan.grid.P)
+        )
+        x0 = self._initial_states(points)
+        t_u = plan.durations[input_index]
+        ts = plan.times[input_index]
+        shift = np.stack(
+            [np.asarray(c) for c in outputs(State(*x0[:, 0].T), _theta_of(*points))], -1
+        )
+        pool = PairPool(x0, shift, ts, t_u, settings.max_steps, FIRST_STEP * t_u)
+        kernel = pair_kernel(
+            plan.forms, settings.method, self._chunk(settings.max_steps), self.point_batching
+        )
+        lanes = pool.lanes(np.arange(size), idle=np.ones(size, dtype=bool))
+        args = jax.device_put(
+            (
+                (plan.signals[input_index],),
+                (ThetaStar(*points), lanes),
+                (jnp.asarray(ts), Controls.from_settings(settings, t_u)),
+            ),
+            self.devices[0],
+        )
+        jax.block_until_ready(kernel(*args[0], *args[1], *args[2]))
+
     def grouped(self, settings: SolverSettings) -> bool:
         """Whether `settings` are solved as groups of points (`cylsweep.solve.group`)."""
         return self.batching == "group" and settings.method in EXPLICIT
@@ -410,15 +464,7 @@ class Engine:
         D, A, P = (np.asarray(x, dtype=float).ravel() for x in (D, A, P))
         points = (D, A, P)
         n = len(D)
-        theta = _theta_of(*points)
-        x_init = np.stack(
-            [
-                np.asarray(c, dtype=float) * np.ones(n)
-                for c in initial_state(initial_state_of(plan.job), theta)
-            ],
-            -1,
-        )
-        x0 = np.repeat(x_init[:, None, :], 2, axis=1)
+        x0 = self._initial_states(points)
         out = PointResults.empty(n, plan.job.samples)
         # Without lockstep, ranking buys nothing, and a stiff point costs only its primary
         # budget before its fallback: the pilot would cost more than it saves (measured,
@@ -537,11 +583,22 @@ class Engine:
 
         **Returns:** nothing.
         """
-        for _, window, pending in self.plan.pending_windows(todo):
+        windows = self.plan.pending_windows(todo)
+        if windows and self.plan.fallback is not None:
+            threading.Thread(
+                target=self._prepare_quietly, args=(windows[0][1][0].input,), daemon=True
+            ).start()
+        for _, window, pending in windows:
             wanted = {t.index for t in pending}
             for result in self.solve_window(window):
                 if result.tile.index in wanted:
                     write(result)
+
+    def _prepare_quietly(self, input_index: int) -> None:
+        try:
+            self.prepare_fallback(input_index)
+        except Exception:  # the real call reports it
+            _log.debug("preparing the fallback kernel failed", exc_info=True)
 
 
 def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
