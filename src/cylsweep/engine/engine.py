@@ -184,6 +184,10 @@ class Engine:
     """
 
     FALLBACK_PER_DEVICE = 4
+    #: From how many points to do a run prepares the fallback's kernel while the primary
+    #: pass solves (`prepare_fallback`): a smaller run may need no fallback at all, and would
+    #: then wait for a compile it does not use.
+    PREPARE_FALLBACK_POINTS = 1000
 
     def __init__(
         self,
@@ -584,15 +588,22 @@ class Engine:
         **Returns:** nothing.
         """
         windows = self.plan.pending_windows(todo)
-        if windows and self.plan.fallback is not None:
-            threading.Thread(
+        preparing = None
+        points = sum(t.size for t in todo)
+        if windows and self.plan.fallback is not None and points >= self.PREPARE_FALLBACK_POINTS:
+            preparing = threading.Thread(
                 target=self._prepare_quietly, args=(windows[0][1][0].input,), daemon=True
-            ).start()
-        for _, window, pending in windows:
-            wanted = {t.index for t in pending}
-            for result in self.solve_window(window):
-                if result.tile.index in wanted:
-                    write(result)
+            )
+            preparing.start()
+        try:
+            for _, window, pending in windows:
+                wanted = {t.index for t in pending}
+                for result in self.solve_window(window):
+                    if result.tile.index in wanted:
+                        write(result)
+        finally:
+            if preparing is not None:  # a process must not exit while XLA compiles
+                preparing.join()
 
     def _prepare_quietly(self, input_index: int) -> None:
         try:

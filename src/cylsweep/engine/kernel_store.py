@@ -123,16 +123,22 @@ class StoredKernel:
         signature = (str(treedef), tuple((jax.numpy.shape(x), _dtype(x)) for x in leaves))
         if store is None:
             if signature not in self._jitted_seen:
-                self._jitted_seen.add(signature)
-                _announce(f"compiling the {self.describe()} (no kernel store)")
+                with self._lock:  # one trace and compile, also when threads call at once
+                    if signature not in self._jitted_seen:
+                        _announce(f"compiling the {self.describe()} (no kernel store)")
+                        out = self.jitted(*args)
+                        self._jitted_seen.add(signature)
+                        return out
             return self.jitted(*args)
         call = self._calls.get(signature)
         if call is None:
-            with self._lock:
+            with self._lock:  # one load (or trace) and compile, also when threads call at once
                 call = self._calls.get(signature)
                 if call is None:
                     call = self._load_or_export(store, signature, leaves, treedef)
+                    out = call(*leaves)  # the first call compiles
                     self._calls[signature] = call
+                    return self.output(**out)
         return self.output(**call(*leaves))
 
     def file_name(self, signature: tuple) -> str:
