@@ -160,7 +160,7 @@ def _steady(
             runs.append(entry)
             kept = out.outputs if kept is None else kept
             log(
-                f"steady: batch {batch:6d} on {len(split_devices)} device(s): "
+                f"steady: batch {batch:6d} on {len(split_devices)} slot(s): "
                 f"{entry['traj_per_s']:9.0f} traj/s ({entry['batching']}), "
                 f"lockstep {entry['lockstep_efficiency']:.3f},"
                 f" compile {entry['compile_s']:.1f} s"

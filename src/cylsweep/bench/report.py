@@ -68,7 +68,7 @@ def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
 
 
 def _split_label(devices: int) -> str:
-    return "1 device" if devices == 1 else f"{devices} devices (one per core)"
+    return "1 slot" if devices == 1 else f"{devices} slots (one per core)"
 
 
 def markdown(result: dict[str, Any]) -> str:

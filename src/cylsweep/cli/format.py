@@ -61,7 +61,7 @@ def bench(result: dict[str, Any], output: str) -> str:
     return "\n".join(
         [
             f"steady: {st['traj_per_s']:.0f} traj/s (batch {st['best']['batch']}, "
-            f"{st['best']['devices']} device(s)); {st['speedup_vs_scipy_lsoda']:.1f}x scipy "
+            f"{st['best']['devices']} slot(s)); {st['speedup_vs_scipy_lsoda']:.1f}x scipy "
             f"LSODA, {st['speedup_vs_scipy_dop853']:.1f}x DOP853, "
             f"{st['speedup_vs_plain_vmap']:.2f}x plain vmap",
             f"sweep:  {sw['traj_per_s']:.1f} traj/s, {sw['wall_s']:.1f} s compiled, "
