@@ -228,7 +228,7 @@ def test_writers_produce_the_documented_keys(tmp_path):
     md = (tmp_path / "bench.md").read_text()
     for heading in ("## Steady workload", "### Baselines", "## Accuracy", "## Sweep workload"):
         assert heading in md
-    assert "| 128 | 2 devices (one per core) | 900 |" in md
+    assert "| 128 | 2 slots (one per core) | 900 |" in md
     assert (tmp_path / "bench.png").stat().st_size > 0
 
 
