@@ -92,11 +92,14 @@ def test_equinox_imported_first_still_returns_nan_instead_of_calling_back():
     assert out.stdout.split() == ["nan", "nan"]
 
 
-def test_the_solver_loop_compiles_to_one_function_without_host_callbacks():
-    """Under `map`, XLA:CPU hoists the whole diffrax loop (`xla_cpu_small_call`); a custom call
-    (an equinox check as a host callback) or a scatter would prevent it."""
-    kernel = steady_kernel(STEADY.model, STEADY.method, STEADY.max_steps, batching="map")
-    D, A, P = (jnp.asarray(x) for x in draw_points(2))
+@pytest.mark.parametrize(("batching", "group_size"), [("map", 64), ("group", 4)])
+def test_the_solver_loop_compiles_to_one_function_without_host_callbacks(batching, group_size):
+    """Under `map` and `group`, XLA:CPU hoists the whole solver loop (`xla_cpu_small_call`); a
+    custom call (an equinox check as a host callback) or a scatter would prevent it."""
+    kernel = steady_kernel(
+        STEADY.model, STEADY.method, STEADY.max_steps, "pressure", batching, group_size
+    )
+    D, A, P = (jnp.asarray(x) for x in draw_points(4))
     lowered = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail())
     # Compiled here, not loaded from a persistent cache that another test may have filled: a
     # loaded executable need not carry its HLO text.
@@ -146,16 +149,3 @@ def test_grouped_steady_points_end_as_they_do_alone():
     for group in (slice(0, 4), slice(4, 6)):
         assert len(set(grouped.paid[group])) == 1
         assert grouped.paid[group][0] >= grouped.num_accepted[group].max()
-
-
-def test_the_grouped_loop_compiles_to_one_function_without_scatter():
-    kernel = steady_kernel(STEADY.model, STEADY.method, STEADY.max_steps, "pressure", "group", 4)
-    D, A, P = (jnp.asarray(x) for x in draw_points(4))
-    lowered = kernel.jitted.lower(STEADY.signal(), D, A, P, *steady_tail())
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
-        text = lowered.compile().as_text()
-    finally:
-        jax.config.update("jax_enable_compilation_cache", True)
-    assert "xla_cpu_small_call" in text
-    assert "custom-call" not in text and "scatter(" not in text
