@@ -18,7 +18,7 @@ from pathlib import Path
 import h5py
 import pytest
 
-from cli_helpers import ENV
+from cli_helpers import ENV, cli_process
 from cylsweep.cli import main as cli
 from sweep_helpers import (
     KILL_JOB,
@@ -263,3 +263,38 @@ def test_a_reader_that_never_returns_ends_in_one_line(command, tmp_path, repo_ro
     assert out.returncode == 2, out.stderr[-2000:]
     line = _one_line(out, "did not finish in 3 s", "damaged")
     assert line.startswith(f"cylsweep {args[0]}: error:")
+
+
+@pytest.mark.parametrize("planted", ["symlink", "fifo", "directory"])
+def test_something_planted_at_the_reserve_name_is_refused_and_its_target_untouched(
+    planted, tmp_path
+):
+    """The reserve `.NAME.reserve` is never opened through what stands at its name: a link
+    there would have had its target overwritten with zeros, a FIFO would have hung the run."""
+    job = write_job(tmp_path, "planted", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    reserve = tmp_path / f".{output.name}.reserve"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    if planted == "symlink":
+        reserve.symlink_to(victim)
+    elif planted == "fifo":
+        os.mkfifo(reserve)
+    else:
+        reserve.mkdir()
+    ran = cli_process("run", job, "-q", timeout=300)
+    assert ran.rc == 2, ran.err
+    err = ran.err.strip().splitlines()
+    assert len(err) == 1 and str(reserve) in err[0] and "remove it" in err[0], err
+    assert victim.read_text() == "precious"
+    assert not output.exists()  # no half-made result either
+    assert os.path.lexists(reserve)  # what was planted is left for its owner to look at
+
+
+def test_a_killed_runs_reserve_is_replaced(tmp_path, capsys):
+    job = write_job(tmp_path, "stale", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    reserve = tmp_path / f".{output.name}.reserve"
+    reserve.write_bytes(b"left by a killed run")
+    assert cli.main(["run", str(job), "-q"]) == 0
+    assert output.exists() and not reserve.exists()

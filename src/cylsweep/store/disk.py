@@ -14,6 +14,10 @@ full disk if it can help it:
   the library the room to finish its flush and close the file whole.
 
 The reserve is removed when the file is closed; one left by a killed run is replaced by the next.
+It is created with `O_EXCL | O_NOFOLLOW`, never through whatever is at its name: a regular
+file there (a killed run's reserve) is removed first, anything else (a symlink, a FIFO, a
+directory) is refused with `ReserveRefusedError`, so a planted link cannot make a run overwrite
+its target, and a FIFO cannot hang it.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import stat
 from pathlib import Path
 
 #: Room kept beyond a tile's own bytes for HDF5's metadata, chunk index and attributes.
@@ -50,6 +55,22 @@ def is_no_space(exc: BaseException) -> bool:
     return any(f"errno = {code}," in text for code in NO_SPACE) or "No space left" in text
 
 
+class ReserveRefusedError(Exception):
+    """Something that is not a reserve file stands at the reserve's name."""
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISLNK, "a symbolic link"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
 class Reserve:
     """`size` bytes held beside `path` until `release`."""
 
@@ -59,8 +80,21 @@ class Reserve:
         self.held = False
 
     def hold(self) -> None:
-        """Allocate the reserve; an OSError if the disk has not the room."""
-        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        """Allocate the reserve; an OSError if the disk has not the room, `ReserveRefusedError`
+        if its name holds something other than a regular file."""
+        try:
+            found = os.lstat(self.path)
+        except FileNotFoundError:
+            pass
+        else:
+            if not stat.S_ISREG(found.st_mode):
+                raise ReserveRefusedError(f"{self.path} is {_kind(found.st_mode)}")
+            self.path.unlink()  # a killed run's reserve
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+        try:
+            fd = os.open(self.path, flags, 0o600)
+        except FileExistsError:  # something appeared there since the check
+            raise ReserveRefusedError(f"{self.path} appeared while the reserve was made") from None
         try:
             try:
                 os.posix_fallocate(fd, 0, self.size)
@@ -77,7 +111,8 @@ class Reserve:
         self.held = True
 
     def release(self) -> None:
-        self.path.unlink(missing_ok=True)
+        if self.held:  # never what someone else left at the name
+            self.path.unlink(missing_ok=True)
         self.held = False
 
 

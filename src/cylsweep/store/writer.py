@@ -22,7 +22,14 @@ from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.job.grid import Tile
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
-from cylsweep.store.disk import MARGIN, Reserve, free_bytes, is_no_space, reserve_path
+from cylsweep.store.disk import (
+    MARGIN,
+    Reserve,
+    ReserveRefusedError,
+    free_bytes,
+    is_no_space,
+    reserve_path,
+)
 from cylsweep.store.layout import (
     AXIS_LONG_NAMES,
     CHANNEL_UNITS,
@@ -68,6 +75,12 @@ class ResultStore:
         """Hold the disk reserve (see `cylsweep.store.disk`), or refuse to start in one line."""
         try:
             self.reserve.hold()
+        except ReserveRefusedError as exc:
+            self.close()
+            raise StoreError(
+                f"{exc}, where a run keeps its disk reserve; remove it (or write the result "
+                "elsewhere with -o) and rerun"
+            ) from None
         except OSError as exc:
             self.close()
             raise DiskFullError(
@@ -109,7 +122,7 @@ class ResultStore:
         store = cls(f, path)
         try:
             store.hold_reserve()
-        except DiskFullError:
+        except StoreError:  # no room, or no reserve can be made: leave no file either
             path.unlink(missing_ok=True)
             raise
         return store
