@@ -6,6 +6,7 @@ Nothing here compares with values produced by the code under test.
 """
 
 import math
+import warnings
 
 import jax
 import numpy as np
@@ -252,3 +253,23 @@ def test_continuous_channels_and_batches():
     assert fit[0, 1] == pytest.approx(100.0 * (1.0 - 1.0 / math.sqrt(2.0)), rel=1e-13)
     assert list(reason[0]) == [FitReason.OK, FitReason.OK, FitReason.CONSTANT_REFERENCE]
     assert np.all(np.isnan(fit[1])) and np.all(reason[1] == FitReason.EMPTY_WINDOW)
+
+
+def test_a_reference_of_no_spread_is_constant_even_where_its_magnitude_rounds_below_zero():
+    """y = 0 throughout, integrated about a shift c = y(0) != 0: the spread is exactly 0 and
+    ∫ y² dt, computed as s2 + 2 c s1 + c² T, rounds to -1.1e-16. It is undefined (constant
+    reference), never a FIT of -inf flagged ok (seen at P* = 1e-9)."""
+    c, T = 0.018924566420966925, 1227.8928095392992
+    s1, s2 = np.array([[-c * T]]), np.array([[c * c * T]])
+    assert (s2 + 2 * c * s1 + c * c * T)[0, 0] < 0  # the rounding this test is about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # and no RuntimeWarning on the way
+        fit, reason = fit_from_integrals(s1, s2, np.array([[1e-3]]), np.array([[c]]), np.array([T]))
+    assert np.isnan(fit[0, 0]) and reason[0, 0] == FitReason.CONSTANT_REFERENCE
+
+
+def test_a_ratio_that_overflows_is_unresolved_not_infinite():
+    T = 1.0
+    s1, s2 = np.array([[0.0]]), np.array([[1e-320]])  # a spread of 1e-320, not constant at c = 0
+    fit, reason = fit_from_integrals(s1, s2, np.array([[1.0]]), np.array([[0.0]]), np.array([T]))
+    assert np.isnan(fit[0, 0]) and reason[0, 0] == FitReason.UNRESOLVED_INTEGRAL

@@ -93,8 +93,9 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     safe_t = np.where(empty, 1.0, duration)
     mean_dev = s1 / safe_t
     spread2 = np.maximum(s2 - s1 * mean_dev, 0.0)
-    magnitude2 = s2 + 2 * offset * s1 + offset**2 * safe_t
-    constant = spread2 <= CONSTANT_TOLERANCE**2 * magnitude2
+    # ∫ y² dt, which rounding can take below zero where y is tiny beside the shift (P* = 1e-9).
+    magnitude2 = np.maximum(s2 + 2 * offset * s1 + offset**2 * safe_t, 0.0)
+    constant = spread2 <= CONSTANT_TOLERANCE**2 * magnitude2  # a spread of 0 always is
     reason = np.where(
         empty,
         int(FitReason.EMPTY_WINDOW),
@@ -105,8 +106,11 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
         ),
     )
     ok = reason == int(FitReason.OK)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         fit = 100.0 * (1.0 - np.sqrt(np.where(ok, err, 0.0) / np.where(ok, spread2, 1.0)))
+    # A spread so small that the ratio overflows resolves nothing: never ±inf flagged ok.
+    reason = np.where(ok & ~np.isfinite(fit), int(FitReason.UNRESOLVED_INTEGRAL), reason)
+    ok = reason == int(FitReason.OK)
     return np.where(ok, fit, np.nan), reason.astype(np.uint8)
 
 
