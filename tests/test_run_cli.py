@@ -148,3 +148,41 @@ def test_dry_run_estimates_without_writing(tmp_path):
     assert estimate["points"] == 12 and estimate["tiles"] == 4
     assert estimate["estimated_run_s"] > 0 and estimate["file_bytes_uncompressed"] > 0
     assert not (tmp_path / "job.h5").exists()
+
+
+def test_ctrl_c_keeps_the_finished_tiles_and_says_how_to_continue(tmp_path):
+    """SIGINT mid-sweep: exit 130, one line with the points kept and the exact command that
+    continues; the file holds them, and that command finishes the job."""
+    import signal
+    import subprocess
+    import time
+
+    from cli_helpers import CYLSWEEP, ENV
+    from sweep_helpers import done_count
+
+    job = write_job(tmp_path, "ctrlc", **{**KILL_JOB, "window_size": 6})
+    out = tmp_path / "ctrlc.h5"
+    proc = subprocess.Popen(
+        [*CYLSWEEP, "run", str(job), "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not 3 <= done_count(out) < 18:
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=300)[1]
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, lines
+    kept = done_count(out)
+    assert 3 <= kept < 18
+    assert f"interrupted; {kept} of 18 points are safe in {out}" in lines[0]
+    command = lines[0].split("continue with: ", 1)[1]
+    assert command == f"cylsweep run {job} --resume"
+    resumed = cli_process(*command.split()[1:], "-q")
+    assert resumed.rc == 0, resumed.err
+    assert done_count(out) == 18

@@ -75,9 +75,13 @@ def run(args: argparse.Namespace) -> int:
             print(format.dry_run(estimate))
         return 0
     progress = None if args.quiet else terminal_progress()
-    written = run(
-        job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
-    )
+    try:
+        written = run(
+            job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
+        )
+    except KeyboardInterrupt:
+        _report_interrupt(args, Path(job.output), args.overwrite)
+        return 130
     summary = summarize(written)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
     if summary["failed_tiles"]:
@@ -88,6 +92,39 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _report_interrupt(args: argparse.Namespace, output: Path, overwrite: bool) -> None:
+    """The interrupt's line: how many points are safe in which file, and the command that
+    continues it (every tile handed to the writer is written before the run returns)."""
+    import shlex
+
+    from cylsweep.store.choose import partial_path
+
+    path = partial_path(output) if overwrite and partial_path(output).exists() else output
+    kept = "no points are"
+    try:
+        import h5py
+        import numpy as np
+
+        with h5py.File(path, "r") as f:
+            done = np.asarray(f["done"][...], dtype=bool)
+        kept = f"{int(done.sum())} of {done.size} points are"
+    except Exception:  # no file yet, or one this line cannot read: it says no points
+        pass
+    again = ["cylsweep", "run", args.config, "--resume"]
+    if args.output:
+        again += ["-o", args.output]
+    if args.tile_size:
+        again += ["--tile-size", str(args.tile_size)]
+    for flag in ("executor", "cluster", "scheduler"):
+        if getattr(args, flag, None):
+            again += [f"--{flag}", str(getattr(args, flag))]
+    print(
+        f"cylsweep run: interrupted; {kept} safe in {path}; continue with: "
+        + shlex.join(str(a) for a in again),
+        file=sys.stderr,
+    )
 
 
 @contextmanager
