@@ -186,3 +186,30 @@ def test_ctrl_c_keeps_the_finished_tiles_and_says_how_to_continue(tmp_path):
     resumed = cli_process(*command.split()[1:], "-q")
     assert resumed.rc == 0, resumed.err
     assert done_count(out) == 18
+
+
+def test_resume_refuses_a_file_of_other_code_unless_asked_and_the_file_then_says_so(tmp_path):
+    import h5py
+
+    job = write_job(tmp_path, "code", **KILL_JOB)
+    out = tmp_path / "code.h5"
+    assert cli_process("run", job, "-q").rc == 0
+    with h5py.File(out, "r") as f:
+        ours = f.attrs["code_id"]
+    assert run_history(out)[-1]["code_id"] == ours
+    with h5py.File(out, "r+") as f:  # as if an older or patched cylsweep had written it
+        f.attrs["code_id"] = "11.0+0123456789ab"
+    before = out.read_bytes()
+    refused = cli_process("run", job, "-q", "--resume")
+    assert refused.rc == 2
+    lines = refused.err.strip().splitlines()
+    assert len(lines) == 1 and "other code" in lines[0] and "--allow-other-version" in lines[0]
+    assert out.read_bytes() == before
+    lone = cli_process("run", job, "-q", "--allow-other-version")
+    assert lone.rc == 2 and "goes with --resume" in lone.err
+    allowed = cli_process("run", job, "-q", "--resume", "--allow-other-version")
+    assert allowed.rc == 0, allowed.err
+    with h5py.File(out, "r") as f:
+        assert f.attrs["mixed_versions"] == 1
+        assert f.attrs["code_id"] == "11.0+0123456789ab"  # the file's first code stays named
+    assert run_history(out)[-1]["code_id"] == ours

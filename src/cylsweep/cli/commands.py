@@ -53,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     job = with_command_line(job, args.executor, args.cluster, args.scheduler)
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other; choose one")
+    if args.allow_other_version and not args.resume:
+        raise UsageError("--allow-other-version goes with --resume; add --resume or drop it")
     if job.executor.kind in ("dask", "slurm") and not args.dry_run:
         from cylsweep.run.executors.dask import prepare_driver
 
@@ -77,7 +79,12 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else terminal_progress()
     try:
         written = run(
-            job, resume=args.resume, overwrite=args.overwrite, progress=progress, limits=limits
+            job,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            progress=progress,
+            limits=limits,
+            allow_other_version=args.allow_other_version,
         )
     except KeyboardInterrupt:
         _report_interrupt(args, Path(job.output), args.overwrite)

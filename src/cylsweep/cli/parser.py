@@ -72,6 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", help="YAML job file (see the README)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted result file")
     run.add_argument(
+        "--allow-other-version",
+        action="store_true",
+        help="with --resume: continue a file that another version of cylsweep wrote (the file "
+        "then records that its points come from two versions)",
+    )
+    run.add_argument(
         "--overwrite",
         action="store_true",
         help="replace an existing result file once the new run completes (it writes "

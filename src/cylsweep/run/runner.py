@@ -60,6 +60,7 @@ def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
         "config_hash": plan.hash,
         "versions": json.dumps(provenance.versions(), sort_keys=True),
         "git_commit": provenance.git_commit(),
+        "code_id": provenance.code_id(),
         "cpu": provenance.cpu(),
         "devices": where["devices"],
         "executor": where["executor"],
@@ -129,6 +130,7 @@ def run(
     progress: Progress | None = None,
     executor: Executor | None = None,
     limits: Limits | None = None,
+    allow_other_version: bool = False,
 ) -> Path:
     """Run or resume a sweep job, writing its result file.
 
@@ -150,6 +152,9 @@ def run(
     - `executor`: a started executor to run on, left open; by default the one
       `job.executor` asks for, started here and closed at the end.
     - `limits`: `--max-disk` and `--max-memory`; by default what the machine has free.
+    - `allow_other_version`: let `resume` continue a file that other code wrote
+      (`--allow-other-version`); the file's `mixed_versions` attribute then says so, and
+      every entry of `run_history` names the code that ran.
 
     **Returns:** the path of the file written: `job.output`, or, when an overwrite did not
     complete, the `NAME.partial` file that holds the new results.
@@ -174,6 +179,7 @@ def run(
             resume=resume,
             overwrite=overwrite,
             attrs=_provenance_attrs(plan, where),
+            code=None if allow_other_version else provenance.code_id(),
         )
         written = store.path
         try:
@@ -282,8 +288,12 @@ def _run_tiles(
             "cluster": where["cluster"],
             "failed_tiles": len(failures),
             "resumed": bool(resume and done_points > 0),
+            "code_id": provenance.code_id(),
+            "git_commit": provenance.git_commit(),
         }
     )
+    if store.file.attrs.get("code_id") != provenance.code_id():
+        store.set_attrs({"mixed_versions": 1})  # a resume that --allow-other-version let in
     total_wall = sum(h["wall_s"] for h in history)
     store.set_attrs(
         {

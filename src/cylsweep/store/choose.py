@@ -70,6 +70,7 @@ def open_store(
     resume: bool,
     overwrite: bool,
     attrs: dict,
+    code: str | None = None,
 ) -> tuple[ResultStore, Replacement | None]:
     """Open or create the file a run writes, refusing what would lose or mix results.
 
@@ -88,6 +89,8 @@ def open_store(
     - `overwrite`: replace an existing file once the new run is complete; a stale partial
       file is removed and started again.
     - `attrs`: provenance attributes of a file to create.
+    - `code`: the running code's `provenance.code_id()`: a file to resume must have been
+      written by it; None lets any code continue it.
 
     **Returns:** `(store, replacement)`: the open `ResultStore` and, when the run writes a
     partial file to replace `output`, the `Replacement` to `commit` once every point is done
@@ -101,7 +104,7 @@ def open_store(
     partial = partial_path(output)
     if resume:
         if partial.exists():
-            store = ResultStore.open_for_resume(partial, config_hash)
+            store = ResultStore.open_for_resume(partial, config_hash, code)
             try:
                 lock = FileLock(output) if output.exists() else None
             except StoreError:
@@ -109,7 +112,7 @@ def open_store(
                 raise
             return store, Replacement(output, lock)
         if output.exists():
-            return ResultStore.open_for_resume(output, config_hash), None
+            return ResultStore.open_for_resume(output, config_hash, code), None
         return ResultStore.create(output, layout, attrs), None
     if not overwrite:
         if output.exists():

@@ -21,6 +21,14 @@ def versions() -> dict[str, str]:
     return out
 
 
+def code_id() -> str:
+    """'VERSION+SOURCE': cylsweep's version and the start of the hash of its source files, so
+    that an edited engine is another code even under the same version number."""
+    from cylsweep.engine.kernel_store import source_hash
+
+    return f"{versions()['cylsweep']}+{source_hash()[:12]}"
+
+
 def git_commit() -> str:
     """The commit of the cylsweep source tree, or '' when it is not a git checkout."""
     here = Path(__file__).resolve().parent

@@ -198,7 +198,9 @@ class ResultStore:
     # --- resume -------------------------------------------------------------------------
 
     @classmethod
-    def open_for_resume(cls, path: Path, expected_hash: str) -> ResultStore:
+    def open_for_resume(
+        cls, path: Path, expected_hash: str, code: str | None = None
+    ) -> ResultStore:
         """Open an existing result file to continue it.
 
         The file is checked read-only first, so a refusal changes no byte: it must have been
@@ -209,12 +211,14 @@ class ResultStore:
 
         - `path`: the file to resume.
         - `expected_hash`: the resuming plan's `Plan.hash` (`cylsweep.job.plan.config_hash`).
+        - `code`: the resuming code's `provenance.code_id()`; the file's own (`code_id`)
+          must be the same. None: any code may continue the file (`--allow-other-version`).
 
         **Returns:** the `ResultStore`, open for writing and holding the disk reserve.
 
-        **Raises:** `StoreError` if the file was written by another config, is damaged or not
-        an HDF5 result, or is open in another process; `DiskFullError` if there is no room
-        for the reserve.
+        **Raises:** `StoreError` if the file was written by another config or (with `code`)
+        by other code, is damaged or not an HDF5 result, or is open in another process;
+        `DiskFullError` if there is no room for the reserve.
         """
         with deadline(path), _open(path, "r") as f:
             found = f.attrs.get("config_hash")
@@ -223,6 +227,14 @@ class ResultStore:
                     f"{path} was written by a different config (hash {str(found)[:12]}, this "
                     f"config {expected_hash[:12]}); use --overwrite to replace it or -o for "
                     "another file"
+                )
+            written_by = f.attrs.get("code_id")
+            if code is not None and written_by != code:
+                raise StoreError(
+                    f"{path} was written by other code (cylsweep {written_by or 'before 12'}, "
+                    f"this is {code}): a resume would mix results of two versions; use "
+                    "--resume --allow-other-version to continue it anyway (the file then says "
+                    "so), or --overwrite"
                 )
             _check_whole(f, path)
         store = cls(_open(path, "r+"), path)
