@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.engine.batching import batch_kernel, resolve
+from cylsweep.engine.engine import FIRST_STEP
 from cylsweep.engine.kernel_store import StoredKernel
 from cylsweep.model.equations import N_CHANNELS, formulation
 from cylsweep.model.inputs import Sine, as_arrays
@@ -125,9 +126,6 @@ class KernelOutput(eqx.Module):
 #: (docs/performance.md, version 12): the steady points cost nearly alike, so a group can be
 #: wider than the sweep's, whose points do not.
 STEADY_GROUP_SIZE = 64
-
-#: The first step of a grouped solve, as a fraction of the test period (as the sweep's).
-FIRST_STEP = 1e-6
 
 
 @lru_cache(maxsize=16)

@@ -107,6 +107,7 @@ def _report_interrupt(args: argparse.Namespace, output: Path, overwrite: bool) -
     import shlex
 
     from cylsweep.store.choose import partial_path
+    from cylsweep.store.layout import DONE
 
     path = partial_path(output) if overwrite and partial_path(output).exists() else output
     kept = "no points are"
@@ -115,7 +116,7 @@ def _report_interrupt(args: argparse.Namespace, output: Path, overwrite: bool) -
         import numpy as np
 
         with h5py.File(path, "r") as f:
-            done = np.asarray(f["done"][...], dtype=bool)
+            done = np.asarray(f[DONE.name][...], dtype=bool)
         kept = f"{int(done.sum())} of {done.size} points are"
     except Exception:  # no file yet, or one this line cannot read: it says no points
         pass

@@ -296,7 +296,7 @@ class Engine:
         budget = self._primary_budget() if settings is plan.settings else settings.max_steps
         kernel = pair_kernel(plan.forms, settings.method, self._chunk(budget), self.point_batching)
         theta = _theta_of(D, A, P)
-        shift = np.stack([np.asarray(c) for c in outputs(State(*x0[rows, 0].T), theta)], -1)
+        shift = _reference_outputs(x0[rows], theta)
         pool = PairPool(
             x0[rows],
             shift,
@@ -350,9 +350,7 @@ class Engine:
         x0 = self._initial_states(points)
         t_u = plan.durations[input_index]
         ts = plan.times[input_index]
-        shift = np.stack(
-            [np.asarray(c) for c in outputs(State(*x0[:, 0].T), _theta_of(*points))], -1
-        )
+        shift = _reference_outputs(x0, _theta_of(*points))
         pool = PairPool(x0, shift, ts, t_u, settings.max_steps, FIRST_STEP * t_u)
         kernel = pair_kernel(
             plan.forms, settings.method, self._chunk(settings.max_steps), self.point_batching
@@ -390,7 +388,7 @@ class Engine:
         ts = plan.times[input_index]
         D, A, P = points
         theta = _theta_of(D, A, P)
-        shift = np.stack([np.asarray(c) for c in outputs(State(*x0[:, 0].T), theta)], -1)
+        shift = _reference_outputs(x0, theta)
         pool = GroupPool(x0, units, len(ts), FIRST_STEP * t_u)
         kernel = group_kernel(plan.forms, plan.settings.method)
         controls = Controls.from_settings(plan.settings, t_u)
@@ -610,6 +608,12 @@ class Engine:
             self.prepare_fallback(input_index)
         except Exception:  # the real call reports it
             _log.debug("preparing the fallback kernel failed", exc_info=True)
+
+
+def _reference_outputs(x0: np.ndarray, theta: Any) -> np.ndarray:
+    """(n, 5): the reference model's outputs in the states `x0` (n, 2, 4), the shift c of
+    the FIT integrals."""
+    return np.stack([np.asarray(c) for c in outputs(State(*x0[:, 0].T), theta)], -1)
 
 
 def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import platform
 import subprocess
+from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
@@ -21,6 +22,7 @@ def versions() -> dict[str, str]:
     return out
 
 
+@lru_cache(maxsize=1)
 def code_id() -> str:
     """'VERSION+SOURCE': cylsweep's version and the start of the hash of its source files, so
     that an edited engine is another code even under the same version number."""
