@@ -1,9 +1,14 @@
 """Traced kernels on disk: a second process (here: a second kernel object) loads instead of
-tracing and gives the same bits; a damaged file is traced again; another argument shape is
-another file. The sweep's own kernels go through the same store in every command-line test."""
+tracing and gives the same bits; a damaged, foreign or unsafe file is traced again and
+replaced, with one warning line; another argument shape is another file. The sweep's own
+kernels go through the same store in every command-line test."""
 
 from __future__ import annotations
 
+import hashlib
+import logging
+import struct
+from pathlib import Path
 from typing import Any
 
 import equinox as eqx
@@ -31,26 +36,28 @@ def store(tmp_path):
     kernel_store.set_directory(before)
 
 
-def _kernel() -> StoredKernel:
+def _kernel(power: int = 3) -> StoredKernel:
     """A fresh kernel object each call, as a new process would build it: Newton's iteration
-    for the cube root of each x in a while loop, with a traced tolerance."""
+    for the cube root (or another `power`'s root) of each x in a while loop, with a traced
+    tolerance."""
 
     def point(x, tol):
         TRACES["n"] += 1
 
         def step(state):
             y, k = state
-            return y - (y**3 - x) / (3 * y**2), k + 1
+            return y - (y**power - x) / (float(power) * y ** (power - 1)), k + 1
 
         def going(state):
             y, k = state
-            return (jnp.abs(y**3 - x) > tol * x) & (k < 100)
+            return (jnp.abs(y**power - x) > tol * x) & (k < 100)
 
         y, k = jax.lax.while_loop(going, step, (x, 0))
         return Out(y, k)
 
     jitted = jax.jit(jax.vmap(point, in_axes=(0, None)))
-    return StoredKernel("test-cube-root", ("newton",), jitted, Out)
+    key = ("newton",) if power == 3 else ("newton", power)
+    return StoredKernel("test-cube-root", key, jitted, Out)
 
 
 def _args(n: int) -> tuple:
@@ -126,3 +133,107 @@ def test_one_kernel_runs_without_a_store_then_with_one_and_says_how_it_prepared(
     with kernel_store.listening(heard.append):
         _kernel()(*args)
     assert heard[-1] == "loading the test-cube-root kernel (newton) from the kernel store"
+
+
+def _stored(store: Path) -> Path:
+    (path,) = store.glob("test-cube-root-*.jaxexport")
+    return path
+
+
+def _warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_a_stored_file_is_private_and_carries_its_key_and_checksum(store):
+    _kernel()(*_args(3))
+    path = _stored(store)
+    assert path.stat().st_mode & 0o777 == 0o600 and store.stat().st_mode & 0o777 == 0o700
+    magic, key, digest, payload = path.read_bytes().split(b"\n", 3)
+    assert magic == b"cylsweep-kernel/1"
+    assert len(key) == 64 and path.name.endswith(f"-{key[:32].decode()}.jaxexport")
+    assert digest == hashlib.sha256(payload).hexdigest().encode()
+
+
+def _flip_the_constant_three(data: bytes) -> bytes:
+    """The f64 3.0 of Newton's step with one mantissa bit flipped: still a valid module, which
+    computes something else."""
+    at = data.find(struct.pack("<d", 3.0))
+    assert at > 0, "the constant is not in the stored module"
+    return data[:at] + bytes([data[at] ^ 0x01]) + data[at + 1 :]
+
+
+DAMAGE = {
+    "a flipped bit": (_flip_the_constant_three, "does not match its checksum"),
+    "a truncated write": (lambda data: data[: len(data) // 2], "does not match its checksum"),
+    "the old format": (lambda data: data.split(b"\n", 3)[-1], "has no cylsweep-kernel/1 header"),
+}
+
+
+@pytest.mark.parametrize("damage", DAMAGE)
+def test_a_damaged_file_is_traced_again_and_replaced_with_one_line(store, caplog, damage):
+    args = _args(3)
+    fresh = _kernel()(*args)
+    path = _stored(store)
+    change, why = DAMAGE[damage]
+    path.write_bytes(change(path.read_bytes()))
+    before = TRACES["n"]
+    with caplog.at_level(logging.INFO, logger="cylsweep.kernels"):
+        again = _kernel()(*args)
+    assert TRACES["n"] == before + 1, "the damaged file was loaded"
+    np.testing.assert_array_equal(np.asarray(again.root), np.asarray(fresh.root))
+    np.testing.assert_array_equal(np.asarray(again.iterations), np.asarray(fresh.iterations))
+    (line,) = _warnings(caplog)
+    assert str(path) in line and why in line and "traced again" in line and "\n" not in line
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="cylsweep.kernels"):
+        _kernel()(*args)
+    assert TRACES["n"] == before + 1 and _warnings(caplog) == [], "the file was not replaced"
+
+
+def test_another_kernels_file_in_its_place_is_refused(store, caplog):
+    args = _args(3)
+    cube = _kernel()(*args)
+    (cube_file,) = store.glob("*.jaxexport")
+    _kernel(power=2)(*args)
+    (square_file,) = set(store.glob("*.jaxexport")) - {cube_file}
+    cube_file.write_bytes(square_file.read_bytes())
+    before = TRACES["n"]
+    with caplog.at_level(logging.WARNING, logger="cylsweep.kernels"):
+        again = _kernel()(*args)
+    assert TRACES["n"] == before + 1, "the square root's kernel ran as the cube root's"
+    np.testing.assert_array_equal(np.asarray(again.root), np.asarray(cube.root))
+    (line,) = _warnings(caplog)
+    assert "holds another kernel" in line
+
+
+def _writable(path: Path) -> None:
+    path.chmod(0o666)
+
+
+def _a_link(path: Path) -> None:
+    """A link to a good copy elsewhere: still refused, since its target is out of reach of the
+    checks."""
+    target = path.parent.parent / "elsewhere.jaxexport"
+    target.write_bytes(path.read_bytes())
+    target.chmod(0o600)
+    path.unlink()
+    path.symlink_to(target)
+
+
+@pytest.mark.parametrize(
+    ("make_unsafe", "why"),
+    [(_writable, "is writable by other users"), (_a_link, "is a symbolic link")],
+    ids=["writable by others", "a symbolic link"],
+)
+def test_an_unsafe_file_is_not_loaded_but_replaced(store, caplog, make_unsafe, why):
+    args = _args(3)
+    _kernel()(*args)
+    path = _stored(store)
+    make_unsafe(path)
+    before = TRACES["n"]
+    with caplog.at_level(logging.WARNING, logger="cylsweep.kernels"):
+        _kernel()(*args)
+    assert TRACES["n"] == before + 1, "an unsafe file was loaded"
+    (line,) = _warnings(caplog)
+    assert why in line
+    assert not path.is_symlink() and path.stat().st_mode & 0o777 == 0o600

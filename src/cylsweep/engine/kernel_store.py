@@ -11,9 +11,22 @@ then hits the compilation cache, since it is the same program every time.
 The key of a file holds everything that decides the traced program: the kernel's name and
 build arguments, the argument structure, shapes and dtypes, the versions of jax, jaxlib,
 diffrax, equinox, optimistix and lineax, whether float64 is on, the platform, and a hash of
-cylsweep's own source files, so that an edited engine never runs a stale kernel. A file that
-cannot be read or deserialized is traced again and replaced (written to a temporary name and
-renamed, so that concurrent processes see a whole file or none).
+cylsweep's own source files, so that an edited engine never runs a stale kernel.
+
+A stored kernel is code this process runs, so a file is used only if it proves itself. It is a
+header of three lines, then the serialized module:
+
+    cylsweep-kernel/1
+    <sha256 of the key, hex: the file's name holds its first 32 digits>
+    <sha256 of the serialized module, hex>
+
+A file that is not the user's own private regular file (opened without following a symbolic
+link, then checked: owned by the user, writable by no one else), or whose header is missing
+(an older format), names another key, or does not match its checksum (a flipped bit, a
+truncated write), is traced again and replaced, with one warning line on the
+`cylsweep.kernels` logger. Files are written to a temporary name (mode 0600) and renamed, so
+that concurrent processes see a whole file or none. `cylsweep.engine.compilation_cache` checks
+the whole directory once more before it turns the store on.
 
 The arguments and results cross the serialized boundary as flat lists of arrays; the results
 are rebuilt on the host side into the kernel's own output class (an equinox module of arrays).
@@ -23,10 +36,12 @@ Without a store directory (cache off), a `StoredKernel` is its jitted function.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import importlib.metadata
 import logging
 import os
+import stat
 import tempfile
 import threading
 from collections.abc import Callable, Iterator
@@ -142,6 +157,10 @@ class StoredKernel:
         return self.output(**call(*leaves))
 
     def file_name(self, signature: tuple) -> str:
+        return f"{self.name}-{self.key_digest(signature)[:32]}.jaxexport"
+
+    def key_digest(self, signature: tuple) -> str:
+        """sha256 (hex) of everything that decides the traced program (the module docstring)."""
         text = repr(
             (
                 self.name,
@@ -153,19 +172,22 @@ class StoredKernel:
                 jax.default_backend(),
             )
         )
-        return f"{self.name}-{hashlib.sha256(text.encode()).hexdigest()[:32]}.jaxexport"
+        return hashlib.sha256(text.encode()).hexdigest()
 
     def _load_or_export(
         self, store: Path, signature: tuple, leaves: list, treedef: Any
     ) -> Callable[..., Any]:
         path = store / self.file_name(signature)
-        exported = _read(path)
+        key = self.key_digest(signature)
+        exported, problem = _read(path, key)
         if exported is None:
+            if problem is not None:
+                _log.warning("%s %s: traced again and replaced", path, problem)
             _announce(
                 f"compiling the {self.describe()}: traced now, kept for later runs on this machine"
             )
             exported = self._export(leaves, treedef)
-            _write(path, exported.serialize())
+            _write(path, _pack(key, exported.serialize()))
         else:
             _announce(f"loading the {self.describe()} from the kernel store")
         return jax.jit(exported.call)
@@ -192,15 +214,63 @@ def _dtype(x: Any) -> Any:
     return jax.numpy.result_type(x)
 
 
-def _read(path: Path) -> Any:
+def unsafe(info: os.stat_result) -> str | None:
+    """Why a file or directory with this `lstat` must not be trusted, or None."""
+    if hasattr(os, "getuid") and info.st_uid != os.getuid():
+        return "is owned by another user"
+    if stat.S_ISLNK(info.st_mode):
+        return "is a symbolic link"
+    if not (stat.S_ISREG(info.st_mode) or stat.S_ISDIR(info.st_mode)):
+        return "is not a regular file or directory"
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return "is writable by other users"
+    return None
+
+
+_MAGIC = b"cylsweep-kernel/1"
+
+
+def _pack(key: str, payload: bytes | bytearray) -> bytes:
+    digest = hashlib.sha256(payload).hexdigest()
+    return b"\n".join([_MAGIC, key.encode(), digest.encode(), bytes(payload)])
+
+
+def _read(path: Path, key: str) -> tuple[Any, str | None]:
+    """(the stored module, None); (None, None) if there is no file; (None, why) if there is
+    one that must not be used ("<path> <why>" reads as a sentence)."""
+    # O_NOFOLLOW: a symbolic link fails (ELOOP) instead of being followed; O_NONBLOCK: a FIFO
+    # does not hang the open (and is then refused as not a regular file).
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
     try:
-        data = path.read_bytes()
-    except OSError:
-        return None
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        return None, None
+    except OSError as exc:
+        return None, "is a symbolic link" if exc.errno == errno.ELOOP else _unreadable(exc)
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(f.fileno())
+        problem = unsafe(info) or (None if stat.S_ISREG(info.st_mode) else "is not a file")
+        if problem is not None:
+            return None, problem
+        try:
+            data = f.read()
+        except OSError as exc:
+            return None, _unreadable(exc)
+    parts = data.split(b"\n", 3)
+    if len(parts) < 4 or parts[0] != _MAGIC:
+        return None, "has no cylsweep-kernel/1 header (an older format or a foreign file)"
+    if parts[1] != key.encode():
+        return None, "holds another kernel"
+    if hashlib.sha256(parts[3]).hexdigest().encode() != parts[2]:
+        return None, "does not match its checksum (damaged or truncated)"
     try:
-        return jax.export.deserialize(bytearray(data))
-    except Exception:  # a truncated or foreign file: trace again and replace it
-        return None
+        return jax.export.deserialize(bytearray(parts[3])), None
+    except Exception as exc:  # the checksum holds, so whoever wrote it wrote a broken module
+        return None, f"cannot be deserialized ({type(exc).__name__})"
+
+
+def _unreadable(exc: OSError) -> str:
+    return f"cannot be read ({exc.strerror or type(exc).__name__})"
 
 
 def _write(path: Path, data: bytes | bytearray) -> None:
