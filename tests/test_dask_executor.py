@@ -1,22 +1,28 @@
-"""The Dask executor on a LocalCluster: a worker killed mid-sweep, a tile that always fails, a
-killed driver resumed with and without the cluster, loopback only, and the executor options.
+"""The Dask executor on an existing scheduler: a worker killed mid-sweep, a tile that always
+fails, a killed driver resumed with and without the cluster, and the executor options.
 
-One LocalCluster of two worker processes serves the module; its workers compile the kernels
-once. Every sweep is compared with a run of the same job by the local executor on one device,
+One LocalCluster of two worker processes, on plain TCP as a user's own scheduler may be,
+serves the module; its workers compile the kernels once. (The executor's own LocalCluster,
+private to its user: tests/test_private_cluster.py.)
+Every sweep is compared with a run of the same job by the local executor on one device,
 whose batches have the layout a worker's have, so the results must be identical.
 """
 
+import contextlib
 import json
+import logging
 import os
 import shutil
 import signal
 import socket
+import threading
+import time
 
 import jax
 import numpy as np
 import psutil
 import pytest
-from distributed import Client
+from distributed import Client, LocalCluster
 
 import worker_faults
 from cli_helpers import cli, cli_process
@@ -24,7 +30,7 @@ from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
 from cylsweep.job.plan import plan_job
 from cylsweep.run.executors.choice import with_command_line
-from cylsweep.run.executors.dask import DaskExecutor, start_local_cluster, tls
+from cylsweep.run.executors.dask import DaskExecutor, tls, worker_environment
 from cylsweep.run.executors.local import LocalExecutor
 from cylsweep.run.progress import Progress
 from cylsweep.run.runner import apply_overrides, run
@@ -50,7 +56,14 @@ def _job(path, output=None):
 
 @pytest.fixture(scope="module")
 def cluster():
-    c = start_local_cluster(2)
+    c = LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        env=worker_environment(),
+        silence_logs=logging.ERROR,
+    )
     yield c
     c.close()
 
@@ -73,21 +86,6 @@ def _dask(cluster, **spec):
         ExecutorSpec(kind="dask", scheduler=cluster.scheduler_address, **spec.pop("spec", {})),
         **spec,
     )
-
-
-def test_a_local_cluster_listens_on_loopback_only(cluster):
-    me = psutil.Process()
-    listening = {
-        (c.laddr.ip, c.laddr.port)
-        for p in [me, *me.children(recursive=True)]
-        for c in p.net_connections(kind="inet")
-        if c.status == psutil.CONN_LISTEN
-    }
-    assert {ip for ip, _ in listening} == {"127.0.0.1"}, listening
-    addresses = [cluster.scheduler_address, *(w.worker_address for w in cluster.workers.values())]
-    for address in addresses:
-        host, port = address.removeprefix("tcp://").rsplit(":", 1)
-        assert (host, int(port)) in listening
 
 
 def test_a_failing_window_is_retried_then_recorded_and_the_rest_completes(
@@ -269,6 +267,77 @@ def test_unreachable_scheduler_is_one_line_exit_2_and_no_file(tmp_path, capsys):
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and f"cannot use the Dask scheduler at {address}" in lines[0], lines
+    assert not list(tmp_path.glob("*.h5"))
+
+
+@contextlib.contextmanager
+def _peer(answer: bytes | None):
+    """A TCP server on loopback that accepts and then sends `answer` to whatever it reads, or
+    (None) never answers: the address, while the context is open."""
+    server = socket.create_server(("127.0.0.1", 0))
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if answer is not None:
+                conn.recv(1024)
+                conn.sendall(answer)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+
+
+HTTP_400 = b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n"
+
+
+@pytest.mark.parametrize(
+    "answer, message",
+    [(None, "no answer within 2 s"), (HTTP_400, "is not a Dask scheduler")],
+    ids=["silent", "http"],
+)
+def test_a_peer_that_is_no_scheduler_is_one_line_within_the_connect_timeout(
+    tmp_path, capsys, answer, message
+):
+    path = write_job(tmp_path, "wrong", **JOB, executor={"kind": "dask", "connect_timeout": 2})
+    with _peer(answer) as address:
+        started = time.perf_counter()
+        rc, _, err = cli(capsys, "run", path, "-q", "--scheduler", address)
+        took = time.perf_counter() - started
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and f"at {address}: " in lines[0] and message in lines[0], lines
+    assert took < 2 + 10, took  # bounded by the timeout (was: forever, or a 3 EiB allocation)
+    assert not list(tmp_path.glob("*.h5"))
+
+
+def test_a_worker_address_given_as_the_scheduler_is_one_line(cluster, tmp_path, capsys):
+    path = write_job(tmp_path, "worker", **JOB, executor={"kind": "dask", "connect_timeout": 5})
+    worker = next(iter(cluster.workers.values())).worker_address
+    rc, _, err = cli(capsys, "run", path, "-q", "--scheduler", worker)
+    assert rc == 2
+    assert err.strip().splitlines() == [
+        f"cylsweep run: error: cannot use the Dask scheduler at {worker}: what answers there is "
+        "not a Dask scheduler; give the scheduler's port (8786 by default), not the dashboard's "
+        "(8787)"
+    ]
+
+
+def test_a_malformed_scheduler_address_is_one_line_and_nothing_at_exit(tmp_path):
+    path = write_job(tmp_path, "malformed", **JOB)
+    ran = cli_process("run", path, "-q", "--scheduler", "tcp://bad host:x", timeout=120)
+    assert ran.rc == 2
+    lines = ran.err.strip().splitlines()  # no traceback from Client.__del__ at exit either
+    assert len(lines) == 1 and "cannot use the Dask scheduler at tcp://bad host:x" in lines[0]
     assert not list(tmp_path.glob("*.h5"))
 
 

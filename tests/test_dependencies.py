@@ -155,6 +155,8 @@ def test_runtime_dependencies_and_extras():
     for module in CLUSTER_MODULES:
         assert not _provides(RUNTIME, module), f"{module} belongs in the cluster extra"
         assert _provides(_requirements(EXTRAS["cluster"]), module), module
+    # The private LocalCluster's TLS credentials (distributed's Security.temporary) need it.
+    assert _provides(_requirements(EXTRAS["cluster"]), "cryptography")
     bench = _requirements(EXTRAS["bench"])
     assert _provides(bench, "scipy") and _provides(bench, "numba")
     # The README's test command installs `.[test]` alone: it must bring every extra's package,

@@ -15,6 +15,17 @@ workers × threads does not exceed the cores, and no GPU memory preallocation, s
 several workers can share a GPU. A LocalCluster gets the same environment before its
 processes spawn.
 
+The local cluster is private to its user. Loopback is no protection on a shared machine:
+anyone there can connect to 127.0.0.1, and anyone who connects to a Dask scheduler runs code
+as you (tasks are pickles). So a LocalCluster speaks TLS with credentials made for it, in
+memory, at start (`Security.temporary()`): the scheduler and workers accept only peers that
+present them, and only this process and the workers it spawns hold them.
+
+An existing scheduler (`--scheduler`) is checked before a `Client` is made: a connection, the
+comm handshake and an `identity` request that must answer as a scheduler, all within
+`connect_timeout` (`check_scheduler`). A peer that accepts and never answers, an HTTP port
+or a malformed address is then one line, not a hang or a traceback from `Client.__del__`.
+
 Faults: a worker that dies is replaced by its nanny and the scheduler reruns its tasks
 elsewhere; a task that raises is retried `executor.retries` times (Dask's `retries=`) and
 then reported back to the runner as a `TileFailure` for each of its pending tiles, while the
@@ -23,11 +34,17 @@ other windows complete.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 import uuid
 from asyncio import CancelledError
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import yaml
@@ -44,6 +61,7 @@ from cylsweep.run.executors.base import Solved, TileFailure, Write, default_work
 
 try:
     from distributed import Client, LocalCluster, Security, as_completed
+    from distributed.comm import connect
     from distributed.diagnostics.plugin import WorkerPlugin
 except ImportError:  # the `cluster` extra is not installed
     raise ExecutorError(
@@ -59,7 +77,9 @@ XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 #: Loopback only: a LocalCluster never listens on another interface.
 LOOPBACK = "127.0.0.1"
 
-#: A test-only hook: called in the worker with each tile index of a window before it is solved.
+#: Set in a LocalCluster's workers: Ctrl-C is the driver's to handle (it closes the cluster),
+#: so a worker ignores SIGINT rather than print its own KeyboardInterrupt traceback.
+LOCAL_WORKER_ENV = "CYLSWEEP_LOCAL_WORKER"
 
 
 def worker_environment(base: dict[str, str] | None = None) -> dict[str, str]:
@@ -99,6 +119,13 @@ class WorkerSetup(WorkerPlugin):
 
     def setup(self, worker: Any) -> None:
         prepare_worker()
+        # A worker that its nanny restarts did not inherit the ignored SIGINT (see
+        # `_sigint_ignored`); the setup runs on the worker's event loop, its main thread.
+        if (
+            os.environ.get(LOCAL_WORKER_ENV)
+            and threading.current_thread() is threading.main_thread()
+        ):
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 _PLANS: dict[str, Plan] = {}
@@ -135,19 +162,74 @@ def worker_description() -> str:
     return describe(sweep_devices())
 
 
-def start_local_cluster(workers: int) -> LocalCluster:
-    """A LocalCluster of `workers` processes, one thread each, on loopback, no dashboard."""
-    return LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host=LOOPBACK,
-        protocol="tcp",
-        dashboard_address=None,
-        worker_dashboard_address=None,
-        env=worker_environment(),
-        silence_logs=logging.ERROR,
-    )
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while worker processes spawn, so that they inherit it ignored (Python
+    installs its KeyboardInterrupt handler only where SIGINT is not ignored)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def start_local_cluster(workers: int, security: Security) -> LocalCluster:
+    """A LocalCluster of `workers` processes, one thread each, on loopback, no dashboard,
+    reachable only with `security`'s credentials."""
+    with _sigint_ignored():
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host=LOOPBACK,
+            protocol="tls",
+            security=security,
+            dashboard_address=None,
+            worker_dashboard_address=None,
+            env={**worker_environment(), LOCAL_WORKER_ENV: "1"},
+            silence_logs=logging.ERROR,
+        )
+
+
+def check_scheduler(address: str, security: Security | None, timeout: float) -> None:
+    """Raise `ExecutorError` unless a Dask scheduler answers at `address` within `timeout`
+    seconds: connection, handshake and an `identity` reply together."""
+
+    async def identity() -> Any:
+        args = (security or Security()).get_connection_args("client")
+        comm = await connect(address, timeout=timeout, **args)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded() -> Any:
+        return await asyncio.wait_for(identity(), timeout)
+
+    # On a thread of its own: the caller may be inside a running event loop (a notebook).
+    with ThreadPoolExecutor(1) as pool:
+        try:
+            reply = pool.submit(asyncio.run, bounded()).result()
+        except TimeoutError:
+            raise ExecutorError(
+                f"cannot use the Dask scheduler at {address}: no answer within "
+                f"{timeout:g} s (executor.connect_timeout); is it a Dask scheduler's address?"
+            ) from None
+        except (OSError, ValueError, TypeError) as exc:  # refused, malformed, TLS refused
+            raise ExecutorError(
+                f"cannot use the Dask scheduler at {address}: {one_line(exc)}"
+            ) from None
+        except Exception:  # an answer that is not Dask's protocol (e.g. a frame of 3 EiB)
+            reply = None
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        raise ExecutorError(
+            f"cannot use the Dask scheduler at {address}: what answers there is not a Dask "
+            "scheduler; give the scheduler's port (8786 by default), not the dashboard's (8787)"
+        )
 
 
 def tls(spec: SecuritySpec | None) -> Security | None:
@@ -186,15 +268,19 @@ class DaskExecutor:
         self.handoff_s: list[float] = []
         self._futures: dict[Any, list[Tile]] = {}
         address = spec.scheduler
+        security = security or tls(spec.security)
         try:
             if address is None:
                 workers = local_cluster_workers(spec.cluster) if spec.cluster else default_workers()
-                self.cluster = start_local_cluster(workers)
+                security = Security.temporary()
+                self.cluster = start_local_cluster(workers, security)
                 address = self.cluster.scheduler_address
+            else:
+                check_scheduler(address, security, spec.connect_timeout)
             self.client = Client(
                 address,
                 timeout=spec.connect_timeout,
-                security=security or tls(spec.security),
+                security=security,
                 set_as_default=False,
             )
             self.client.register_plugin(WorkerSetup())
@@ -206,11 +292,16 @@ class DaskExecutor:
             ) from None
         self.address = address
         self.devices = devices
+        #: The credentials the client connects with (a LocalCluster's own, made at start).
+        self.security = security
 
     def provenance(self) -> dict[str, str]:
         if self.cluster is not None:
             n = len(self.cluster.workers)
-            cluster = f"LocalCluster, {n} worker processes x 1 thread on {LOOPBACK}"
+            cluster = (
+                f"LocalCluster, {n} worker processes x 1 thread on {LOOPBACK}, "
+                "TLS with credentials made for it"
+            )
         else:
             cluster = f"scheduler {self.address}, {len(self.devices)} workers at start"
         kinds = sorted(set(self.devices.values()))
