@@ -10,7 +10,10 @@ the solve is replaced by a stub.
 from __future__ import annotations
 
 import errno
+import gzip
+import re
 import shutil
+import tracemalloc
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -23,6 +26,7 @@ from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis import certificate, fitmap
 from cylsweep.analysis.figures import save
 from cylsweep.analysis.results import load
+from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
 from cylsweep.solve.status import Status
@@ -73,7 +77,20 @@ def _group(f):
     f.create_group("u")
 
 
+def _huge(f):
+    """10^11 samples declared, none written: the file stays small."""
+    f.create_dataset("u", shape=(10**11,), dtype=float, chunks=(1 << 16,))
+    f["u"].attrs["units"] = "m"
+
+
+def _huge_2d(f):
+    f.create_dataset("u", shape=(10**6, 10**6), dtype=float, chunks=(256, 256))
+    f["u"].attrs["units"] = "m"
+
+
 BAD_DATASETS = {
+    "huge": (_huge, "dataset u declares 100,000,000,000 samples, more than the 100,000,000"),
+    "huge 2-D": (_huge_2d, "dataset u must be 1-D, has (1000000, 1000000)"),
     "string column": (_strings, "dataset u holds strings, not real numbers"),
     "records": (_records, "dataset u holds records, not real numbers"),
     "dangling soft link": (_dangling, "dataset u is a soft link to /spool/u, which does not exist"),
@@ -104,6 +121,101 @@ def test_an_external_link_is_refused_not_followed(capsys, tmp_path, repo_root, c
     )
     assert f"{path}: dataset u is an external link to /u in elsewhere.h5" in line
     assert "not followed" in line
+
+
+# --- bounds of measured data, and byte-order marks ---------------------------------------------
+
+
+def measured_csv(path: Path, prefix: bytes = b"") -> Path:
+    """The committed cross-validation data as a CSV file (gzipped for a .gz name) that starts
+    with `prefix` and then the header row, as a spreadsheet writes it."""
+    text = gzip.decompress((Path(__file__).resolve().parent.parent / CROSSVAL).read_bytes())
+    payload = prefix + text.partition(b"\n")[2]  # without the comment line
+    path.write_bytes(gzip.compress(payload, mtime=0) if path.suffix == ".gz" else payload)
+    return path
+
+
+def gzip_bomb(path: Path, mebibytes: int) -> Path:
+    """A .csv.gz of a header and `mebibytes` MiB of `0,0,0,0,0` rows, 2 kB per MiB: one
+    compressed MiB repeated (a gzip file may be a sequence of members)."""
+    block = gzip.compress(b"0,0,0,0,0\n" * 104_858)
+    path.write_bytes(gzip.compress(b"time,u,s,p_cap,p_rod\ns,m,m,Pa,Pa\n") + block * mebibytes)
+    return path
+
+
+def test_a_gzip_bomb_is_refused_in_one_line(capsys, tmp_path, repo_root):
+    path = gzip_bomb(tmp_path / "rig.csv.gz", 32)
+    assert path.stat().st_size < 100_000
+    line = one_line_refusal(
+        capsys, tmp_path, "validate", repo_root / SYNTH, "--data", path, "-o", tmp_path / "out"
+    )
+    assert f"{path}: expands more than {data.MAX_GZIP_RATIO}-fold" in line
+    assert "check the file" in line
+
+
+def test_a_gzip_bomb_is_refused_before_it_takes_memory(tmp_path):
+    """Read through the decompressor, the first MiB of text gives the bomb away: the reader
+    never holds more than a few MiB (the old one held every row of a 1.2 GB bomb, as strings)."""
+    path = gzip_bomb(tmp_path / "rig.csv.gz", 32)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ExperimentError, match="expands more than"):
+            data.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 << 20, peak
+
+
+@pytest.mark.parametrize(
+    "limit, value, message",
+    [
+        ("MAX_SAMPLES", 1000, "line 1003: more than 1,000 samples, the most a file may hold"),
+        ("MAX_CSV_BYTES", 100_000, "a CSV file may hold; write the data as HDF5"),
+    ],
+)
+@pytest.mark.parametrize("name", ["rig.csv", "rig.csv.gz"])
+def test_a_csv_file_is_bounded_as_it_is_read(tmp_path, monkeypatch, name, limit, value, message):
+    path = measured_csv(tmp_path / name)
+    data.load(path)
+    monkeypatch.setattr(data, limit, value)
+    with pytest.raises(ExperimentError, match=re.escape(message)):
+        data.load(path)
+
+
+def test_an_hdf5_file_is_bounded_before_it_is_read(tmp_path, monkeypatch):
+    path = measured_h5(tmp_path / "rig.h5")
+    monkeypatch.setattr(data, "MAX_SAMPLES", 1000)
+    with pytest.raises(ExperimentError, match="dataset time declares 2,001 samples, more than"):
+        data.load(path)
+
+
+def test_a_line_too_long_is_refused_without_reading_it_whole(tmp_path):
+    path = measured_csv(tmp_path / "rig.csv", prefix=b"# " + b"x" * data.MAX_LINE_CHARS + b"\n")
+    with pytest.raises(ExperimentError, match=f"line 1 is longer than {data.MAX_LINE_CHARS} "):
+        data.load(path)
+
+
+@pytest.mark.parametrize("name", ["rig.csv", "rig.csv.gz"])
+def test_a_csv_file_with_a_byte_order_mark_reads_as_without(tmp_path, name):
+    """What a spreadsheet's "CSV UTF-8" writes: the same data as the file without the mark."""
+    plain = data.load(measured_csv(tmp_path / f"plain_{name}"))
+    marked = data.load(measured_csv(tmp_path / name, prefix="\ufeff".encode()))
+    for column, values in plain.columns.items():
+        np.testing.assert_array_equal(marked.columns[column], values)
+    assert marked.columns.keys() == plain.columns.keys()
+
+
+@pytest.mark.parametrize(
+    "prefix, shown",
+    [("\ufeff\ufeff", "'\\ufefftime'"), ("\u200b", "'\\u200btime'")],
+    ids=["two byte-order marks", "zero-width space"],
+)
+def test_a_character_that_does_not_show_is_shown_in_the_refusal(tmp_path, prefix, shown):
+    path = measured_csv(tmp_path / "rig.csv", prefix=prefix.encode())
+    with pytest.raises(ExperimentError, match="missing column time ") as caught:
+        data.load(path)
+    assert f"found: {shown}, u, s, p_cap" in str(caught.value)
 
 
 # --- damaged result files --------------------------------------------------------------------

@@ -70,6 +70,7 @@ GOOD_THETA = (
             "input.frequency: Input should be greater than 0",
         ),
         (GOOD_THETA + "input: {kind: square, amplitude: 1e-4}\n", "input: Input tag 'square'"),
+        ("theta: " + "[" * 500 + "]" * 500 + "\n", "line 1: nested more than 32 levels deep"),
     ],
 )
 def test_info_reports_bad_config_on_one_line(tmp_path, text, message):

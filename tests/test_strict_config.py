@@ -1,12 +1,15 @@
 """Issue 15, the config side: a file that is not UTF-8, a key given twice, a number that is a
 string, a boolean or not finite, and unsorted axis values are each refused on one line that
-names the file and the key (or line), with exit code 2 and nothing written."""
+names the file and the key (or line), with exit code 2 and nothing written. Issue 23, item 7:
+so is a file too long, nested too deep or with too long a list, before it can take the memory,
+the stack or minutes to parse."""
 
 from pathlib import Path
 
 import pytest
 
 from cylsweep.cli.main import main
+from cylsweep.config import loading
 from cylsweep.config.info import load_info_config
 from cylsweep.config.job import load_job
 from cylsweep.experiment.config import load_synth_config
@@ -196,3 +199,39 @@ def test_every_validation_error_starts_with_the_file_and_the_key(
     text = _changed(old, new, JOB if command == "run" else THETA)
     message = refused(tmp_path, capsys, text, command)
     assert message.startswith(f"{key}: "), message
+
+
+@pytest.mark.parametrize("command, text", [("run", JOB), ("info", THETA)], ids=["run", "info"])
+def test_a_file_nested_too_deep_is_refused_before_it_is_built(tmp_path, capsys, command, text):
+    """500 brackets in 1 kB: PyYAML builds nodes by recursion and ended in a RecursionError."""
+    deep = text + "notes: " + "[" * 500 + "]" * 500 + "\n"
+    message = refused(tmp_path, capsys, deep, command)
+    depth, line = loading.MAX_CONFIG_DEPTH, text.count("\n") + 1
+    assert message.startswith(f"line {line}: nested more than {depth} levels deep"), message
+
+
+def _axis(n: int) -> str:
+    return f"D: {{values: [{', '.join(f'{(k + 1) * 1e-5:.5g}' for k in range(n))}]}}"
+
+
+def test_a_list_too_long_is_refused_as_it_is_parsed(tmp_path, capsys):
+    most = loading.MAX_LIST_ITEMS
+    message = refused(tmp_path, capsys, _changed("D: {values: [0.1]}", _axis(most + 1)))
+    assert message.startswith(f"line 3: a list of more than {most:,} items;"), message
+    assert "linspace or logspace with num" in message
+
+
+def test_a_list_at_the_limit_loads(tmp_path):
+    path = tmp_path / "job.yaml"
+    path.write_text(_changed("D: {values: [0.1]}", _axis(loading.MAX_LIST_ITEMS)))
+    job, _ = load_job(path)
+    assert len(job.grid.D.values) == loading.MAX_LIST_ITEMS
+
+
+def test_a_file_too_long_is_refused_before_it_is_parsed(tmp_path, capsys):
+    """The probe's 10 MB `values` list, which took a minute to parse before any check."""
+    most = loading.MAX_CONFIG_BYTES
+    huge = _changed("D: {values: [0.1]}", f"D: {{values: [{', '.join(['0.1'] * 2_500_000)}]}}")
+    assert len(huge) > 40 * most
+    message = refused(tmp_path, capsys, huge)
+    assert message.startswith(f"longer than {most // 1024} KiB, the most"), message

@@ -4,6 +4,10 @@ Every block forbids unknown keys, a file may not give a key twice, and a number 
 or float, never a string or a boolean. A validation problem becomes a `ConfigError` whose
 message names the file and the key path, for example `job.yaml: grid.A.linspace: A* must lie
 in (0, 1]`. Numbers such as `1e-8` are read as YAML 1.2 reads them, as floats.
+
+A file is at most `MAX_CONFIG_BYTES` long, nests at most `MAX_CONFIG_DEPTH` deep and holds no
+list of more than `MAX_LIST_ITEMS` items: the size is checked before the file is parsed, the
+others as it is parsed, so no file can exhaust the memory, the stack or the user's patience.
 """
 
 from __future__ import annotations
@@ -23,6 +27,15 @@ from pydantic import (
 )
 
 from cylsweep.errors import ConfigError, ParameterError
+
+# Bounds, far above any real file: a job file is a few kB, nests five deep (grid, axis, values,
+# value) and lists tens of values on an axis. Parsing the largest file allowed takes about 2 s.
+#: Bytes in a configuration file.
+MAX_CONFIG_BYTES = 256 * 1024
+#: Levels of nesting of mappings and lists, the top-level mapping being the first.
+MAX_CONFIG_DEPTH = 32
+#: Items in one list, such as an axis's `values`.
+MAX_LIST_ITEMS = 10_000
 
 # A number in a file is an int or a float, never a string or a boolean (`"3"`, `true`), and
 # finite: an inf or nan would pass the bounds below and make every point a solver failure.
@@ -102,9 +115,39 @@ class _DuplicateKey(yaml.YAMLError):
         self.key, self.line, self.first_line = key, line, first_line
 
 
+class _Bound(yaml.YAMLError):
+    def __init__(self, message: str, line: int):
+        super().__init__(message)
+        self.message, self.line = message, line
+
+
 class _Loader(yaml.SafeLoader):
     """Safe loading that refuses a key given twice in one mapping (plain YAML keeps the last),
-    and reads `1e-8` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 wants `1.0e-8`)."""
+    reads `1e-8` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 wants `1.0e-8`), and refuses
+    nesting deeper than `MAX_CONFIG_DEPTH` or a list longer than `MAX_LIST_ITEMS` before the
+    node is built (PyYAML composes by recursion: 500 brackets end in a RecursionError)."""
+
+    _depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        line = self.peek_event().start_mark.line + 1
+        if self._depth == MAX_CONFIG_DEPTH:
+            raise _Bound(
+                f"nested more than {MAX_CONFIG_DEPTH} levels deep; a configuration nests a few "
+                "levels: check the brackets and the indentation",
+                line,
+            )
+        if isinstance(parent, yaml.SequenceNode) and index == MAX_LIST_ITEMS:
+            raise _Bound(
+                f"a list of more than {MAX_LIST_ITEMS:,} items; for a long axis give linspace "
+                "or logspace with num instead of values",
+                line,
+            )
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
         lines: dict[Any, int] = {}
@@ -145,15 +188,23 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
     **Raises:** `ConfigError`, one line naming the file (and the line where known), if the
     file is missing or unreadable, not UTF-8, malformed YAML, has a duplicate key or a
-    forbidden character, or its top level is not a mapping.
+    forbidden character, or its top level is not a mapping; or if it is too long, nests too
+    deep or holds too long a list (see the module's bounds).
     """
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as handle:
+            raw = handle.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"{path}: longer than {MAX_CONFIG_BYTES // 1024} KiB, the most a configuration file "
+            "may be (a job file is a few kB); for a long axis give linspace or logspace with "
+            "num instead of values"
+        )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -169,6 +220,8 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
             f"{path}: line {exc.line}: key {exc.key!r} is given twice in one mapping (first at "
             f"line {exc.first_line}); keep one"
         ) from None
+    except _Bound as exc:
+        raise ConfigError(f"{path}: line {exc.line}: {exc.message}") from None
     except yaml.reader.ReaderError as exc:
         line = text[: exc.position].count("\n") + 1
         raise ConfigError(

@@ -18,6 +18,12 @@ Columns may come in any order; other columns are ignored. Units are SI and must 
 exactly as above: the loader converts nothing, so a file in mm or bar is refused, not misread.
 Every problem is a one-line `ExperimentError` naming the file, the column and, for values, the
 line of the CSV file (or the sample index of the HDF5 file).
+
+**Bounds.** A file may hold at most `MAX_SAMPLES` samples, a CSV file at most `MAX_CSV_BYTES` of
+text (after decompression) in lines of at most `MAX_LINE_CHARS` characters, and a gzipped file
+may expand at most `MAX_GZIP_RATIO`-fold. Each is checked before the memory it would need is
+taken: the declared shape of an HDF5 dataset before it is read, a CSV file row by row as it is
+read through the decompressor. CSV text is UTF-8; a byte-order mark at its start is skipped.
 """
 
 from __future__ import annotations
@@ -25,6 +31,11 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import operator
+import zlib
+from array import array as typed_array
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +51,20 @@ UNITS = {"time": "s", "u": "m", "s": "m", "p_cap": "Pa", "p_rod": "Pa", "p_suppl
 UNIFORM_TOLERANCE = 0.01
 MIN_SAMPLES = 10
 HDF5_SUFFIXES = (".h5", ".hdf5")
+
+# Bounds, generous for real recordings (tens of millions of samples, a hundred-odd characters a
+# row, compressing two- to ten-fold) and small enough that no file can exhaust the memory.
+#: Samples per file: six float64 columns of this length take 4.8 GB.
+MAX_SAMPLES = 100_000_000
+#: Text of a CSV file, after decompression: MAX_SAMPLES rows of 170 characters.
+MAX_CSV_BYTES = 16 << 30
+#: Characters in one line of a CSV file, comments included.
+MAX_LINE_CHARS = 65_536
+#: How many times its compressed size a gzipped CSV file may expand to; noise-free data with a
+#: 12-digit time column compress ten-fold, a file of repeated lines (a "gzip bomb") a thousand.
+MAX_GZIP_RATIO = 100
+# The ratio is checked once this much text is out, so that a tiny file is never refused for it.
+_RATIO_FROM = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -67,23 +92,95 @@ class Measurement:
         return out
 
 
-def _open_text(path: Path):
-    if path.suffix == ".gz":
-        return io.TextIOWrapper(gzip.open(path, "rb"), newline="")
-    return open(path, newline="")
+class _Budget(io.RawIOBase):
+    """The bytes of `stream`, refused past `MAX_CSV_BYTES` and, where `compressed` is the file
+    under a decompressing `stream`, past `MAX_GZIP_RATIO` times the bytes read from it."""
+
+    def __init__(self, path: Path, stream, compressed=None):
+        self.path, self.stream, self.compressed, self.count = path, stream, compressed, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        n = self.stream.readinto(buffer)
+        self.count += n
+        if self.count > MAX_CSV_BYTES:
+            raise ExperimentError(
+                f"{self.path}: more than {_size(MAX_CSV_BYTES)} of text, the most a CSV file "
+                "may hold; write the data as HDF5, or split the recording"
+            )
+        if (
+            self.compressed is not None
+            and self.count > _RATIO_FROM
+            and self.count > MAX_GZIP_RATIO * self.compressed.tell()
+        ):
+            raise ExperimentError(
+                f"{self.path}: expands more than {MAX_GZIP_RATIO}-fold (its first "
+                f"{_size(self.compressed.tell())} give {_size(self.count)} of text); measured "
+                "data compress about ten-fold at most, so this is no recording: check the file "
+                "(if it is one, decompress it and give the .csv)"
+            )
+        return n
 
 
-def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-    """Columns and, for error messages, the file line of the first data row."""
+def _size(n: int) -> str:
+    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n} bytes"
+
+
+@contextmanager
+def _open_text(path: Path) -> Iterator[io.TextIOWrapper]:
+    """The file as UTF-8 text (without a leading byte-order mark), through a `_Budget`."""
+    if path.suffix != ".gz" and path.stat().st_size > MAX_CSV_BYTES:
+        raise ExperimentError(
+            f"{path}: {_size(path.stat().st_size)}, more than the {_size(MAX_CSV_BYTES)} a CSV "
+            "file may hold; write the data as HDF5, or split the recording"
+        )
+    with open(path, "rb") as raw:
+        if path.suffix == ".gz":
+            with gzip.GzipFile(fileobj=raw) as unzipped:
+                budget = _Budget(path, unzipped, compressed=raw)
+                yield io.TextIOWrapper(io.BufferedReader(budget), "utf-8-sig", newline="")
+        else:
+            budget = _Budget(path, raw)
+            yield io.TextIOWrapper(io.BufferedReader(budget), "utf-8-sig", newline="")
+
+
+def _lines(path: Path, handle: io.TextIOWrapper) -> Iterator[str]:
+    """The lines of `handle`, none longer than `MAX_LINE_CHARS` (read so, not cut after)."""
+    n = 0
+    while line := handle.readline(MAX_LINE_CHARS + 1):
+        n += 1
+        if len(line) > MAX_LINE_CHARS:
+            raise ExperimentError(
+                f"{path}: line {n} is longer than {MAX_LINE_CHARS} characters; one row per "
+                "line, comma-separated, is expected"
+            )
+        yield line
+
+
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Columns and, for error messages, the file line of each data row."""
     try:
         with _open_text(path) as handle:
-            lines = list(enumerate(csv.reader(handle), start=1))
-    except (OSError, UnicodeDecodeError, EOFError, csv.Error) as exc:
+            return _parse_csv(path, handle)
+    except (OSError, UnicodeDecodeError, EOFError, csv.Error, zlib.error) as exc:
         raise ExperimentError(f"{path}: cannot read as CSV ({exc})") from None
-    rows = [(n, r) for n, r in lines if r and not r[0].lstrip().startswith("#")]
-    if len(rows) < 2:
+
+
+def _parse_csv(path: Path, handle: io.TextIOWrapper) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    rows = (
+        (n, r)
+        for n, r in enumerate(csv.reader(_lines(path, handle)), start=1)
+        if r and not r[0].lstrip().startswith("#")
+    )
+    first, second = next(rows, None), next(rows, None)
+    if second is None:
         raise ExperimentError(f"{path}: expected a header row and a units row")
-    (_, header), (units_line, units) = rows[0], rows[1]
+    (_, header), (units_line, units) = first, second
     header = [h.strip() for h in header]
     units = [u.strip() for u in units]
     _check_header(path, header)
@@ -94,34 +191,56 @@ def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict[str, int]]:
         )
     for name, unit in zip(header, units, strict=True):
         _check_unit(path, name, unit, f"line {units_line}: ")
-    data_rows = rows[2:]
-    values = np.empty((len(data_rows), len(header)))
-    for k, (line, row) in enumerate(data_rows):
+    keep = [j for j, name in enumerate(header) if name in UNITS]
+    pick = operator.itemgetter(*keep)
+    # 8 bytes a value as the rows come, rather than a list of strings per row.
+    values, lines = typed_array("d"), typed_array("q")
+    for line, row in rows:
+        if len(lines) == MAX_SAMPLES:
+            raise ExperimentError(
+                f"{path}: line {line}: more than {MAX_SAMPLES:,} samples, the most a file may "
+                "hold; split the recording or resample it to a lower rate"
+            )
         if len(row) != len(header):
             raise ExperimentError(
                 f"{path}: line {line}: {len(row)} values for {len(header)} columns"
             )
-        for j, text in enumerate(row):
-            try:
-                values[k, j] = float(text)
-            except ValueError:
-                raise ExperimentError(
-                    f"{path}: line {line}: column {header[j]}: {text.strip()!r} is not a number"
-                ) from None
-    lines_of = [line for line, _ in data_rows]
-    columns = {name: values[:, j] for j, name in enumerate(header) if name in UNITS}
-    return columns, {"lines": lines_of}
+        try:
+            values.extend(pick(list(map(float, row))))
+        except ValueError:
+            j, text = next((j, t) for j, t in enumerate(row) if not _is_number(t))
+            raise ExperimentError(
+                f"{path}: line {line}: column {header[j]}: {text.strip()!r} is not a number"
+            ) from None
+        lines.append(line)
+    table = np.frombuffer(values, dtype=float).reshape(-1, len(keep))
+    columns = {header[j]: table[:, i] for i, j in enumerate(keep)}
+    return columns, np.frombuffer(lines, dtype=np.int64)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _shown(name: str) -> str:
+    """A column name as written, or quoted with escapes where it holds characters that do not
+    show or look like others (a byte-order mark, a no-break space, a Cyrillic a)."""
+    return name if name.isascii() and name.isprintable() else ascii(name)
 
 
 def _check_header(path: Path, header: list[str]) -> None:
     duplicates = sorted({h for h in header if header.count(h) > 1})
     if duplicates:
-        raise ExperimentError(f"{path}: column {duplicates[0]} appears more than once")
+        raise ExperimentError(f"{path}: column {_shown(duplicates[0])} appears more than once")
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise ExperimentError(
             f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-            f"(required: {', '.join(REQUIRED)}; found: {', '.join(header)})"
+            f"(required: {', '.join(REQUIRED)}; found: {', '.join(map(_shown, header))})"
         )
 
 
@@ -184,27 +303,38 @@ def _read_hdf5(path: Path) -> dict[str, np.ndarray]:
                     nodes[name] = node
             name = ""
             _check_header(path, list(nodes) + [k for k in handle if k not in UNITS])
-            columns = {}
             for name, node in nodes.items():
                 unit = node.attrs.get("units")
                 unit = unit.decode() if isinstance(unit, bytes) else unit
                 if unit is None:
                     raise ExperimentError(f"{path}: dataset {name} has no units attribute")
                 _check_unit(path, name, str(unit))
-                array = np.asarray(node[()], dtype=float)
-                if array.ndim != 1:
-                    raise ExperimentError(f"{path}: dataset {name} must be 1-D, has {array.shape}")
-                columns[name] = array
+                _check_shape(path, name, node.shape)
+            name = ""
+            lengths = {node.shape[0] for node in nodes.values()}
+            if len(lengths) != 1:
+                raise ExperimentError(f"{path}: the datasets differ in length ({sorted(lengths)})")
+            columns = {}
+            for name, node in nodes.items():
+                columns[name] = np.asarray(node[()], dtype=float)
     except (OSError, KeyError, RuntimeError) as exc:
         detail = exc.args[0] if exc.args else exc
         what = f"dataset {name}" if name else "the list of datasets"
         raise ExperimentError(
             f"{path}: cannot read {what} ({detail}); the file is damaged"
         ) from None
-    lengths = {len(v) for v in columns.values()}
-    if len(lengths) != 1:
-        raise ExperimentError(f"{path}: the datasets differ in length ({sorted(lengths)})")
     return columns
+
+
+def _check_shape(path: Path, name: str, shape: tuple[int, ...] | None) -> None:
+    """The declared shape, checked before a byte is read: a tiny file may declare any size."""
+    if shape is None or len(shape) != 1:
+        raise ExperimentError(f"{path}: dataset {name} must be 1-D, has {shape}")
+    if shape[0] > MAX_SAMPLES:
+        raise ExperimentError(
+            f"{path}: dataset {name} declares {shape[0]:,} samples, more than the "
+            f"{MAX_SAMPLES:,} a file may hold; split the recording or resample it to a lower rate"
+        )
 
 
 def _check_values(path: Path, columns: dict[str, np.ndarray], where) -> None:
@@ -247,8 +377,7 @@ def load(path: str | Path) -> Measurement:
         def where(k: int) -> str:
             return f"sample {k}"
     else:
-        columns, info = _read_csv(path)
-        lines = info["lines"]
+        columns, lines = _read_csv(path)
 
         def where(k: int) -> str:
             return f"line {lines[k]}"
