@@ -74,3 +74,23 @@ def test_same_bits_whatever_the_batch_and_the_neighbours(alone):
     for key in KEYS:
         np.testing.assert_array_equal(getattr(crowd, key)[where], getattr(alone, key), err_msg=key)
     np.testing.assert_array_equal(crowd.solver_pass[where], alone.solver_pass)
+
+
+def test_under_grouping_a_tile_is_the_same_bits_alone_or_in_its_window():
+    """The engine solves and writes each tile of a window on its own under `group` batching
+    (`Engine._parts`), which is right only if a tile's groups and fallback never see the
+    other tiles of its window."""
+    job = JobConfig.model_validate({**JOB, "solver": {**JOB["solver"], "batching": "group"}})
+    engine = Engine(plan_job(job))
+    assert engine.grouped(engine.plan.settings)
+    rng = np.random.default_rng(2)
+    others = np.column_stack(
+        [10 ** rng.uniform(-3, 0.5, 70), rng.uniform(0.1, 1.0, 70), 10 ** rng.uniform(-3, 0, 70)]
+    )
+    window = np.concatenate([others, POINTS])  # two tiles: 70 points, then POINTS
+    tiles = [np.arange(len(others)), np.arange(len(others), len(window))]
+    together = engine.solve_points(0, *window.T, units=tiles)
+    alone = engine.solve_points(0, *POINTS.T)
+    assert alone.solver_pass.any(), "no point of POINTS took the fallback"
+    for key in (*KEYS, "solver_pass"):
+        np.testing.assert_array_equal(getattr(together, key)[tiles[1]], getattr(alone, key), key)

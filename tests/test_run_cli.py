@@ -160,7 +160,7 @@ def test_ctrl_c_keeps_the_finished_tiles_and_says_how_to_continue(tmp_path):
     from cli_helpers import CYLSWEEP, ENV
     from sweep_helpers import done_count
 
-    job = write_job(tmp_path, "ctrlc", **{**KILL_JOB, "window_size": 6})
+    job = write_job(tmp_path, "ctrlc", **KILL_JOB)  # one window of 18 one-point tiles
     out = tmp_path / "ctrlc.h5"
     proc = subprocess.Popen(
         [*CYLSWEEP, "run", str(job), "-q"],

@@ -13,7 +13,8 @@ on accelerators):
 3. stiff points, and points that ran out of that budget, are solved from the start by the
    fallback solver (an implicit one: pressures near zero make the valve's square root stiff,
    physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
-4. each tile of the window is written and flushed, then marked done.
+4. each tile of the window is written and flushed, then marked done. Except under `vmap`, a
+   window's tiles are solved and written one by one, since no bit of one depends on another.
 
 The calls of a round run on the free slots (on a CPU, one per core, sharing one host device,
 so each kernel is compiled once: `cylsweep.engine.devices`), through the kernels of
@@ -596,12 +597,25 @@ class Engine:
         try:
             for _, window, pending in windows:
                 wanted = {t.index for t in pending}
-                for result in self.solve_window(window):
-                    if result.tile.index in wanted:
-                        write(result)
+                for part in self._parts(window, pending):
+                    for result in self.solve_window(part):
+                        if result.tile.index in wanted:
+                            write(result)
         finally:
             if preparing is not None:  # a process must not exit while XLA compiles
                 preparing.join()
+
+    def _parts(self, window: Sequence[Tile], pending: Sequence[Tile]) -> list[Sequence[Tile]]:
+        """What to solve of a window, in order. Where lanes do not step together (`group` and
+        `map` batching), each pending tile alone, so that it is written as soon as it is solved
+        and an interrupt keeps every finished tile: no bit of a tile depends on the others
+        there (a group never spans two tiles, `GroupPool.groups`; under `map` each point is
+        its own loop; tests/test_batching.py). Under `vmap`, the whole window, done tiles
+        included, so that the batches are those of a run that was never interrupted.
+        """
+        if self.lockstep:
+            return [window]
+        return [[tile] for tile in pending]
 
     def _prepare_quietly(self, input_index: int) -> None:
         try:
