@@ -164,11 +164,14 @@ def test_fitmap_writes_maps_and_a_summary_that_agrees_with_the_file(sweep, capsy
             assert stats["min"] == pytest.approx(defined.min(), rel=1e-12)
             assert stats["median"] == pytest.approx(np.median(defined), rel=1e-12)
             assert stats["max"] == pytest.approx(defined.max(), rel=1e-12)
+            # every FIT of this sweep is defined, and the summary says so
+            assert stats["undefined"] == {} and stats.get("partly_undefined", {}) == {}, c
     assert nontrivial >= 1  # the grid straddles 90 %, so the fractions could have been wrong
     completed = np.all(sweep.status == int(Status.COMPLETED), axis=0)
     assert summary["exists_whole_period"] == pytest.approx(completed.mean())
     text = (sweep.out / "fitmap_summary.txt").read_text()
     assert "numerical FIT uncertainty ≤" in text
+    assert "over the points with a defined FIT" in text and " undefined (" not in text
 
 
 # --- worst -----------------------------------------------------------------------------------

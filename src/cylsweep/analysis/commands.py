@@ -188,8 +188,9 @@ class Session:
         - `sample`: the certificate's sample size (see `certify`).
 
         **Returns:** the summary: per input and over all, per channel, the share of the
-        space with FIT above 90 %, min, median and max; the uncertainty statement; the
-        figures written.
+        points with a defined FIT that are above 90 %, min, median and max, and the points
+        where it is undefined, counted by reason (`fitmap.summary`); the uncertainty
+        statement; the figures written.
 
         **Raises:** `AnalysisError` if a target is foreign (see `refuse_foreign`), `sample`
         is negative, or a file cannot be written.

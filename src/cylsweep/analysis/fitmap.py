@@ -5,6 +5,8 @@ The cube is shown as small multiples: one D* x A* heatmap per P* value. With mor
 the first to the last, with the slice that holds the figure's worst point swapped in for its
 nearest neighbour in that list. All panels of all figures of one file share one colour scale,
 centred on 90 % so that the seed's threshold is where the colours turn; a contour marks it.
+Points where the FIT is undefined are hatched and counted, by reason, in the caption and in
+the summary; the statistics are over the points where it is defined.
 """
 
 from __future__ import annotations
@@ -15,13 +17,31 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.colors import TwoSlopeNorm
+from matplotlib.colors import ListedColormap, TwoSlopeNorm
 
 from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
-from cylsweep.analysis.summary import THRESHOLD, fit_statistics
+from cylsweep.analysis.summary import (
+    THRESHOLD,
+    fit_entry,
+    reason_text,
+    undefined_text,
+)
+from cylsweep.model.equations import CHANNELS
+from cylsweep.solve.fit import min_over_channels
 
 MAX_PANELS = 8
+#: How a done point without a FIT is drawn: hatched, over a grey darker than the one of the
+#: points not done.
+UNDEFINED_STYLE = {"face": "0.55", "hatch": "////", "edge": "0.15"}
+#: The `gid`s (and SVG ids), less the suffix `-P<P* index>`, of each panel's hatched cells and
+#: ringed points, so that they can be found and counted in a figure.
+UNDEFINED_GID = "fit-undefined"
+PARTLY_GID = "fit-partly-undefined"
+#: The marks of the points where the two models do not both exist over the whole test
+#: period, and (for "min") of those where some channel's FIT is undefined.
+OUTSIDE_MARK = {"marker": "x", "s": 7, "c": "0.15", "linewidths": 0.5}
+PARTLY_MARK = {"marker": "o", "s": 30, "facecolors": "none", "edgecolors": "k", "linewidths": 0.8}
 CHANNEL_TITLES = {
     "s": "displacement s",
     "v": "velocity v",
@@ -32,27 +52,34 @@ CHANNEL_TITLES = {
 }
 
 
-def _stats(values: np.ndarray) -> dict[str, Any]:
-    return {"points": int(values.size), **fit_statistics(values)}
+def _stats(rf: ResultFile, where: np.ndarray, channel: str) -> dict[str, Any]:
+    return {"points": int(where.sum()), **fit_entry(rf.fit[where], rf.fit_reason[where], channel)}
 
 
 def summary(rf: ResultFile) -> dict[str, Any]:
-    """Fraction of the space with FIT > 90 %, min, median, max: per input and channel."""
+    """Fraction of the space with FIT > 90 %, min, median, max: per input and channel.
+
+    The statistics are over the done points where the FIT is defined (`defined`); the
+    others are counted by reason (`undefined`, and for "min" `partly_undefined`: see
+    `cylsweep.analysis.summary.fit_entry`).
+    """
     exists = rf.exists_whole_period()
     out: dict[str, Any] = {"file": str(rf.path), "inputs": [], "all_inputs": {}}
     for i in range(rf.n_inputs):
         done = rf.done[i]
+        where = np.zeros_like(rf.done)
+        where[i] = done
         out["inputs"].append(
             {
                 "input": i,
                 "label": rf.input_label(i),
                 "points_done": int(done.sum()),
                 "exists_whole_period": float(exists[i][done].mean()) if done.any() else 0.0,
-                "channels": {c: _stats(rf.values(c)[i][done]) for c in CHANNEL_CHOICES},
+                "channels": {c: _stats(rf, where, c) for c in CHANNEL_CHOICES},
             }
         )
     out["points_done"], out["points_total"] = int(rf.done.sum()), int(rf.done.size)
-    out["all_inputs"] = {c: _stats(rf.values(c)[rf.done]) for c in CHANNEL_CHOICES}
+    out["all_inputs"] = {c: _stats(rf, rf.done, c) for c in CHANNEL_CHOICES}
     out["exists_whole_period"] = float(exists[rf.done].mean())
     return out
 
@@ -67,18 +94,27 @@ def format_summary(s: dict[str, Any]) -> str:
         )
     else:
         lines.append(f"  {done} of {total} points done")
-    header = f"  {'input':22s} {'channel':8s} {'> 90 %':>8s} {'min':>9s} {'median':>9s} {'max':>9s}"
+    lines.append(
+        "  > 90 %, min, median, max: over the points with a defined FIT; the others counted by "
+        "reason (min: the lowest defined channel)"
+    )
+    header = (
+        f"  {'input':22s} {'channel':8s} {'> 90 %':>8s} {'min':>9s} {'median':>9s} "
+        f"{'max':>9s} {'defined':>8s}"
+    )
     lines.append(header)
     rows = [(e["label"], e["channels"]) for e in s["inputs"]] + [("all", s["all_inputs"])]
     for label, channels in rows:
         for c, e in channels.items():
             if "min" not in e:
-                lines.append(f"  {label:22s} {c:8s} {'undefined':>8s}")
-                continue
-            lines.append(
-                f"  {label:22s} {c:8s} {100 * e['fraction_above_90']:7.1f}% {e['min']:9.3f} "
-                f"{e['median']:9.3f} {e['max']:9.3f}"
-            )
+                row = f"  {label:22s} {c:8s} {'undefined':>8s} {'':29s} {e['defined']:8d}"
+            else:
+                row = (
+                    f"  {label:22s} {c:8s} {100 * e['fraction_above_90']:7.1f}% {e['min']:9.3f} "
+                    f"{e['median']:9.3f} {e['max']:9.3f} {e['defined']:8d}"
+                )
+            undefined = undefined_text(e)
+            lines.append(row + (f"  {undefined}" if undefined else ""))
     lines.append(
         f"  both models exist over the whole test period at "
         f"{100 * s['exists_whole_period']:.1f} % of the points"
@@ -153,6 +189,33 @@ class PanelGrid:
         return cls(fig, axes, drawn, cell_edges(rf.D, d_log), cell_edges(rf.A, a_log))
 
 
+def undefined_points(
+    rf: ResultFile, input_index: int, channel: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(D, A, P) masks of one input: the done points where the FIT of `channel` is undefined,
+    and, for "min" (else none), those where it is defined but some channel's is not."""
+    done = rf.done[input_index]
+    bad = ~np.isfinite(rf.fit[input_index])
+    if channel != "min":
+        return done & bad[..., CHANNELS.index(channel)], np.zeros_like(done)
+    every = done & bad.all(axis=-1)
+    return every, done & bad.any(axis=-1) & ~every
+
+
+def undefined_caption(entry: dict[str, Any], done: int) -> str:
+    """The caption line of a map's undefined points: how many, of the `done` points, and why."""
+    parts = []
+    if entry["undefined"]:
+        n, reasons = sum(entry["undefined"].values()), reason_text(entry["undefined"])
+        parts.append(f"hatched: FIT undefined at {n} of {done} done points ({reasons})")
+    if entry.get("partly_undefined"):
+        n, reasons = sum(entry["partly_undefined"].values()), reason_text(entry["partly_undefined"])
+        parts.append(
+            f"○ min of the defined channels only, some undefined at {n} points ({reasons})"
+        )
+    return "; ".join(parts) or f"FIT defined at all {done} done points"
+
+
 def draw(
     rf: ResultFile,
     input_index: int,
@@ -160,9 +223,20 @@ def draw(
     norm: TwoSlopeNorm,
     uncertainty: str,
 ) -> Any:
-    """The small-multiples figure of one input and channel."""
-    values = rf.values(channel)[input_index]
-    outside = ~rf.exists_whole_period()[input_index] & rf.done[input_index]
+    """The small-multiples figure of one input and channel.
+
+    The done points where the FIT is undefined are hatched, and counted by reason in the
+    caption; for "min", the points where some channel is undefined are ringed.
+    """
+    done = rf.done[input_index]
+    if channel == "min":
+        values = np.where(done, min_over_channels(rf.fit[input_index]), np.nan)
+    else:
+        values = rf.values(channel)[input_index]
+    values = np.where(np.isfinite(values), values, np.nan)
+    undefined, partly = undefined_points(rf, input_index, channel)
+    entry = fit_entry(rf.fit[input_index][done], rf.fit_reason[input_index][done], channel)
+    outside = ~rf.exists_whole_period()[input_index] & done
     worst = None
     if np.isfinite(values).any():
         worst = np.unravel_index(int(np.nanargmin(values)), values.shape)
@@ -175,22 +249,28 @@ def draw(
         mesh = ax.pcolormesh(
             grid.d_edges, grid.a_edges, z, cmap=cmap, norm=norm, shading="flat", rasterized=True
         )
+        if undefined[:, :, p].any():
+            # pcolor leaves the masked cells out, so only the undefined ones are hatched
+            ax.pcolor(
+                grid.d_edges,
+                grid.a_edges,
+                np.ma.masked_array(np.zeros(z.shape), mask=~undefined[:, :, p].T),
+                cmap=ListedColormap([UNDEFINED_STYLE["face"]]),
+                hatch=UNDEFINED_STYLE["hatch"],
+                edgecolor=UNDEFINED_STYLE["edge"],
+                linewidth=0,
+                gid=f"{UNDEFINED_GID}-P{p}",
+                zorder=2,
+            )
         if np.isfinite(values[:, :, p]).sum() >= 4 and len(rf.D) > 1 and len(rf.A) > 1:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 ax.contour(rf.D, rf.A, z, levels=[THRESHOLD], colors="k", linewidths=0.6)
-        dd, aa = np.nonzero(outside[:, :, p])
-        if dd.size:
-            ax.scatter(
-                rf.D[dd],
-                rf.A[aa],
-                marker="x",
-                s=7,
-                c="0.15",
-                linewidths=0.5,
-                zorder=3,
-                rasterized=True,
-            )
+        marks = ((outside, OUTSIDE_MARK, None), (partly, PARTLY_MARK, f"{PARTLY_GID}-P{p}"))
+        for mask, style, gid in marks:
+            dd, aa = np.nonzero(mask[:, :, p])
+            if dd.size:
+                ax.scatter(rf.D[dd], rf.A[aa], zorder=3, rasterized=True, gid=gid, **style)
         if worst is not None and worst[2] == p:
             ax.scatter(
                 rf.D[worst[0]],
@@ -211,12 +291,13 @@ def draw(
             f"; worst ★ {values[worst]:.2f} % at (D*, A*, P*) = "
             f"({rf.D[worst[0]]:.3g}, {rf.A[worst[1]]:.3g}, {rf.P[worst[2]]:.3g})"
         )
+    not_done = "light grey: not done; " if not done.all() else ""
     fig.suptitle(
         f"FIT of {rf.attrs.get('fit_candidate', 'proposed')} vs "
         f"{rf.attrs.get('fit_reference', 'conventional')} model: {CHANNEL_TITLES[channel]}, "
         f"{rf.input_label(input_index)}{worst_text}\n"
-        f"× no existence of both models over the whole test period; grey: FIT undefined; "
-        f"black line: 90 %; {uncertainty}",
+        f"× no existence of both models over the whole test period; {not_done}"
+        f"black line: 90 %; {uncertainty}\n{undefined_caption(entry, int(done.sum()))}",
         fontsize=8,
         **PLAIN,
     )

@@ -20,6 +20,7 @@ from cylsweep.analysis.commands import Session
 from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.results import AXES, CHANNEL_CHOICES
+from cylsweep.analysis.summary import undefined_text
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import Theta
@@ -102,12 +103,24 @@ def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Pag
                     s.get("min", float("nan")),
                     s.get("median", float("nan")),
                     s.get("max", float("nan")),
+                    s.get("defined", 0),
+                    undefined_text(s) or "none",
                 ]
             )
     page.table(
-        ["input", "channel", "FIT > 90 % [% of points]", "min", "median", "max"],
+        [
+            "input",
+            "channel",
+            "FIT > 90 % [% of defined points]",
+            "min",
+            "median",
+            "max",
+            "defined",
+            "undefined (why)",
+        ],
         fit_rows,
-        caption="share of the space with FIT > 90 %, and the FIT's spread [%]",
+        caption="share of the points with a FIT that have FIT > 90 %, the FIT's spread [%], "
+        "and the done points without a FIT, counted by reason",
     )
 
     page.heading("Worst case")

@@ -1,4 +1,8 @@
-"""The short summary of a result file: existence, worst FIT per channel, share above 90 %."""
+"""The short summary of a result file: existence, worst FIT per channel, share above 90 %.
+
+Every statistic of the FIT is over the points where it is defined; the points where it is not
+are counted beside it, by the reason the file stores (`fit_reason`), never dropped silently.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +14,9 @@ import h5py
 import numpy as np
 
 from cylsweep.model.equations import CHANNELS, MODELS
-from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.fit import FitReason, min_over_channels
 from cylsweep.solve.status import Status
-from cylsweep.store.layout import DONE, FIT, INPUT_SPEC, STATUS, STATUS_UNSET
+from cylsweep.store.layout import DONE, FIT, FIT_REASON, INPUT_SPEC, STATUS, STATUS_UNSET
 
 
 def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
@@ -28,6 +32,15 @@ def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
 
 #: The seed's threshold: "FIT above 90 %".
 THRESHOLD = 90.0
+
+#: Why a FIT is undefined, beside the `FitReason` names (in lower case): a FIT that is not
+#: finite although its reason says ok (a file written before such FITs were marked
+#: unresolved), a code that is no `FitReason`, and, for "min", a point whose undefined
+#: channels have different reasons.
+NOT_FINITE = "not_finite"
+UNKNOWN = "unknown"
+MIXED = "mixed"
+_MIXED_CODE = -1
 
 
 def fit_statistics(values: np.ndarray) -> dict[str, Any]:
@@ -55,6 +68,78 @@ def fit_statistics(values: np.ndarray) -> dict[str, Any]:
     return entry
 
 
+def reason_label(code: int) -> str:
+    """The name an undefined FIT's stored reason code counts under (see `NOT_FINITE`)."""
+    if code == _MIXED_CODE:
+        return MIXED
+    if code == FitReason.OK:
+        return NOT_FINITE
+    try:
+        return FitReason(code).name.lower()
+    except ValueError:
+        return UNKNOWN
+
+
+def _counts(codes: np.ndarray) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for code, n in zip(*np.unique(codes, return_counts=True), strict=True):
+        label = reason_label(int(code))
+        out[label] = out.get(label, 0) + int(n)
+    return out
+
+
+def fit_entry(fit: np.ndarray, reason: np.ndarray, channel: str) -> dict[str, Any]:
+    """The FIT statistics of one channel, or of "min", over some points, and why it is
+    undefined where it is.
+
+    **Arguments:**
+
+    - `fit`, `reason`: FIT values in % and their `fit_reason` codes at the points to count,
+      channels (in `CHANNELS` order) on the last axis.
+    - `channel`: a name of `CHANNELS`, or "min" (see `minimum`).
+
+    **Returns:** `fit_statistics` of the channel, and `undefined`: per reason (a `FitReason`
+    name in lower case, or `NOT_FINITE`, `UNKNOWN`, `MIXED`), the count of the points where
+    it is undefined (`defined` plus these counts is the number of points). For "min", a
+    point is undefined where every channel is, and counts under its channels' common reason
+    or `MIXED`; `partly_undefined` counts, the same way, the points where the min is defined
+    but some channel is not (it is then the lowest of the other channels).
+    """
+    fit = np.asarray(fit, dtype=float)
+    reason = np.asarray(reason).astype(int)
+    undefined = ~np.isfinite(fit)
+    if channel != "min":
+        k = CHANNELS.index(channel)
+        return fit_statistics(fit[..., k]) | {
+            "undefined": _counts(reason[..., k][undefined[..., k]])
+        }
+    low = np.where(undefined, reason, np.iinfo(int).max).min(axis=-1)
+    high = np.where(undefined, reason, np.iinfo(int).min).max(axis=-1)
+    codes = np.where(low == high, low, _MIXED_CODE)
+    every = undefined.all(axis=-1)
+    some = undefined.any(axis=-1) & ~every
+    return fit_statistics(min_over_channels(fit)) | {
+        "undefined": _counts(codes[every]),
+        "partly_undefined": _counts(codes[some]),
+    }
+
+
+def reason_text(counts: dict[str, int]) -> str:
+    """Counts per reason as text: 'constant reference 6, unresolved integral 2'."""
+    return ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in counts.items())
+
+
+def undefined_text(entry: dict[str, Any]) -> str:
+    """The undefined counts of a `fit_entry` as text, '' if there are none: for example
+    '6 undefined (constant reference 6)', and for "min" also '2 partly undefined (...)'."""
+    parts = []
+    for key in ("undefined", "partly_undefined"):
+        counts = entry.get(key) or {}
+        if counts:
+            parts.append(f"{sum(counts.values())} {key.replace('_', ' ')} ({reason_text(counts)})")
+    return "; ".join(parts)
+
+
 def summarize(path: str | Path) -> dict[str, Any]:
     """The short summary of a result file, as `cylsweep run` prints it at the end.
 
@@ -67,15 +152,18 @@ def summarize(path: str | Path) -> dict[str, Any]:
     - `path`: the HDF5 result file.
 
     **Returns:** a JSON-ready dict: `file`, `points`, `points_done`; `status`, per model the
-    count of done points per end status; `fit`, per channel and for `min` (the lowest over
-    channels) the `fit_statistics` of the done points and, where any FIT is defined,
-    `where` the lowest one is (input index and spec, D*, A*, P*); `failed_tiles`;
-    `wall_time_s` and `trajectories_per_s` from the file's attributes (NaN if absent).
+    count of done points per end status; `fit`, per channel and for `min` (the lowest
+    defined FIT over the channels) the `fit_entry` of the done points (their statistics,
+    and the counts of undefined and, for `min`, partly undefined points by reason) and,
+    where any FIT is defined, `where` the lowest one is (input index and spec, D*, A*, P*);
+    `failed_tiles`; `wall_time_s` and `trajectories_per_s` from the file's attributes
+    (NaN if absent).
     """
     with h5py.File(path, "r") as f:
         done = f[DONE.name][...].astype(bool)
         status = f[STATUS.name][...]
         fit = f[FIT.name][...]
+        reason = f[FIT_REASON.name][...]
         out: dict[str, Any] = {
             "file": str(path),
             "points": int(done.size),
@@ -89,13 +177,12 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 label = "unset" if code == STATUS_UNSET else Status(int(code)).label
                 counts[label] = int(np.sum(status[m][done] == code))
             out["status"][model] = counts
-        channels = [*CHANNELS, "min"]
         fit_min = min_over_channels(fit)
-        for name in channels:
-            values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
-            values = np.where(done, values, np.nan)
-            entry = fit_statistics(values)
+        for name in (*CHANNELS, "min"):
+            entry = fit_entry(fit[done], reason[done], name)
             if entry["defined"]:
+                values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
+                values = np.where(done & np.isfinite(values), values, np.nan)
                 index = np.unravel_index(int(np.nanargmin(values)), values.shape)
                 entry["where"] = _location(f, index)
             out["fit"][name] = entry
@@ -113,8 +200,9 @@ def format_summary(summary: dict[str, Any]) -> str:
     - `summary`: what `summarize` returned.
 
     **Returns:** lines without a final newline: points done, wall time and throughput;
-    status counts per model; per channel the lowest FIT and where, the median and the share
-    above 90 %; and, if tiles failed, how to retry them.
+    status counts per model; per channel the lowest FIT and where, the median, the share
+    above 90 % of the points where it is defined, and how many points it is undefined at
+    and why (if any); and, if tiles failed, how to retry them.
     """
     lines = [
         f"{summary['file']}: {summary['points_done']}/{summary['points']} points "
@@ -124,15 +212,19 @@ def format_summary(summary: dict[str, Any]) -> str:
     for model, counts in summary["status"].items():
         parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
         lines.append(f"  {model:12s} {parts}")
-    lines.append("  FIT [%]   min (where: input, D*, A*, P*)              median   > 90 %")
+    lines.append("  FIT [%]   min (where: input, D*, A*, P*)              median   share > 90 %")
     for name, e in summary["fit"].items():
+        undefined = undefined_text(e)
         if "min" not in e:
-            lines.append(f"  {name:8s}  undefined everywhere")
+            lines.append(
+                f"  {name:8s}  undefined everywhere" + (f": {undefined}" if undefined else "")
+            )
             continue
         w = e["where"]
         lines.append(
             f"  {name:8s} {e['min']:8.3f} (in {w['input']}, {w['D']:.3g}, {w['A']:.3g}, "
-            f"{w['P']:.3g})   {e['median']:8.3f}   {100 * e['fraction_above_90']:5.1f} %"
+            f"{w['P']:.3g})   {e['median']:8.3f}   {100 * e['fraction_above_90']:5.1f} % > 90 % "
+            f"of {e['defined']} defined" + (f"; {undefined}" if undefined else "")
         )
     failed = summary.get("failed_tiles", [])
     if failed:

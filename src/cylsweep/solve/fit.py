@@ -119,11 +119,13 @@ def min_over_channels(fit: Any) -> np.ndarray:
 
     **Arguments:**
 
-    - `fit`: FIT values in %, channels on the last axis; NaN where undefined.
+    - `fit`: FIT values in %, channels on the last axis; NaN where undefined (±inf, in a
+      file written before those were marked undefined, counts as undefined too).
 
     **Returns:** a numpy array of the shape of `fit` less its last axis: the lowest defined
     FIT, ignoring undefined channels; NaN where every channel is undefined.
     """
+    fit = np.asarray(fit, dtype=float)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
-        return np.nanmin(np.asarray(fit, dtype=float), axis=-1)
+        return np.nanmin(np.where(np.isfinite(fit), fit, np.nan), axis=-1)
