@@ -235,3 +235,25 @@ def test_a_file_too_long_is_refused_before_it_is_parsed(tmp_path, capsys):
     assert len(huge) > 40 * most
     message = refused(tmp_path, capsys, huge)
     assert message.startswith(f"longer than {most // 1024} KiB, the most"), message
+
+
+def test_a_result_file_whose_stored_config_is_a_bomb_is_one_line(tmp_path):
+    """The job stored in a result file is read with the job file's bounds: 500 brackets there
+    are one line, not a RecursionError."""
+    import shutil
+
+    import h5py
+
+    from cli_helpers import COARSE
+    from cylsweep.analysis.results import load
+    from cylsweep.errors import AnalysisError
+
+    path = tmp_path / "bomb.h5"
+    shutil.copyfile(COARSE, path)
+    with h5py.File(path, "r+") as f:
+        f.attrs["config_yaml"] = "grid: " + "[" * 500 + "]" * 500
+    with pytest.raises(AnalysisError) as caught:
+        load(path)
+    message = str(caught.value)
+    assert "\n" not in message and "stored config cannot be read" in message
+    assert "nested more than 32 levels deep" in message

@@ -16,10 +16,9 @@ from typing import Any
 
 import h5py
 import numpy as np
-import yaml
 
 from cylsweep.config.job import JobConfig
-from cylsweep.config.loading import parse
+from cylsweep.config.loading import parse, read_yaml_text
 from cylsweep.errors import AnalysisError, ConfigError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
@@ -202,9 +201,9 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
     attrs = {k: f.attrs[k] for k in ATTRIBUTES if k in f.attrs}
     attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in attrs.items()}
     try:
-        raw = yaml.safe_load(attrs["config_yaml"])
-        job = parse(JobConfig, raw, f"{path} (stored config)")
-    except (yaml.YAMLError, ConfigError) as exc:
+        source = f"{path} (stored config)"
+        job = parse(JobConfig, read_yaml_text(attrs["config_yaml"], source), source)
+    except ConfigError as exc:
         raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
     done = f[DONE.name][...]
     if not np.isin(done, (0, 1)).all():

@@ -213,6 +213,19 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
             f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
             f"(line {line}); save the file as UTF-8"
         ) from None
+    return read_yaml_text(text, path)
+
+
+def read_yaml_text(text: str, source: str | Path) -> dict[str, Any]:
+    """`read_yaml` of text that is not a file: a job stored in a result file, or sent to a
+    worker. The same reading, bounds included.
+
+    **Raises:** `ConfigError`, one line naming `source`, as `read_yaml`.
+    """
+    path = source
+    # The resolved form of a file at the size bound may be longer (block lists, full floats).
+    if len(text) > 4 * MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: longer than {4 * MAX_CONFIG_BYTES // 1024} KiB of YAML")
     try:
         data = yaml.load(text, Loader=_Loader)
     except _DuplicateKey as exc:

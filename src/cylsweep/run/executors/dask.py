@@ -47,10 +47,8 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-import yaml
-
 from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers
-from cylsweep.config.loading import parse
+from cylsweep.config.loading import parse, read_yaml_text
 from cylsweep.engine import compilation_cache
 from cylsweep.engine.devices import backend_started, configure_cpu_devices, describe, sweep_devices
 from cylsweep.engine.engine import Engine, TileResult
@@ -135,7 +133,8 @@ _ENGINES: dict[str, Engine] = {}
 def _engine(config_yaml: str) -> tuple[Plan, Engine]:
     """The plan of a job and this worker's one `Engine` for it (compiled once per process)."""
     if config_yaml not in _PLANS:
-        job = parse(JobConfig, yaml.safe_load(config_yaml), "the job sent by the driver")
+        source = "the job sent by the driver"
+        job = parse(JobConfig, read_yaml_text(config_yaml, source), source)
         _PLANS[config_yaml] = plan_job(job)
     plan = _PLANS[config_yaml]
     if plan.hash not in _ENGINES:
