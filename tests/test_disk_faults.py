@@ -8,6 +8,7 @@ the free-space check is fed a full disk instead, and the tests of a write that m
 full disk are skipped with that reason.
 """
 
+import errno
 import os
 import shutil
 import signal
@@ -16,10 +17,15 @@ import sys
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from cli_helpers import ENV, cli_process
 from cylsweep.cli import main as cli
+from cylsweep.config.job import load_job
+from cylsweep.run import sizing
+from cylsweep.store import disk as store_disk
+from cylsweep.store import writer
 from sweep_helpers import (
     KILL_JOB,
     RESULT_ARRAYS,
@@ -47,7 +53,7 @@ def reference(tmp_path_factory):
 
 @pytest.fixture
 def disk(tmp_path):
-    """A 40 MB tmpfs (the run's reserve is 32 MB of it), or None where none can be mounted."""
+    """A 40 MB tmpfs, or None where none can be mounted."""
     mount = tmp_path / "disk"
     mount.mkdir()
     tool = shutil.which("mount")
@@ -222,6 +228,83 @@ def test_resume_of_a_damaged_file_is_one_line_and_changes_no_byte(how, tmp_path,
     assert output.read_bytes() == before
 
 
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """The bytes of a finished run of `KILL_JOB` (a file resumes wherever it lies)."""
+    directory = tmp_path_factory.mktemp("finished")
+    job = write_job(directory, "kill", **KILL_JOB)
+    assert cli.main(["run", str(job), "-q"]) == 0
+    return (directory / "kill.h5").read_bytes()
+
+
+def _replace(f, name, data):
+    del f[name]
+    f.create_dataset(name, data=data)
+
+
+#: Damaged metadata, as h5py can make it, and what the refusal says is damaged.
+METADATA = {
+    "done_reshaped": (
+        lambda f: _replace(f, "done", np.ones((1, 1, 1, 1), np.uint8)),
+        "dataset done has shape (1, 1, 1, 1), the job's is (1, 3, 3, 2)",
+    ),
+    "done_retyped": (
+        lambda f: _replace(f, "done", f["done"][...].astype(np.float32)),
+        "dataset done has dtype float32, the job's is uint8",
+    ),
+    "tile_stats_reshaped": (
+        lambda f: _replace(f, "tile_wall_s", np.zeros(3)),
+        "dataset tile_wall_s has shape (3,), the job's is (18,)",
+    ),
+    "coordinate_deleted": (lambda f: f.__delitem__("P"), "no dataset P"),
+    "run_history": (
+        lambda f: f.attrs.__setitem__("run_history", "{garbage"),
+        "attribute run_history is not a list of runs",
+    ),
+    "config_hash": (
+        lambda f: f.attrs.__setitem__("config_hash", np.arange(3)),
+        "attribute config_hash is not text",
+    ),
+    "code_id": (
+        lambda f: f.attrs.__setitem__("code_id", np.arange(3)),
+        "attribute code_id is not text",
+    ),
+    "format_version": (
+        lambda f: f.attrs.__delitem__("format_version"),
+        "no attribute format_version",
+    ),
+}
+
+
+@pytest.mark.parametrize("how", [*METADATA, "superblock"])
+def test_resume_of_a_file_with_damaged_metadata_is_one_line_and_changes_no_byte(
+    how, finished, tmp_path, capsys
+):
+    """A resume trusts nothing it has not checked: a `done` mask of another shape once made it
+    report every point done, then fail reading the file."""
+    job = write_job(tmp_path, "kill", **KILL_JOB)
+    output = job.with_suffix(".h5")
+    output.write_bytes(finished)
+    if how == "superblock":  # the driver-information address, used only when the file is written
+        data = bytearray(finished)
+        data[55] ^= 0xFF
+        output.write_bytes(bytes(data))
+        detail = "superblock: base, free-space or driver address damaged"
+    else:
+        damage, detail = METADATA[how]
+        with h5py.File(output, "r+") as f:
+            damage(f)
+    before = output.read_bytes()
+    capsys.readouterr()
+    assert cli.main(["run", str(job), "-q", "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert f"{output} is damaged ({detail}); it cannot be resumed" in err[0], err[0]
+    assert "--overwrite" in err[0]
+    assert output.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kill.h5", "kill.yaml"]
+
+
 def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
     job = write_job(tmp_path, "kill", **KILL_JOB)
     output = job.with_suffix(".h5")
@@ -298,3 +381,158 @@ def test_a_killed_runs_reserve_is_replaced(tmp_path, capsys):
     reserve.write_bytes(b"left by a killed run")
     assert cli.main(["run", str(job), "-q"]) == 0
     assert output.exists() and not reserve.exists()
+
+
+# --- names and files beside the result ---------------------------------------------------------
+
+
+def _name_max(directory):
+    return os.pathconf(directory, "PC_NAME_MAX")
+
+
+#: Result names, by how far they overshoot: the reserve of `NAME.partial` (17 bytes more than
+#: the name), `NAME.partial` itself (8 more), the name itself; two bytes a character in the last.
+LONG_NAMES = {
+    "partial_reserve": lambda limit: "x" * (limit - 18) + ".h5",
+    "partial": lambda limit: "x" * (limit - 10) + ".h5",
+    "result": lambda limit: "x" * (limit + 2) + ".h5",
+    "utf8": lambda limit: "é" * (limit // 2 + 1) + ".h5",  # fewer characters than the limit
+}
+
+
+@pytest.mark.parametrize("given", ["output_key", "-o"])
+@pytest.mark.parametrize("case", list(LONG_NAMES))
+def test_a_name_too_long_for_a_file_of_the_run_is_one_line_and_nothing_is_made(
+    case, given, tmp_path, capsys
+):
+    """Every name a run may create (`NAME`, `NAME.partial`, `.NAME.reserve`,
+    `.NAME.partial.reserve`) is checked before it starts: a first run does not succeed with a
+    name whose `--overwrite` would fail half way."""
+    limit = _name_max(tmp_path)
+    name = LONG_NAMES[case](limit)
+    output = tmp_path / name
+    job = write_job(tmp_path, "job", **KILL_JOB)
+    if given == "output_key":
+        job.write_text(job.read_text().replace(str(tmp_path / "job.h5"), str(output)))
+        extra = []
+    else:
+        extra = ["-o", str(output)]
+    for flag in ([], ["--overwrite"], ["--resume"]):
+        assert cli.main(["run", str(job), "-q", *extra, *flag]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in err[0], err
+        assert f"and {tmp_path} takes names of up to {limit} bytes" in err[0], err[0]
+        assert f"give a shorter name, of at most {limit - 17} bytes for the result file" in err[0]
+        assert "(output: in the job file, or -o)" in err[0]
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["job.yaml"]
+    too_long = {"partial_reserve": f".{name}.partial.reserve", "partial": f"{name}.partial"}
+    if case in too_long:
+        size = len(too_long[case].encode())
+        assert f"{too_long[case]}, which a run writes beside it, is {size} bytes" in err[0]
+    else:
+        assert f"its name is {len(name.encode())} bytes" in err[0]
+
+
+PLANTED = ["symlink", "dangling_symlink", "fifo", "directory"]
+
+
+@pytest.mark.parametrize(
+    "planted, flag", [*((p, "--overwrite") for p in PLANTED), ("fifo", "--resume")]
+)
+def test_something_planted_at_the_partial_name_is_refused_and_never_opened(planted, flag, tmp_path):
+    """`NAME.partial` is never opened through what stands at its name: a link there would
+    have had its target replaced (or created), a FIFO would have hung the run."""
+    job = write_job(tmp_path, "planted", **KILL_JOB)
+    partial = tmp_path / "planted.h5.partial"
+    victim = tmp_path / "victim.txt"
+    if planted == "symlink":
+        victim.write_text("precious")
+        partial.symlink_to(victim)
+    elif planted == "dangling_symlink":
+        partial.symlink_to(victim)
+    elif planted == "fifo":
+        os.mkfifo(partial)
+    else:
+        partial.mkdir()
+    before = sorted(p.name for p in tmp_path.iterdir())
+    ran = cli_process("run", job, "-q", flag, timeout=300)
+    assert ran.rc == 2, ran.err
+    err = ran.err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in ran.err, err
+    assert f"{partial} is a" in err[0] and "where a run keeps the new file of --overwrite" in err[0]
+    assert "remove it" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no result, no reserve
+    assert os.path.lexists(partial)  # what was planted is left for its owner to look at
+    if planted == "symlink":
+        assert victim.read_text() == "precious"
+    if planted == "dangling_symlink":
+        assert not victim.exists()
+
+
+# --- a reserve sized to the job ----------------------------------------------------------------
+
+
+def test_the_room_kept_is_sized_to_the_file_up_to_the_fixed_reserve():
+    assert store_disk.Room.for_file(10 << 30) == store_disk.Room(
+        store_disk.RESERVE, store_disk.MARGIN
+    )
+    small = store_disk.Room.for_file(72 << 10)
+    assert small.reserve == small.margin == store_disk.FLOOR + (72 << 10)
+    assert store_disk.Room.for_file(0).reserve == store_disk.FLOOR  # the final metadata writes
+
+
+#: The free space of the small disk the next tests fake.
+SMALL_DISK = 4 << 20
+
+
+@pytest.fixture
+def small_disk(tmp_path, monkeypatch):
+    """`tmp_path` as a 4 MB disk: the free-space query sees 4 MB less what its files hold, and
+    `posix_fallocate` refuses what does not fit. Returns the sizes of the reserves made."""
+    held = []
+
+    def free(path):
+        return SMALL_DISK - sum(p.lstat().st_size for p in tmp_path.iterdir())
+
+    def fallocate(fd, offset, size):
+        if offset + size > free(tmp_path):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        os.ftruncate(fd, offset + size)
+        held.append(size)
+
+    monkeypatch.setattr(writer, "free_bytes", free)
+    monkeypatch.setattr(sizing, "free_bytes", free)
+    monkeypatch.setattr(store_disk.os, "posix_fallocate", fallocate)
+    return held
+
+
+def test_a_tiny_job_runs_on_a_disk_with_4_mb_free(small_disk, tmp_path):
+    job = write_job(tmp_path, "tiny")
+    estimate = sizing.footprint(load_job(job)[0]).file_bytes
+    assert estimate < 100 << 10
+    assert cli.main(["run", str(job), "-q"]) == 0
+    assert small_disk == [store_disk.Room.for_file(estimate).reserve]  # not the fixed 32 MB
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.h5", "tiny.yaml"]
+    assert read_arrays(tmp_path / "tiny.h5", ["done"])["done"].all()
+
+
+@pytest.mark.parametrize(
+    "samples, why",
+    [
+        (20000, "the file itself is larger than the free space"),
+        (3500, "the file fits, but not with the room a run keeps beside it"),
+    ],
+)
+def test_a_job_too_big_for_a_disk_with_4_mb_free_is_refused_before_any_file(
+    samples, why, small_disk, tmp_path, capsys
+):
+    job = write_job(tmp_path, "big", **{**KILL_JOB, "samples": samples})
+    need = sizing.footprint(load_job(job)[0]).file_bytes
+    assert (need > SMALL_DISK) == (samples == 20000), why
+    capsys.readouterr()
+    assert cli.main(["run", str(job), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{tmp_path} has 4.0 MB free" in err[0], err
+    assert "more kept free while it is written" in err[0] and "--max-disk" in err[0]
+    assert small_disk == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.yaml"]

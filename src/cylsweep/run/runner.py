@@ -23,9 +23,10 @@ from cylsweep.run.executors.choice import executor_workers, start, window_size_f
 from cylsweep.run.progress import Progress
 from cylsweep.run.tile_writer import TileWriter
 from cylsweep.store import provenance
-from cylsweep.store.choose import open_store
+from cylsweep.store.choose import check_writable, open_store
+from cylsweep.store.disk import Room
 from cylsweep.store.layout import Layout
-from cylsweep.store.writer import ResultStore, check_writable
+from cylsweep.store.writer import ResultStore
 
 _log = logging.getLogger("cylsweep.run")
 
@@ -166,7 +167,7 @@ def run(
     """
     progress = progress or Progress()
     output = Path(job.output)
-    guard_size(job, output, resume=resume, limits=limits)
+    need = guard_size(job, output, resume=resume, limits=limits)
     owned = executor is None
     executor = executor or start(job.executor)  # before the file: a bad cluster leaves none
     try:
@@ -180,6 +181,7 @@ def run(
             overwrite=overwrite,
             attrs=_provenance_attrs(plan, where),
             code=None if allow_other_version else provenance.code_id(),
+            room=Room.for_file(need.file_bytes),
         )
         written = store.path
         try:
@@ -211,7 +213,9 @@ class Limits:
     memory: int | None = None
 
 
-def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | None) -> None:
+def guard_size(
+    job: JobConfig, output: Path, *, resume: bool, limits: Limits | None
+) -> sizing.Footprint:
     """Refuse, before any work, an output that cannot be created or a job that is too big.
 
     The sizes are counted from the job's numbers alone (`cylsweep.run.sizing`), so even a
@@ -226,16 +230,16 @@ def guard_size(job: JobConfig, output: Path, *, resume: bool, limits: Limits | N
     - `limits`: `--max-disk` and `--max-memory` in bytes; None (or a None field): the free
       space of the output's filesystem and the memory available now.
 
-    **Returns:** nothing.
+    **Returns:** the job's `sizing.Footprint`.
 
     **Raises:** `StoreError` if `output` cannot be created (missing or read-only directory,
-    a directory in its place, a name too long), or the job needs more memory or disk than
-    the limits.
+    a directory in its place, a name too long for it or a file beside it), or the job needs
+    more memory or disk than the limits.
     """
     check_writable(output)  # first: the free space is read from the output's directory
     limits = limits or Limits()
     existing = output.stat().st_size if resume and output.is_file() else 0
-    sizing.guard(
+    return sizing.guard(
         job, output, max_disk=limits.disk, max_memory=limits.memory, existing_bytes=existing
     )
 
@@ -276,7 +280,7 @@ def _run_tiles(
         writer.finish()  # every tile handed over is written, also on an error or Ctrl-C
     wall = time.perf_counter() - t0
     progress.stop()
-    history = json.loads(store.file.attrs.get("run_history", "[]"))
+    history = store.run_history()
     history.append(
         {
             "finished": provenance.now(),

@@ -3,7 +3,8 @@
 `footprint` counts from the job's numbers (axis `num` or `len(values)`, `samples`, tile and
 window sizes) without building an axis, a tile or an array, so a job of 10^9 points is refused
 in microseconds instead of allocating until `MemoryError`. The file size is an upper bound: the
-uncompressed size of every dataset (compression only makes it smaller). The memory is what the
+uncompressed size of every dataset (compression only makes it smaller); the disk must also hold
+the room a run keeps beside it (`cylsweep.store.disk.Room`). The memory is what the
 driver holds at once: the axes, the `done` mask, the sample times and one window's results on
 the host and on the device, plus the fixed cost of JAX and the compiled kernels.
 """
@@ -19,7 +20,7 @@ from cylsweep.config.job import JobConfig
 from cylsweep.errors import StoreError
 from cylsweep.job.grid import tile_count
 from cylsweep.model.equations import CHANNELS
-from cylsweep.store.disk import free_bytes
+from cylsweep.store.disk import Room, free_bytes, human
 
 #: JAX, XLA and the compiled kernels, with room to spare (docs/performance.md, version 10).
 BASE_MEMORY = 1 << 30
@@ -95,14 +96,6 @@ def parse_size(text: str, option: str) -> int:
     return int(float(match.group(1)) * _UNITS[match.group(2).lower()])
 
 
-def human(n: float) -> str:
-    for unit in ("B", "KB", "MB", "GB", "TB"):
-        if abs(n) < 1024 or unit == "TB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024
-    raise AssertionError
-
-
 def available_memory() -> int:
     """MemAvailable of /proc/meminfo where there is one, else free physical pages."""
     try:
@@ -126,10 +119,12 @@ def guard(
     """Refuse, in one line, a job that needs more disk or memory than the limits.
 
     The limits default to the free space of the output's filesystem (plus `existing_bytes`,
-    what a file to be replaced or resumed holds already) and the memory available now;
-    `--max-disk` and `--max-memory` set them deliberately.
+    what a file to be replaced or resumed holds already), which must hold the file and the
+    room a run keeps beside it while it writes (`Room.for_file`), and the memory available
+    now; `--max-disk` (the file alone) and `--max-memory` set them deliberately.
     """
     need = footprint(job)
+    room = Room.for_file(need.file_bytes).total if max_disk is None else 0
     disk_limit = free_bytes(output) + existing_bytes if max_disk is None else max_disk
     memory_limit = available_memory() if max_memory is None else max_memory
     if need.memory_bytes > memory_limit:
@@ -140,16 +135,17 @@ def guard(
             f"{human(memory_limit)} {has}; make the grid, samples or window_size "
             "smaller, or pass --max-memory SIZE to raise the limit"
         )
-    if need.file_bytes > disk_limit:
+    if need.file_bytes + room > disk_limit:
         where = output.parent if str(output.parent) else Path(".")
         has = (
-            f"{where} has {human(disk_limit)} free"
+            f" and {human(room)} more kept free while it is written; {where} has "
+            f"{human(disk_limit)} free"
             if max_disk is None
-            else f"--max-disk allows {human(disk_limit)}"
+            else f" and --max-disk allows {human(disk_limit)}"
         )
         raise StoreError(
             f"{output}: the result file may need up to {human(need.file_bytes)} (uncompressed, "
-            f"{need.points:,} points) and {has}; free space, choose another -o, or pass "
+            f"{need.points:,} points){has}; free space, choose another -o, or pass "
             "--max-disk SIZE to raise the limit (compression usually makes the file smaller)"
         )
     return need

@@ -24,6 +24,7 @@ import numpy as np
 
 from cylsweep.job.grid import Grid, Tile
 from cylsweep.job.plan import Plan
+from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import FitReason
 from cylsweep.solve.status import Status, flag_attributes
 
@@ -32,6 +33,18 @@ STRING = h5py.string_dtype(encoding="utf-8")
 
 #: The fill of `status` where no solve has written yet.
 STATUS_UNSET = 255
+
+#: The dtype of each dimension's coordinate variable (a dimension scale of its name).
+COORDINATES: dict[str, Any] = {
+    "model": STRING,
+    "input": np.int32,
+    "D": np.float64,
+    "A": np.float64,
+    "P": np.float64,
+    "channel": STRING,
+    "sample": np.int32,
+    "tile": np.int32,
+}
 
 POINT = ("input", "D", "A", "P")
 PER_MODEL = ("model", *POINT)
@@ -265,3 +278,26 @@ class Layout:
     def variables(self) -> tuple[Variable, ...]:
         """The variables of this file: `trajectories` only if the job keeps them."""
         return tuple(v for v in VARIABLES if v is not TRAJECTORIES or self.trajectories)
+
+    def sizes(self) -> dict[str, int]:
+        """The length of each dimension."""
+        grid = self.grid
+        return {
+            "model": len(MODELS),
+            "input": grid.n_inputs,
+            "D": len(grid.D),
+            "A": len(grid.A),
+            "P": len(grid.P),
+            "channel": len(CHANNELS),
+            "sample": self.samples,
+            "tile": len(self.tiles),
+        }
+
+    def datasets(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+        """Every dataset of this file, coordinates first: its shape and dtype."""
+        sizes = self.sizes()
+        out = {name: ((sizes[name],), np.dtype(dtype)) for name, dtype in COORDINATES.items()}
+        for v in self.variables():
+            dtype = self.dtype if v is TRAJECTORIES else v.dtype
+            out[v.name] = (tuple(sizes[d] for d in v.dims), np.dtype(dtype))
+        return out

@@ -10,7 +10,8 @@ attributes, JSON or YAML text.
 from __future__ import annotations
 
 import json
-import os
+import struct
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,21 +23,14 @@ from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.job.grid import Tile
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
-from cylsweep.store.disk import (
-    MARGIN,
-    Reserve,
-    ReserveRefusedError,
-    free_bytes,
-    is_no_space,
-    reserve_path,
-)
+from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
 from cylsweep.store.layout import (
     AXIS_LONG_NAMES,
     CHANNEL_UNITS,
+    COORDINATES,
     DONE,
     FORMAT_VERSION,
     INPUT_SPEC,
-    STRING,
     T_U,
     TILE_STATS_VARIABLES,
     TILE_VARIABLES,
@@ -59,10 +53,11 @@ def _one_line(exc: BaseException) -> str:
 class ResultStore:
     """An open result file. Use `create` or `open_for_resume`; close with `close`."""
 
-    def __init__(self, file: h5py.File, path: Path):
+    def __init__(self, file: h5py.File, path: Path, room: Room | None = None):
         self.file = file
         self.path = path
-        self.reserve = Reserve(path)
+        self.room = room or Room()
+        self.reserve = Reserve(path, self.room.reserve)
         #: Set when a write failed and the file could not be closed whole afterwards.
         self.abandoned = False
         self._done_points = int(np.count_nonzero(file[DONE.name][...]))
@@ -75,7 +70,7 @@ class ResultStore:
         """Hold the disk reserve (see `cylsweep.store.disk`), or refuse to start in one line."""
         try:
             self.reserve.hold()
-        except ReserveRefusedError as exc:
+        except NotRegularError as exc:
             self.close()
             raise StoreError(
                 f"{exc}, where a run keeps its disk reserve; remove it (or write the result "
@@ -84,7 +79,7 @@ class ResultStore:
         except OSError as exc:
             self.close()
             raise DiskFullError(
-                f"{self.path}: no room on the disk for the {self.reserve.size >> 20} MB reserve "
+                f"{self.path}: no room on the disk for the {human(self.reserve.size)} reserve "
                 f"a safe run keeps beside the file ({exc.strerror}); free space and rerun"
                 + (" with --resume" if self._done_points else "")
             ) from None
@@ -92,12 +87,15 @@ class ResultStore:
     # --- creation -----------------------------------------------------------------------
 
     @classmethod
-    def create(cls, path: Path, layout: Layout, attrs: dict[str, Any]) -> ResultStore:
+    def create(
+        cls, path: Path, layout: Layout, attrs: dict[str, Any], room: Room | None = None
+    ) -> ResultStore:
         """Create a new result file, every dataset preallocated and no point done.
 
-        The caller has checked that the file may be created (`check_writable`) and that it
-        may replace whatever is at `path` (`cylsweep.store.choose.open_store`): an existing
-        file there is truncated.
+        The caller has checked that the file may be created and removed whatever stood at
+        `path` (`cylsweep.store.choose.check_writable` and `open_store`). The file is created
+        exclusively, so nothing that appears at `path` meanwhile (a symlink, a FIFO) is
+        followed or overwritten.
 
         **Arguments:**
 
@@ -105,13 +103,21 @@ class ResultStore:
         - `layout`: its grid, tiles, sample times, dtype and compression
           (`cylsweep.store.layout.Layout.of`).
         - `attrs`: file attributes to set (provenance); `format_version` is added.
+        - `room`: the disk room to keep (`cylsweep.store.disk.Room.for_file`); by default the
+          room of a large file.
 
         **Returns:** the open `ResultStore`, holding the disk reserve beside the file.
 
-        **Raises:** `DiskFullError` if there is no room for the reserve; the new file is then
-        removed, as it is when building it fails.
+        **Raises:** `StoreError` if something stands at `path`; `DiskFullError` if there is no
+        room for the reserve; the new file is then removed, as it is when building it fails.
         """
-        f = h5py.File(path, "w", libver=("earliest", "v110"))
+        try:
+            f = h5py.File(path, "x", libver=("earliest", "v110"))
+        except FileExistsError:
+            raise StoreError(
+                f"{path}: something stands at this name (a link, or a file made since the run "
+                "started); remove it and rerun"
+            ) from None
         try:
             cls._build(f, layout, attrs)
             f.flush()
@@ -119,7 +125,7 @@ class ResultStore:
             f.close()
             path.unlink(missing_ok=True)
             raise
-        store = cls(f, path)
+        store = cls(f, path, room)
         try:
             store.hold_reserve()
         except StoreError:  # no room, or no reserve can be made: leave no file either
@@ -137,34 +143,29 @@ class ResultStore:
             # write as deflate level 4 alone on a sweep's trajectories (docs/performance.md).
             comp.update(compression_opts=1, shuffle=True)
 
-        def coord(name, values, dtype, **meta):
-            ds = f.create_dataset(name, data=np.asarray(values, dtype=dtype))
+        def coord(name, values, **meta):
+            ds = f.create_dataset(name, data=np.asarray(values, dtype=COORDINATES[name]))
             ds.make_scale(name)
             for k, v in meta.items():
                 ds.attrs[k] = v
             return ds
 
         scales = {
-            "model": coord("model", list(MODELS), STRING, long_name="model"),
-            "input": coord(
-                "input", np.arange(grid.n_inputs), np.int32, long_name="test input index"
-            ),
+            "model": coord("model", list(MODELS), long_name="model"),
+            "input": coord("input", np.arange(grid.n_inputs), long_name="test input index"),
             **{
                 name: coord(
                     name,
                     getattr(grid, name),
-                    np.float64,
                     long_name=AXIS_LONG_NAMES[name],
                     units="1",
                     spacing=layout.axis_spacing[name],
                 )
                 for name in ("D", "A", "P")
             },
-            "channel": coord("channel", list(CHANNELS), STRING, long_name="output channel"),
-            "sample": coord(
-                "sample", np.arange(layout.samples), np.int32, long_name="output sample index"
-            ),
-            "tile": coord("tile", np.arange(len(layout.tiles)), np.int32, long_name="tile index"),
+            "channel": coord("channel", list(CHANNELS), long_name="output channel"),
+            "sample": coord("sample", np.arange(layout.samples), long_name="output sample index"),
+            "tile": coord("tile", np.arange(len(layout.tiles)), long_name="tile index"),
         }
         # A chunk is one tile's block: one model, one input, the block, every channel/sample.
         chunk_of = {
@@ -176,12 +177,12 @@ class ResultStore:
             "channel": len(CHANNELS),
             "sample": layout.samples,
         }
+        datasets = layout.datasets()
         for v in layout.variables():
-            shape = tuple(len(scales[d]) for d in v.dims)
+            shape, dtype = datasets[v.name]
             kwargs: dict[str, Any] = {}
             if v.chunked:  # a checksum per chunk: damage is an error on reading, not wrong data
                 kwargs = {"chunks": tuple(chunk_of[d] for d in v.dims), **comp, "fletcher32": True}
-            dtype = layout.dtype if v is TRAJECTORIES else v.dtype
             ds = f.create_dataset(v.name, shape=shape, dtype=dtype, fillvalue=v.fill, **kwargs)
             for i, d in enumerate(v.dims):
                 ds.dims[i].attach_scale(scales[d])
@@ -199,20 +200,29 @@ class ResultStore:
 
     @classmethod
     def open_for_resume(
-        cls, path: Path, expected_hash: str, code: str | None = None
+        cls,
+        path: Path,
+        expected_hash: str,
+        layout: Layout,
+        code: str | None = None,
+        room: Room | None = None,
     ) -> ResultStore:
         """Open an existing result file to continue it.
 
-        The file is checked read-only first, so a refusal changes no byte: it must have been
-        written by the same job (its `config_hash`), have this `format_version`, and read
-        back whole (`_check_whole`).
+        The file is checked read-only first, so a refusal changes no byte
+        (`_check_resumable`): it must have been written by the same job (its `config_hash`)
+        and code, have this `format_version`, the layout's datasets, shapes and dtypes, a
+        readable `run_history`, and read back whole (`_check_whole`).
 
         **Arguments:**
 
         - `path`: the file to resume.
         - `expected_hash`: the resuming plan's `Plan.hash` (`cylsweep.job.plan.config_hash`).
+        - `layout`: the resuming plan's layout (`cylsweep.store.layout.Layout.of`); the file
+          must have its datasets.
         - `code`: the resuming code's `provenance.code_id()`; the file's own (`code_id`)
           must be the same. None: any code may continue the file (`--allow-other-version`).
+        - `room`: the disk room to keep, as for `create`.
 
         **Returns:** the `ResultStore`, open for writing and holding the disk reserve.
 
@@ -221,28 +231,17 @@ class ResultStore:
         `DiskFullError` if there is no room for the reserve.
         """
         with deadline(path), _open(path, "r") as f:
-            found = f.attrs.get("config_hash")
-            if found != expected_hash:
-                raise StoreError(
-                    f"{path} was written by a different config (hash {str(found)[:12]}, this "
-                    f"config {expected_hash[:12]}); use --overwrite to replace it or -o for "
-                    "another file"
-                )
-            written_by = f.attrs.get("code_id")
-            if code is not None and written_by != code:
-                raise StoreError(
-                    f"{path} was written by other code (cylsweep {written_by or 'before 12'}, "
-                    f"this is {code}): a resume would mix results of two versions; use "
-                    "--resume --allow-other-version to continue it anyway (the file then says "
-                    "so), or --overwrite"
-                )
-            _check_whole(f, path)
-        store = cls(_open(path, "r+"), path)
+            _check_resumable(f, path, expected_hash, layout, code)
+        store = cls(_open(path, "r+"), path, room)
         store.hold_reserve()
         return store
 
     def done_mask(self) -> np.ndarray:
         return self._datasets[DONE.name][...].astype(bool)
+
+    def run_history(self) -> list[dict[str, Any]]:
+        """The runs that finished on this file (`run_history`), oldest first."""
+        return read_history(self.file.attrs)
 
     # --- writing ------------------------------------------------------------------------
 
@@ -284,12 +283,13 @@ class ResultStore:
 
     def _check_room(self, need: int) -> None:
         free = free_bytes(self.path)
-        if free < need + MARGIN:
+        need += self.room.margin
+        if free < need:
             self.close()
             raise DiskFullError(
                 self._stopped(
-                    f"the disk is full ({free >> 20} MB free, the next tile needs up to "
-                    f"{(need + MARGIN) >> 20} MB)"
+                    f"the disk is full ({human(free)} free, the next tile needs up to "
+                    f"{human(need)})"
                 )
             )
 
@@ -361,7 +361,111 @@ def held_elsewhere(path: Path) -> str:
     )
 
 
-#: The datasets a resume reads or writes, besides `done`.
+def read_history(attrs: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A file's `run_history`: a JSON list of one object per finished run, each with its
+    `wall_s`; [] if there is none. A `ValueError` if it is anything else."""
+    text = attrs.get("run_history", "[]")
+    try:
+        history = json.loads(text) if isinstance(text, str) else None
+    except json.JSONDecodeError:
+        history = None
+    if not isinstance(history, list) or not all(
+        isinstance(run, dict) and isinstance(run.get("wall_s"), int | float) for run in history
+    ):
+        raise ValueError("attribute run_history is not a list of runs")
+    return history
+
+
+def _check_resumable(
+    f: h5py.File, path: Path, expected_hash: str, layout: Layout, code: str | None
+) -> None:
+    """Refuse, in one line, a file this job cannot continue, before anything of it is used.
+
+    The superblock's addresses and the list of the file's attributes must read back (the
+    library uses them only when it writes), the attributes a resume reads must be there and
+    of their kind, the config and code must be this job's, every dataset of the layout must
+    be there with its shape and dtype (a `done` mask of another shape would mark points the
+    grid does not have), and the data must read back whole (`_check_whole`).
+    """
+    try:
+        _check_superblock(path)
+        attrs = f.attrs
+        list(attrs)  # each attribute write walks this list; a damaged one fails only there
+        found = _text(attrs, "config_hash")
+        if found != expected_hash:
+            raise StoreError(
+                f"{path} was written by a different config (hash {found[:12]}, this "
+                f"config {expected_hash[:12]}); use --overwrite to replace it or -o for "
+                "another file"
+            )
+        written_by = _text(attrs, "code_id", required=False)
+        if code is not None and written_by != code:
+            raise StoreError(
+                f"{path} was written by other code (cylsweep {written_by or 'before 12'}, "
+                f"this is {code}): a resume would mix results of two versions; use "
+                "--resume --allow-other-version to continue it anyway (the file then says "
+                "so), or --overwrite"
+            )
+        version = _text(attrs, "format_version")
+        if version != FORMAT_VERSION:
+            raise ValueError(f"format_version {version!r}, this cylsweep writes {FORMAT_VERSION}")
+        read_history(attrs)
+        for name, (shape, dtype) in layout.datasets().items():
+            _check_dataset(f.get(name), name, shape, dtype)
+    except StoreError:
+        raise
+    except Exception as exc:
+        raise StoreError(_damaged(path, exc)) from None
+    _check_whole(f, path)
+
+
+def _text(attrs: Mapping[str, Any], name: str, *, required: bool = True) -> str | None:
+    """The attribute `name`, which must be text; None if absent and not `required`."""
+    value = attrs.get(name)
+    if value is None and required:
+        raise ValueError(f"no attribute {name}")
+    if value is not None and not isinstance(value, str):
+        raise ValueError(f"attribute {name} is not text")
+    return value
+
+
+#: An address the superblock leaves undefined.
+_UNDEFINED = (1 << 64) - 1
+
+
+def _check_superblock(path: Path) -> None:
+    """The addresses of a version 0 superblock (what `libver="earliest"` writes) that the
+    library uses only when it writes the file: a damaged one passes every read, then fails the
+    first flush. (Later versions carry a checksum, which the library verifies on opening.)"""
+    with open(path, "rb") as fh:
+        head = fh.read(56)
+    if len(head) < 56 or head[8] != 0:
+        return
+    if head[13:15] != b"\x08\x08":
+        raise ValueError("superblock: addresses and lengths are not 8 bytes")
+    base, free_space, _, driver = struct.unpack("<4Q", head[24:56])
+    if (base, free_space, driver) != (0, _UNDEFINED, _UNDEFINED):
+        raise ValueError("superblock: base, free-space or driver address damaged")
+
+
+def _check_dataset(ds: object, name: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
+    if not isinstance(ds, h5py.Dataset):
+        raise ValueError(f"no dataset {name}")
+    if ds.shape != shape:
+        raise ValueError(f"dataset {name} has shape {ds.shape}, the job's is {shape}")
+    strings = h5py.check_string_dtype(dtype) is not None
+    found_strings = h5py.check_string_dtype(ds.dtype) is not None
+    if strings != found_strings or (not strings and ds.dtype != dtype):
+        raise ValueError(f"dataset {name} has dtype {ds.dtype}, the job's is {dtype}")
+
+
+def _damaged(path: Path, exc: BaseException) -> str:
+    return (
+        f"{path} is damaged ({_one_line(exc)}); it cannot be resumed: rerun with "
+        "--overwrite (a damaged HDF5 file cannot be repaired)"
+    )
+
+
 #: What resume reads back whole: every per-point dataset.
 _RESUMED = tuple(v.name for v in (*TILE_VARIABLES, DONE) if v is not TRAJECTORIES)
 
@@ -376,8 +480,6 @@ def _check_whole(f: h5py.File, path: Path) -> None:
     fails its checksum when it is read, rather than giving wrong numbers.
     """
     try:
-        if f.attrs.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"format_version {f.attrs.get('format_version')!r}")
         for name in _RESUMED:
             f[name][...]
         if TRAJECTORIES.name in f:
@@ -392,28 +494,4 @@ def _check_whole(f: h5py.File, path: Path) -> None:
             if outside:
                 raise ValueError(f"{len(outside)} trajectory chunks lie outside the file")
     except Exception as exc:
-        raise StoreError(
-            f"{path} is damaged ({_one_line(exc)}); it cannot be resumed: rerun with "
-            "--overwrite (a damaged HDF5 file cannot be repaired)"
-        ) from None
-
-
-def check_writable(path: Path) -> None:
-    """Refuse early, before any work, if `path` cannot be created."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.exists():
-        raise StoreError(f"{path}: directory {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK):
-        raise StoreError(f"{path}: directory {parent} is not writable")
-    if not parent.is_dir():
-        raise StoreError(f"{path}: {parent} is not a directory; give a path inside a directory")
-    if path.exists() and path.is_dir():
-        raise StoreError(f"{path} is a directory; give a file name")
-    longest = max(len(os.fsencode(n)) for n in (path.name, reserve_path(path).name))
-    limit = os.pathconf(parent, "PC_NAME_MAX")
-    if longest > limit:
-        raise StoreError(
-            f"{path}: the file name is {len(os.fsencode(path.name))} bytes and this filesystem "
-            f"takes names up to {limit - (longest - len(os.fsencode(path.name)))}; "
-            "give a shorter name"
-        )
+        raise StoreError(_damaged(path, exc)) from None
