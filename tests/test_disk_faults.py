@@ -321,9 +321,9 @@ def test_a_refused_resume_changes_no_byte(tmp_path, capsys):
 HANG = """
 import sys, time
 from cylsweep.cli import main as cli
-from cylsweep.store import writer as store
+from cylsweep.store import resume_check
 from cylsweep.analysis import results
-results._read = store._check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5
+results._read = resume_check.check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5
 sys.exit(cli.main(sys.argv[1:]))
 """
 

@@ -10,8 +10,6 @@ attributes, JSON or YAML text.
 from __future__ import annotations
 
 import json
-import struct
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -35,19 +33,15 @@ from cylsweep.store.layout import (
     TILE_STATS_VARIABLES,
     TILE_VARIABLES,
     TIME,
-    TRAJECTORIES,
     UNITS,
     Layout,
     stats_field,
 )
+from cylsweep.store.resume_check import check_resumable, one_line, read_history
 
 #: Files whose HDF5 handle could not be closed after a failed write. The library would try
 #: again at the interpreter's exit and may crash there; `cli.main` exits without that.
 ABANDONED: list[Path] = []
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:300]
 
 
 class ResultStore:
@@ -210,9 +204,9 @@ class ResultStore:
         """Open an existing result file to continue it.
 
         The file is checked read-only first, so a refusal changes no byte
-        (`_check_resumable`): it must have been written by the same job (its `config_hash`)
+        (`check_resumable`): it must have been written by the same job (its `config_hash`)
         and code, have this `format_version`, the layout's datasets, shapes and dtypes, a
-        readable `run_history`, and read back whole (`_check_whole`).
+        readable `run_history`, and read back whole (`cylsweep.store.resume_check`).
 
         **Arguments:**
 
@@ -231,7 +225,7 @@ class ResultStore:
         `DiskFullError` if there is no room for the reserve.
         """
         with deadline(path), _open(path, "r") as f:
-            _check_resumable(f, path, expected_hash, layout, code)
+            check_resumable(f, path, expected_hash, layout, code)
         store = cls(_open(path, "r+"), path, room)
         store.hold_reserve()
         return store
@@ -301,7 +295,7 @@ class ResultStore:
 
     def _write_failed(self, exc: BaseException) -> None:
         """Give the library the reserve's room to close the file whole, then stop in one line."""
-        reason = "no space left on the disk" if is_no_space(exc) else _one_line(exc)
+        reason = "no space left on the disk" if is_no_space(exc) else one_line(exc)
         self.reserve.release()
         try:
             self._datasets.clear()
@@ -349,7 +343,7 @@ def _open(path: Path, mode: str) -> h5py.File:
         if any(text in str(exc) for text in _LOCKED):
             raise StoreError(held_elsewhere(path)) from None
         raise StoreError(
-            f"{path} cannot be read as an HDF5 file ({_one_line(exc)}); it is damaged or not "
+            f"{path} cannot be read as an HDF5 file ({one_line(exc)}); it is damaged or not "
             "a result: rerun with --overwrite to replace it"
         ) from None
 
@@ -359,139 +353,3 @@ def held_elsewhere(path: Path) -> str:
         f"{path} is open in another process (a run writing it, or a reader); wait for it to "
         "finish or stop it, then retry"
     )
-
-
-def read_history(attrs: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """A file's `run_history`: a JSON list of one object per finished run, each with its
-    `wall_s`; [] if there is none. A `ValueError` if it is anything else."""
-    text = attrs.get("run_history", "[]")
-    try:
-        history = json.loads(text) if isinstance(text, str) else None
-    except json.JSONDecodeError:
-        history = None
-    if not isinstance(history, list) or not all(
-        isinstance(run, dict) and isinstance(run.get("wall_s"), int | float) for run in history
-    ):
-        raise ValueError("attribute run_history is not a list of runs")
-    return history
-
-
-def _check_resumable(
-    f: h5py.File, path: Path, expected_hash: str, layout: Layout, code: str | None
-) -> None:
-    """Refuse, in one line, a file this job cannot continue, before anything of it is used.
-
-    The superblock's addresses and the list of the file's attributes must read back (the
-    library uses them only when it writes), the attributes a resume reads must be there and
-    of their kind, the config and code must be this job's, every dataset of the layout must
-    be there with its shape and dtype (a `done` mask of another shape would mark points the
-    grid does not have), and the data must read back whole (`_check_whole`).
-    """
-    try:
-        _check_superblock(path)
-        attrs = f.attrs
-        list(attrs)  # each attribute write walks this list; a damaged one fails only there
-        found = _text(attrs, "config_hash")
-        if found != expected_hash:
-            raise StoreError(
-                f"{path} was written by a different config (hash {found[:12]}, this "
-                f"config {expected_hash[:12]}); use --overwrite to replace it or -o for "
-                "another file"
-            )
-        written_by = _text(attrs, "code_id", required=False)
-        if code is not None and written_by != code:
-            raise StoreError(
-                f"{path} was written by other code (cylsweep {written_by or 'before 12'}, "
-                f"this is {code}): a resume would mix results of two versions; use "
-                "--resume --allow-other-version to continue it anyway (the file then says "
-                "so), or --overwrite"
-            )
-        version = _text(attrs, "format_version")
-        if version != FORMAT_VERSION:
-            raise ValueError(f"format_version {version!r}, this cylsweep writes {FORMAT_VERSION}")
-        read_history(attrs)
-        for name, (shape, dtype) in layout.datasets().items():
-            _check_dataset(f.get(name), name, shape, dtype)
-    except StoreError:
-        raise
-    except Exception as exc:
-        raise StoreError(_damaged(path, exc)) from None
-    _check_whole(f, path)
-
-
-def _text(attrs: Mapping[str, Any], name: str, *, required: bool = True) -> str | None:
-    """The attribute `name`, which must be text; None if absent and not `required`."""
-    value = attrs.get(name)
-    if value is None and required:
-        raise ValueError(f"no attribute {name}")
-    if value is not None and not isinstance(value, str):
-        raise ValueError(f"attribute {name} is not text")
-    return value
-
-
-#: An address the superblock leaves undefined.
-_UNDEFINED = (1 << 64) - 1
-
-
-def _check_superblock(path: Path) -> None:
-    """The addresses of a version 0 superblock (what `libver="earliest"` writes) that the
-    library uses only when it writes the file: a damaged one passes every read, then fails the
-    first flush. (Later versions carry a checksum, which the library verifies on opening.)"""
-    with open(path, "rb") as fh:
-        head = fh.read(56)
-    if len(head) < 56 or head[8] != 0:
-        return
-    if head[13:15] != b"\x08\x08":
-        raise ValueError("superblock: addresses and lengths are not 8 bytes")
-    base, free_space, _, driver = struct.unpack("<4Q", head[24:56])
-    if (base, free_space, driver) != (0, _UNDEFINED, _UNDEFINED):
-        raise ValueError("superblock: base, free-space or driver address damaged")
-
-
-def _check_dataset(ds: object, name: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
-    if not isinstance(ds, h5py.Dataset):
-        raise ValueError(f"no dataset {name}")
-    if ds.shape != shape:
-        raise ValueError(f"dataset {name} has shape {ds.shape}, the job's is {shape}")
-    strings = h5py.check_string_dtype(dtype) is not None
-    found_strings = h5py.check_string_dtype(ds.dtype) is not None
-    if strings != found_strings or (not strings and ds.dtype != dtype):
-        raise ValueError(f"dataset {name} has dtype {ds.dtype}, the job's is {dtype}")
-
-
-def _damaged(path: Path, exc: BaseException) -> str:
-    return (
-        f"{path} is damaged ({_one_line(exc)}); it cannot be resumed: rerun with "
-        "--overwrite (a damaged HDF5 file cannot be repaired)"
-    )
-
-
-#: What resume reads back whole: every per-point dataset.
-_RESUMED = tuple(v.name for v in (*TILE_VARIABLES, DONE) if v is not TRAJECTORIES)
-
-
-def _check_whole(f: h5py.File, path: Path) -> None:
-    """Refuse, in one line, a file whose datasets cannot all be read back.
-
-    The per-point datasets are read back whole (a few dozen bytes a point; each chunk carries a
-    Fletcher-32 checksum, so zeroed or overwritten bytes fail the read). The trajectories'
-    chunk index is walked and each chunk must lie inside the file, without decompressing the
-    data, which would cost far more (docs/performance.md, version 10); a damaged trajectory chunk
-    fails its checksum when it is read, rather than giving wrong numbers.
-    """
-    try:
-        for name in _RESUMED:
-            f[name][...]
-        if TRAJECTORIES.name in f:
-            size = path.stat().st_size
-            outside = []
-
-            def check(chunk: Any) -> None:
-                if chunk.byte_offset + chunk.size > size:
-                    outside.append(chunk.chunk_offset)
-
-            f[TRAJECTORIES.name].id.chunk_iter(check)
-            if outside:
-                raise ValueError(f"{len(outside)} trajectory chunks lie outside the file")
-    except Exception as exc:
-        raise StoreError(_damaged(path, exc)) from None
