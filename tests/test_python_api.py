@@ -122,12 +122,12 @@ def test_a_sweep_reports_its_progress_and_compile_notes_through_the_hooks(tmp_pa
     assert kinds.index("solved") < kinds.index("written")
 
 
-def _run_python(code: str) -> subprocess.CompletedProcess:
+def _run_python(code: str, env: dict[str, str] = ENV) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-c", textwrap.dedent(code)],
         capture_output=True,
         text=True,
-        env=ENV,
+        env=env,
         timeout=300,
     )
 
@@ -205,3 +205,32 @@ def test_the_first_run_says_it_compiles_and_a_later_run_that_it_loads(tmp_path):
     assert "loading the group kernel" in second.stderr
     assert "compiling the group kernel" not in second.stderr
     assert POINT_KEYS  # the result itself is compared in the test above
+
+
+def test_import_cylsweep_loads_no_jax_and_jax_is_float64_when_it_comes():
+    """`import cylsweep` is quick (its names load on first use), and JAX, whenever it is
+    imported, after cylsweep or before it, computes in float64."""
+    fresh = {k: v for k, v in ENV.items() if k != "JAX_ENABLE_X64"}  # this process set it
+    ran = _run_python(
+        """
+        import sys
+        import cylsweep
+        loaded = "jax" in sys.modules
+        import jax.numpy as jnp
+        names = [name for name in cylsweep.__all__ if getattr(cylsweep, name, None) is None]
+        print(loaded, jnp.ones(1).dtype, names, cylsweep.Theta.__module__)
+        """,
+        fresh,
+    )
+    assert ran.returncode == 0, ran.stderr
+    assert ran.stdout.split() == ["False", "float64", "[]", "cylsweep.model.params"]
+    before = _run_python(
+        """
+        import jax
+        import cylsweep
+        print(jax.numpy.ones(1).dtype)
+        """,
+        fresh,
+    )
+    assert before.returncode == 0, before.stderr
+    assert before.stdout.split() == ["float64"]

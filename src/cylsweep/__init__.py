@@ -6,39 +6,52 @@ need (`cylsweep.runtime.xla_setup`): equinox's runtime checks return NaN instead
 through a host callback, and XLA:CPU hoists a solver's whole loop into one function.
 """
 
+import os
+import sys
+
 from cylsweep.runtime import xla_setup
 
 xla_setup.configure()  # before JAX starts and equinox is first imported
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+# float64 from JAX's first import on, without importing JAX here: `cylsweep --version`, `--help`
+# and errors found before any solve answer without paying for it (docs/performance.md).
+os.environ.setdefault("JAX_ENABLE_X64", "1")
+if "jax" in sys.modules:  # imported before cylsweep: its configuration is already read
+    sys.modules["jax"].config.update("jax_enable_x64", True)
 
 from cylsweep.errors import CylsweepError, ParameterError  # noqa: E402
-from cylsweep.model.equations import CHANNELS, MODELS, State  # noqa: E402
-from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated  # noqa: E402
-from cylsweep.model.params import (  # noqa: E402
-    EXPERIMENT_THETA,
-    Scales,
-    Theta,
-    ThetaStar,
-    scales,
-    to_star,
-)
-from cylsweep.solve.settings import SolverSettings  # noqa: E402
-from cylsweep.solve.single import Simulation, simulate  # noqa: E402
-from cylsweep.solve.status import Status  # noqa: E402
 
 __version__ = "0.1.0"
 
-#: Imported on first use, so that `import cylsweep` does not load xarray.
+#: Imported on first use, so that `import cylsweep` loads neither JAX nor xarray.
 _LAZY = {
+    "CHANNELS": ("cylsweep.model.equations", "CHANNELS"),
+    "MODELS": ("cylsweep.model.equations", "MODELS"),
+    "State": ("cylsweep.model.equations", "State"),
+    "Chirp": ("cylsweep.model.inputs", "Chirp"),
+    "Sine": ("cylsweep.model.inputs", "Sine"),
+    "Step": ("cylsweep.model.inputs", "Step"),
+    "Tabulated": ("cylsweep.model.inputs", "Tabulated"),
+    "EXPERIMENT_THETA": ("cylsweep.model.params", "EXPERIMENT_THETA"),
+    "Scales": ("cylsweep.model.params", "Scales"),
+    "Theta": ("cylsweep.model.params", "Theta"),
+    "ThetaStar": ("cylsweep.model.params", "ThetaStar"),
+    "scales": ("cylsweep.model.params", "scales"),
+    "to_star": ("cylsweep.model.params", "to_star"),
+    "SolverSettings": ("cylsweep.solve.settings", "SolverSettings"),
+    "Simulation": ("cylsweep.solve.single", "Simulation"),
+    "simulate": ("cylsweep.solve.single", "simulate"),
+    "Status": ("cylsweep.solve.status", "Status"),
     "open": ("cylsweep.store.dataset", "open_results"),
     "to_si": ("cylsweep.store.dataset", "to_si"),
     "sweep": ("cylsweep.run.api", "sweep"),
     "show": ("cylsweep.analysis.show", "show"),
     "fit_map": ("cylsweep.analysis.show", "fit_map"),
 }
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
 
 
 def __getattr__(name: str):
