@@ -137,7 +137,9 @@ def sampling_tolerance(fit, t_fit):
 
 
 def test_fitmap_writes_maps_and_a_summary_that_agrees_with_the_file(sweep, capsys):
-    rc, out, err = cli(capsys, "fitmap", sweep.h5, "-o", sweep.out, "--sample", 4)
+    rc, out, err = cli(
+        capsys, "fitmap", sweep.h5, "-o", sweep.out, "--sample", 4, "--format", "png,svg"
+    )
     assert rc == 0, err
     assert "numerical FIT uncertainty ≤" in out
     summary = json.loads((sweep.out / "fitmap_summary.json").read_text())
@@ -314,8 +316,11 @@ def test_certify_reports_its_stages_and_every_point_it_re_solves(sweep, tmp_path
 
 def test_report_is_one_self_contained_escaped_page(sweep, capsys, tmp_path):
     html = sweep.out / "report.html"
+    # the maps that fitmap drew (in an earlier test) are embedded as they are, not redrawn
+    maps = {p: p.stat().st_mtime_ns for p in sweep.out.glob("fitmap_*_input0.*")}
     rc, out, err = cli(capsys, "report", sweep.h5, "-o", html, "--sample", 4)
     assert rc == 0, err
+    assert {p: p.stat().st_mtime_ns for p in maps} == maps
     assert str(html) in out
     text = html.read_text(encoding="utf-8")
     assert text.lstrip().startswith("<!DOCTYPE html>")

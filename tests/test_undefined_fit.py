@@ -159,9 +159,9 @@ def _quick_fitmap(monkeypatch):
     """`cylsweep fitmap` without the certificate's solves and with one map, of p_cap and input
     0, of the twelve (both slow, and covered by test_analysis_cli.py)."""
 
-    def one_map(rf, out_dir, uncertainty):
+    def one_map(rf, out_dir, uncertainty, formats=("png",), maps=None, processes=None):
         fig = fitmap.draw(rf, 0, "p_cap", fitmap.colour_norm(rf), uncertainty)
-        return save(fig, fitmap.figure_stem(out_dir, "p_cap", 0))
+        return save(fig, fitmap.figure_stem(out_dir, "p_cap", 0), formats)
 
     monkeypatch.setattr(certificate, "certify", lambda *a, **k: {"uncertainty": 0.01})
     monkeypatch.setattr(fitmap, "write_maps", one_map)
@@ -170,7 +170,7 @@ def _quick_fitmap(monkeypatch):
 def test_fitmap_command_prints_stores_and_draws_the_counts(edited, tmp_path, capsys, monkeypatch):
     _quick_fitmap(monkeypatch)
     out_dir = tmp_path / "out"
-    rc, out, err = cli(capsys, "fitmap", edited, "-o", out_dir, "--sample", 1)
+    rc, out, err = cli(capsys, "fitmap", edited, "-o", out_dir, "--sample", 1, "--format", "svg")
     assert rc == 0, err
     stored = (out_dir / "fitmap_summary.txt").read_text()
     for text in (out, stored):
@@ -224,8 +224,12 @@ def test_a_sweep_at_p_1e_9_counts_its_constant_references(tmp_path, capsys, monk
     assert summary["fit"]["min"]["undefined"] == {"constant_reference": 2}
 
     _quick_fitmap(monkeypatch)
-    rc, out, err = cli(capsys, "fitmap", h5, "-o", tmp_path / "out", "--sample", 1)
+    rc, out, err = cli(
+        capsys, "fitmap", h5, "-o", tmp_path / "out", "--sample", 1, "--format", "png,svg"
+    )
     assert rc == 0, err
     assert out.count("2  2 undefined (constant reference 2)") == 2 * len(summary["fit"])
-    svg = (tmp_path / "out" / "fitmap_p_cap_input0.svg").read_text()
-    assert "FIT undefined at 2 of 4 done points (constant reference 2)" in svg
+    svg = ET.parse(tmp_path / "out" / "fitmap_p_cap_input0.svg").getroot()
+    words = " ".join(" ".join(t for e in svg.iter() for t in (e.text, e.tail) if t).split())
+    # (the title of a figure this narrow is wrapped to its width)
+    assert "FIT undefined at 2 of 4 done points (constant reference 2)" in words

@@ -34,15 +34,31 @@ def write_json(path: Path, value: Any) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def cached(path: Path, key: dict[str, Any], compute: Callable[[], Any]) -> tuple[Any, bool]:
-    """The value stored at `path` under `key`, or `compute()` stored there; (value, reused)."""
+_MISSING = object()
+
+
+def stored(path: Path, key: dict[str, Any], default: Any = None) -> Any:
+    """The value stored at `path` under `key`; `default` if there is none under that key."""
     if path.exists():
         try:
-            stored = json.loads(path.read_text())
-            if stored.get("key") == _jsonable(key):
-                return stored["value"], True
-        except (OSError, ValueError, AttributeError):
-            pass  # unreadable or foreign: recompute
+            entry = json.loads(path.read_text())
+            if entry.get("key") == _jsonable(key):
+                return entry["value"]
+        except (OSError, ValueError, AttributeError, KeyError):
+            pass  # unreadable or foreign: none
+    return default
+
+
+def store(path: Path, key: dict[str, Any], value: Any) -> None:
+    """Store `value` at `path` under `key` (atomically)."""
+    write_json(path, {"key": key, "value": value})
+
+
+def cached(path: Path, key: dict[str, Any], compute: Callable[[], Any]) -> tuple[Any, bool]:
+    """The value stored at `path` under `key`, or `compute()` stored there; (value, reused)."""
+    value = stored(path, key, _MISSING)
+    if value is not _MISSING:
+        return value, True
     value = compute()
     write_json(path, {"key": key, "value": value})
     return _jsonable(value), False

@@ -2,7 +2,9 @@
 
 Each reads a result file, writes into an output directory and returns a JSON-able summary;
 `cylsweep.cli` only parses arguments and prints. The certificate and the worst-case search are
-cached in the output directory (`cache.py`), so a report after `worst` does not search again.
+cached in the output directory (`cache.py`), so a report after `worst` does not search again;
+the FIT maps are recorded there under the same kind of key (`fitmap_figures.json`), so a
+report after `fitmap` embeds them without drawing them again.
 
 Before it works, a command checks every file it will write: its own earlier outputs (a file
 of the kind it writes under that name) are replaced, anything else only with `overwrite`. A
@@ -11,14 +13,17 @@ command that fails leaves no directory it created empty behind.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
-from cylsweep.analysis import certificate, fitmap, responses
-from cylsweep.analysis.cache import cached, write_json
+import matplotlib
+
+from cylsweep.analysis import certificate, fitmap, mapdraw, responses
+from cylsweep.analysis.cache import cached, store, stored, write_json
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
-from cylsweep.analysis.figures import VECTOR_FORMAT, save
+from cylsweep.analysis.figures import FORMATS, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
@@ -31,11 +36,22 @@ CACHE_KEYS = ("key", "value")
 FITMAP_SUMMARY_KEYS = ("file", "inputs", "all_inputs")
 FITMAP_TEXT = ("FIT of the candidate against the reference model",)
 WORST_REPORT_KEYS = ("grid_worst", "refined_worst")
+#: The record of the FIT maps drawn: per map, the size and mtime of each file, under a key.
+FIGURES_FILE = "fitmap_figures.json"
 
 
 def default_output_dir(results: Path) -> Path:
     """results/<file stem>/: where a command writes without -o."""
     return Path("results") / results.stem
+
+
+def _stamp(path: Path) -> list[int] | None:
+    """[size, mtime in ns] of a file, None if there is none."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return [st.st_size, st.st_mtime_ns]
 
 
 def _key(rf: ResultFile, **extra: Any) -> dict[str, Any]:
@@ -87,21 +103,25 @@ class Session:
     # --- the files each step writes ----------------------------------------------------
 
     def _figures(self, stem: Path) -> dict[Path, tuple[str, ...]]:
-        return {stem.with_suffix(f".{ext}"): () for ext in ("png", VECTOR_FORMAT)}
+        return {stem.with_suffix(f".{ext}"): () for ext in FORMATS}
 
     def certify_targets(self) -> dict[Path, tuple[str, ...]]:
         """The files `certify` writes, each with the JSON keys that mark it as its own."""
         return {self.out_dir / "certificate.json": CACHE_KEYS}
 
-    def fitmap_targets(self) -> dict[Path, tuple[str, ...]]:
-        """The files `fitmap` writes (the certificate's included), each with its markers:
-        JSON keys, text a text file begins with, or none for a figure (checked by type)."""
+    def fitmap_targets(
+        self, maps: Sequence[tuple[int, str]] | None = None
+    ) -> dict[Path, tuple[str, ...]]:
+        """The files `fitmap` writes (the certificate's included) for `maps` ((input,
+        channel) pairs, by default all), each with its markers: JSON keys, text a text file
+        begins with, or none for a figure (checked by type). A map's files in every format
+        are included: a file in a format not drawn is removed where it is out of date."""
         out = self.certify_targets()
         out[self.out_dir / "fitmap_summary.json"] = FITMAP_SUMMARY_KEYS
         out[self.out_dir / "fitmap_summary.txt"] = FITMAP_TEXT
-        for i in range(self.rf.n_inputs):
-            for c in CHANNEL_CHOICES:
-                out |= self._figures(fitmap.figure_stem(self.out_dir, c, i))
+        out[self.out_dir / FIGURES_FILE] = CACHE_KEYS
+        for i, c in maps if maps is not None else fitmap.all_maps(self.rf):
+            out |= self._figures(fitmap.figure_stem(self.out_dir, c, i))
         return out
 
     def worst_targets(self, channel: str) -> dict[Path, tuple[str, ...]]:
@@ -176,31 +196,51 @@ class Session:
 
     # --- fitmap -----------------------------------------------------------------------
 
-    def fitmap(self, sample: int = certificate.DEFAULT_SAMPLE) -> dict[str, Any]:
+    def fitmap(
+        self,
+        sample: int = certificate.DEFAULT_SAMPLE,
+        formats: Sequence[str] = ("png",),
+        inputs: Sequence[int | str] | None = None,
+        channels: Sequence[str] | None = None,
+        reuse: bool = False,
+        processes: int | None = None,
+    ) -> dict[str, Any]:
         """FIT maps and their summary: `cylsweep fitmap`.
 
         Certifies first (`certify`, seed 0), so every map carries the numerical uncertainty;
-        then writes a map per input and per channel (and their minimum), PNG and SVG, and
-        `fitmap_summary.json` and `.txt`, into `out_dir`.
+        then writes a map per input and per channel (and their minimum), and
+        `fitmap_summary.json` and `.txt`, into `out_dir`. The maps drawn are recorded in
+        `fitmap_figures.json`, under a key of the file (as the certificate's) and of the
+        uncertainty, so that a later `reuse` does not draw them again.
 
         **Arguments:**
 
         - `sample`: the certificate's sample size (see `certify`).
+        - `formats`: the figure formats, of "png" and "svg". A map drawn without a format
+          loses its file in that format where the record does not show it up to date.
+        - `inputs`, `channels`: draw only the maps of these inputs (indices) and channels
+          (of `CHANNEL_CHOICES`); all where None. The summary is of the whole file.
+        - `reuse`: keep the files of a map recorded as up to date in every format asked
+          for, and draw only the others (the report's way).
+        - `processes`: the most processes that draw (default: one per available core).
 
         **Returns:** the summary: per input and over all, per channel, the share of the
         points with a defined FIT that are above 90 %, min, median and max, and the points
         where it is undefined, counted by reason (`fitmap.summary`); the uncertainty
-        statement; the figures written.
+        statement; the figures of the maps asked for (drawn or reused).
 
-        **Raises:** `AnalysisError` if a target is foreign (see `refuse_foreign`), `sample`
-        is negative, or a file cannot be written.
+        **Raises:** `AnalysisError` if a format, input or channel is unknown (one line
+        naming the valid choices), a target is foreign (see `refuse_foreign`), `sample` is
+        negative, or a file cannot be written.
         """
-        self.refuse_foreign(self.fitmap_targets(), "fitmap")
+        formats = fitmap.check_formats(formats)
+        maps = fitmap.select_maps(self.rf, inputs, channels)
+        self.refuse_foreign(self.fitmap_targets(maps), "fitmap")
         with self.writing():
             cert = self.certify(sample)
             stats = fitmap.summary(self.rf)
             stats["numerical_uncertainty"] = certificate.statement(cert)
-            files = fitmap.write_maps(self.rf, self.out_dir, certificate.statement(cert))
+            files = self._maps(maps, formats, stats["numerical_uncertainty"], reuse, processes)
             stats["figures"] = [str(p) for p in files]
             write_json(self.out_dir / "fitmap_summary.json", stats)
             with replacing(self.out_dir / "fitmap_summary.txt") as tmp:
@@ -209,6 +249,49 @@ class Session:
                     encoding="utf-8",
                 )
         return stats
+
+    def _maps(
+        self,
+        maps: list[tuple[int, str]],
+        formats: tuple[str, ...],
+        uncertainty: str,
+        reuse: bool,
+        processes: int | None,
+    ) -> list[Path]:
+        """Draw (or, with `reuse`, keep where up to date) the maps; their files in `formats`."""
+        record_path = self.out_dir / FIGURES_FILE
+        key = _key(
+            self.rf,
+            uncertainty=uncertainty,
+            look=mapdraw.LOOK,
+            matplotlib=matplotlib.__version__,
+        )
+        record: dict[str, dict[str, list[int]]] = stored(record_path, key, None) or {}
+        # a file is up to date where it is as recorded: same size, same modification time
+        current = {
+            name: {
+                fmt for fmt, stamp in entry.items() if _stamp(self._map_file(name, fmt)) == stamp
+            }
+            for name, entry in record.items()
+        }
+        names = {m: fitmap.figure_name(m[1], m[0]) for m in maps}
+        todo = [m for m in maps if not (reuse and set(formats) <= current.get(names[m], set()))]
+        fitmap.write_maps(self.rf, self.out_dir, uncertainty, formats, todo, processes)
+        for m in todo:
+            name = names[m]
+            kept = current.get(name, set()) - set(formats)
+            for fmt in set(FORMATS) - set(formats) - kept:
+                self._map_file(name, fmt).unlink(missing_ok=True)  # out of date
+            record[name] = {
+                fmt: _stamp(self._map_file(name, fmt))
+                for fmt in FORMATS
+                if fmt in kept | set(formats)
+            }
+        store(record_path, key, record)
+        return [self._map_file(names[m], fmt) for m in maps for fmt in formats]
+
+    def _map_file(self, name: str, fmt: str) -> Path:
+        return (self.out_dir / name).with_suffix(f".{fmt}")
 
     # --- worst ------------------------------------------------------------------------
 

@@ -15,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cylsweep.analysis.figures import PLAIN
-from cylsweep.analysis.fitmap import PanelGrid, panel_indices
+from cylsweep.analysis.fitmap import panel_grid, panel_indices
 from cylsweep.analysis.results import AXES, CHANNEL_CHOICES, ResultFile, load
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
@@ -157,19 +156,15 @@ def delta_map(
     delta = np.where(both, b.values(channel)[input] - a.values(channel)[input], np.nan)
     span = float(np.nanmax(np.abs(delta))) if np.isfinite(delta).any() else 0.0
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-max(span, 1e-12), vmax=max(span, 1e-12))
-    grid = PanelGrid.of(a, panel_indices(len(a.P), None))
-    fig, axes = grid.fig, grid.axes
+    title = (
+        f"ΔFIT ({channel}) = B - A, {a.input_label(input)}; largest |ΔFIT| {span:.3g}\n"
+        f"A: {a.path.name}, B: {b.path.name}; grey: not done in both or FIT undefined"
+    )
+    grid = panel_grid(a, panel_indices(len(a.P), None), title)
     cmap = matplotlib.colormaps["coolwarm_r"].with_extremes(bad="0.8")
     mesh = None
     for ax, p in grid.panels:
         z = np.ma.masked_invalid(delta[:, :, p].T)
         mesh = ax.pcolormesh(grid.d_edges, grid.a_edges, z, cmap=cmap, norm=norm, shading="flat")
-    if mesh is not None:
-        fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.9).set_label("ΔFIT [FIT points]")
-    fig.suptitle(
-        f"ΔFIT ({channel}) = B - A, {a.input_label(input)}; largest |ΔFIT| {span:.3g}\n"
-        f"A: {a.path.name}, B: {b.path.name}; grey: not done in both or FIT undefined",
-        fontsize=8,
-        **PLAIN,
-    )
-    return fig
+    grid.colorbar(mesh, "ΔFIT [FIT points]")
+    return grid.fig

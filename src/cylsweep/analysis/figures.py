@@ -1,4 +1,4 @@
-"""Shared figure plumbing: one look, and saving PNG plus a vector format.
+"""Shared figure plumbing: one look, and saving PNG plus, by default, a vector format.
 
 Figures are made without pyplot (`matplotlib.figure.Figure`), so a library call never
 touches the backend of a running notebook; the command line selects the headless backend
@@ -8,6 +8,7 @@ itself (`cylsweep.cli.main`).
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -29,8 +30,10 @@ STYLE = {
 #: written, never parsed as mathtext (a `$` in a file name would otherwise fail the figure).
 PLAIN = {"parse_math": False}
 
-#: The vector format written beside every PNG.
+#: The vector format written beside every PNG (the FIT maps write it only on request).
 VECTOR_FORMAT = "svg"
+#: The formats a figure can be saved in.
+FORMATS = ("png", VECTOR_FORMAT)
 
 
 class StyledFigure(Figure):
@@ -41,21 +44,25 @@ class StyledFigure(Figure):
         return png_bytes(self)
 
 
-def new_figure(width: float, height: float) -> Figure:
-    """A figure in the house style, not registered with pyplot (so never shown twice)."""
+def new_figure(width: float, height: float, layout: str | None = "constrained") -> Figure:
+    """A figure in the house style, not registered with pyplot (so never shown twice).
+
+    `layout=None` for a figure that places its axes itself (no layout engine at draw time).
+    """
     with plt.rc_context(STYLE):
-        return StyledFigure(figsize=(width, height), layout="constrained")
+        return StyledFigure(figsize=(width, height), layout=layout)
 
 
-def save(fig: Figure, stem: Path) -> list[Path]:
-    """Write `stem`.png and `stem`.svg; returns both paths. Closes the figure.
+def save(fig: Figure, stem: Path, formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Write `stem`.png and `stem`.svg (or the `formats` given); returns the paths. Closes
+    the figure.
 
     Each file is written beside its target and renamed onto it, or removed on an error.
     """
     paths = []
     try:
         with plt.rc_context(STYLE):
-            for ext in ("png", VECTOR_FORMAT):
+            for ext in formats:
                 path = stem.with_suffix(f".{ext}")
                 with replacing(path) as tmp:
                     fig.savefig(tmp, format=ext)
@@ -65,9 +72,14 @@ def save(fig: Figure, stem: Path) -> list[Path]:
     return paths
 
 
-def png_bytes(fig: Figure) -> bytes:
-    """The figure as PNG bytes (for embedding); does not close it."""
+def figure_bytes(fig: Figure, fmt: str = "png") -> bytes:
+    """The figure as the bytes of a `fmt` file; does not close it."""
     buf = io.BytesIO()
     with plt.rc_context(STYLE):
-        fig.savefig(buf, format="png")
+        fig.savefig(buf, format=fmt)
     return buf.getvalue()
+
+
+def png_bytes(fig: Figure) -> bytes:
+    """The figure as PNG bytes (for embedding); does not close it."""
+    return figure_bytes(fig, "png")

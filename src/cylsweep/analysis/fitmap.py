@@ -12,14 +12,28 @@ the summary; the statistics are over the points where it is defined.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from collections.abc import Sequence
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.colors import ListedColormap, TwoSlopeNorm
+from matplotlib.colors import TwoSlopeNorm
+from matplotlib.figure import Figure
 
-from cylsweep.analysis.figures import PLAIN, new_figure, save
+from cylsweep.analysis import drawpool, mapdraw
+from cylsweep.analysis.figures import FORMATS
+from cylsweep.analysis.mapdraw import (  # noqa: F401  (the names of the figure's parts)
+    OUTSIDE_MARK,
+    PARTLY_GID,
+    PARTLY_MARK,
+    UNDEFINED_GID,
+    UNDEFINED_STYLE,
+    GridAxes,
+    MapSpec,
+    PanelGrid,
+    cell_edges,
+)
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
 from cylsweep.analysis.summary import (
     THRESHOLD,
@@ -27,21 +41,12 @@ from cylsweep.analysis.summary import (
     reason_text,
     undefined_text,
 )
+from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS
+from cylsweep.runtime.outputs import replacing
 from cylsweep.solve.fit import min_over_channels
 
 MAX_PANELS = 8
-#: How a done point without a FIT is drawn: hatched, over a grey darker than the one of the
-#: points not done.
-UNDEFINED_STYLE = {"face": "0.55", "hatch": "////", "edge": "0.15"}
-#: The `gid`s (and SVG ids), less the suffix `-P<P* index>`, of each panel's hatched cells and
-#: ringed points, so that they can be found and counted in a figure.
-UNDEFINED_GID = "fit-undefined"
-PARTLY_GID = "fit-partly-undefined"
-#: The marks of the points where the two models do not both exist over the whole test
-#: period, and (for "min") of those where some channel's FIT is undefined.
-OUTSIDE_MARK = {"marker": "x", "s": 7, "c": "0.15", "linewidths": 0.5}
-PARTLY_MARK = {"marker": "o", "s": 30, "facecolors": "none", "edgecolors": "k", "linewidths": 0.8}
 CHANNEL_TITLES = {
     "s": "displacement s",
     "v": "velocity v",
@@ -122,18 +127,6 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def cell_edges(values: np.ndarray, log: bool) -> np.ndarray:
-    """Cell boundaries around grid values: midpoints, geometric on a log axis."""
-    v = np.log10(values) if log else np.asarray(values, dtype=float)
-    if len(v) == 1:
-        half = 0.5 if log else max(abs(v[0]) * 0.05, 0.05)
-        edges = np.array([v[0] - half, v[0] + half])
-    else:
-        mid = (v[1:] + v[:-1]) / 2
-        edges = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
-    return 10.0**edges if log else edges
-
-
 def panel_indices(n: int, must: int | None) -> list[int]:
     """Which P* slices to draw (see the module docstring)."""
     if n <= MAX_PANELS:
@@ -154,39 +147,14 @@ def colour_norm(rf: ResultFile) -> TwoSlopeNorm:
     return TwoSlopeNorm(vmin=vmin, vcenter=THRESHOLD, vmax=100.0)
 
 
-@dataclass
-class PanelGrid:
-    """A figure of D* x A* panels, one per chosen P* index, up to four a row: the axes
-    scaled, titled and labelled, the unused ones hidden; the callers draw into `panels`."""
+def grid_axes(rf: ResultFile) -> GridAxes:
+    """The grid of the file, as the drawing needs it."""
+    return GridAxes(rf.D, rf.A, rf.P, rf.is_log("D"), rf.is_log("A"))
 
-    fig: Any
-    axes: np.ndarray
-    panels: list[tuple[Any, int]]  # (axes, P* index) of each panel drawn
-    d_edges: np.ndarray
-    a_edges: np.ndarray
 
-    @classmethod
-    def of(cls, rf: ResultFile, panels: list[int]) -> PanelGrid:
-        cols = min(4, len(panels))
-        rows = int(np.ceil(len(panels) / cols))
-        fig = new_figure(2.6 * cols + 0.9, 2.3 * rows + 0.9)
-        axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False))
-        d_log, a_log = rf.is_log("D"), rf.is_log("A")
-        drawn = []
-        for k, ax in enumerate(axes.flat):
-            if k >= len(panels):
-                ax.set_visible(False)
-                continue
-            p = panels[k]
-            ax.set_xscale("log" if d_log else "linear")
-            ax.set_yscale("log" if a_log else "linear")
-            ax.set_title(f"P* = {rf.P[p]:.3g}")
-            if k % cols == 0:
-                ax.set_ylabel("A*")
-            if k // cols == rows - 1 or k + cols >= len(panels):
-                ax.set_xlabel("D*")
-            drawn.append((ax, p))
-        return cls(fig, axes, drawn, cell_edges(rf.D, d_log), cell_edges(rf.A, a_log))
+def panel_grid(rf: ResultFile, panels: list[int], title: str) -> PanelGrid:
+    """An empty `PanelGrid` of the file's grid (see `mapdraw.PanelGrid`)."""
+    return PanelGrid.of(grid_axes(rf), panels, title)
 
 
 def undefined_points(
@@ -216,18 +184,14 @@ def undefined_caption(entry: dict[str, Any], done: int) -> str:
     return "; ".join(parts) or f"FIT defined at all {done} done points"
 
 
-def draw(
+def map_spec(
     rf: ResultFile,
     input_index: int,
     channel: str,
     norm: TwoSlopeNorm,
     uncertainty: str,
-) -> Any:
-    """The small-multiples figure of one input and channel.
-
-    The done points where the FIT is undefined are hatched, and counted by reason in the
-    caption; for "min", the points where some channel is undefined are ringed.
-    """
+) -> MapSpec:
+    """What the map of one input and channel draws (see `draw`), as plain arrays."""
     done = rf.done[input_index]
     if channel == "min":
         values = np.where(done, min_over_channels(rf.fit[input_index]), np.nan)
@@ -238,88 +202,153 @@ def draw(
     entry = fit_entry(rf.fit[input_index][done], rf.fit_reason[input_index][done], channel)
     outside = ~rf.exists_whole_period()[input_index] & done
     worst = None
-    if np.isfinite(values).any():
-        worst = np.unravel_index(int(np.nanargmin(values)), values.shape)
-    grid = PanelGrid.of(rf, panel_indices(len(rf.P), None if worst is None else int(worst[2])))
-    fig, axes = grid.fig, grid.axes
-    cmap = _cmap()
-    mesh = None
-    for ax, p in grid.panels:
-        z = np.ma.masked_invalid(values[:, :, p].T)  # rows A*, columns D*
-        mesh = ax.pcolormesh(
-            grid.d_edges, grid.a_edges, z, cmap=cmap, norm=norm, shading="flat", rasterized=True
-        )
-        if undefined[:, :, p].any():
-            # pcolor leaves the masked cells out, so only the undefined ones are hatched
-            ax.pcolor(
-                grid.d_edges,
-                grid.a_edges,
-                np.ma.masked_array(np.zeros(z.shape), mask=~undefined[:, :, p].T),
-                cmap=ListedColormap([UNDEFINED_STYLE["face"]]),
-                hatch=UNDEFINED_STYLE["hatch"],
-                edgecolor=UNDEFINED_STYLE["edge"],
-                linewidth=0,
-                gid=f"{UNDEFINED_GID}-P{p}",
-                zorder=2,
-            )
-        if np.isfinite(values[:, :, p]).sum() >= 4 and len(rf.D) > 1 and len(rf.A) > 1:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                ax.contour(rf.D, rf.A, z, levels=[THRESHOLD], colors="k", linewidths=0.6)
-        marks = ((outside, OUTSIDE_MARK, None), (partly, PARTLY_MARK, f"{PARTLY_GID}-P{p}"))
-        for mask, style, gid in marks:
-            dd, aa = np.nonzero(mask[:, :, p])
-            if dd.size:
-                ax.scatter(rf.D[dd], rf.A[aa], zorder=3, rasterized=True, gid=gid, **style)
-        if worst is not None and worst[2] == p:
-            ax.scatter(
-                rf.D[worst[0]],
-                rf.A[worst[1]],
-                marker="*",
-                s=90,
-                facecolor="white",
-                edgecolor="red",
-                linewidths=1.0,
-                zorder=4,
-            )
-    if mesh is not None:
-        bar = fig.colorbar(mesh, ax=axes.ravel().tolist(), extend="min", shrink=0.9)
-        bar.set_label("FIT [%]")
     worst_text = ""
-    if worst is not None:
+    if np.isfinite(values).any():
+        worst = tuple(int(k) for k in np.unravel_index(int(np.nanargmin(values)), values.shape))
         worst_text = (
             f"; worst ★ {values[worst]:.2f} % at (D*, A*, P*) = "
             f"({rf.D[worst[0]]:.3g}, {rf.A[worst[1]]:.3g}, {rf.P[worst[2]]:.3g})"
         )
     not_done = "light grey: not done; " if not done.all() else ""
-    fig.suptitle(
+    title = (
         f"FIT of {rf.attrs.get('fit_candidate', 'proposed')} vs "
         f"{rf.attrs.get('fit_reference', 'conventional')} model: {CHANNEL_TITLES[channel]}, "
         f"{rf.input_label(input_index)}{worst_text}\n"
         f"× no existence of both models over the whole test period; {not_done}"
-        f"black line: 90 %; {uncertainty}\n{undefined_caption(entry, int(done.sum()))}",
-        fontsize=8,
-        **PLAIN,
+        f"black line: 90 %; {uncertainty}\n{undefined_caption(entry, int(done.sum()))}"
     )
-    return fig
+    return MapSpec(
+        name=figure_name(channel, input_index),
+        grid=grid_axes(rf),
+        panels=tuple(panel_indices(len(rf.P), None if worst is None else worst[2])),
+        values=values,
+        undefined=undefined,
+        partly=partly,
+        outside=outside,
+        worst=worst,
+        norm=(float(norm.vmin), float(norm.vcenter), float(norm.vmax)),
+        contour_level=THRESHOLD,
+        title=title,
+    )
 
 
-def _cmap() -> Any:
-    import matplotlib
+def draw(
+    rf: ResultFile,
+    input_index: int,
+    channel: str,
+    norm: TwoSlopeNorm,
+    uncertainty: str,
+) -> Figure:
+    """The small-multiples figure of one input and channel.
 
-    return matplotlib.colormaps["RdYlBu"].with_extremes(bad="0.8", under="#5e0016")
+    The done points where the FIT is undefined are hatched, and counted by reason in the
+    caption; for "min", the points where some channel is undefined are ringed.
+    """
+    return mapdraw.draw(map_spec(rf, input_index, channel, norm, uncertainty))
+
+
+def figure_name(channel: str, input_index: int) -> str:
+    """The file stem of a map: fitmap_<channel>_input<index>."""
+    return f"fitmap_{channel}_input{input_index}"
 
 
 def figure_stem(out_dir: Path, channel: str, input_index: int) -> Path:
-    return out_dir / f"fitmap_{channel}_input{input_index}"
+    return out_dir / figure_name(channel, input_index)
 
 
-def write_maps(rf: ResultFile, out_dir: Path, uncertainty: str) -> list[Path]:
-    """All maps of the file: each input, each channel and the minimum; PNG and SVG."""
+def all_maps(rf: ResultFile) -> list[tuple[int, str]]:
+    """(input, channel) of every map of the file: each input, each channel and the minimum."""
+    return [(i, c) for i in range(rf.n_inputs) for c in CHANNEL_CHOICES]
+
+
+def select_maps(
+    rf: ResultFile,
+    inputs: Sequence[int | str] | None = None,
+    channels: Sequence[str] | None = None,
+) -> list[tuple[int, str]]:
+    """(input, channel) of the maps asked for: of `inputs` (indices) and `channels` (names
+    of `CHANNEL_CHOICES`), every one where None.
+
+    **Raises:** `AnalysisError`, one line naming the valid choices, for an unknown input or
+    channel or an empty list.
+    """
+    valid = list(range(rf.n_inputs))
+    choices = ", ".join(map(str, valid))
+    chosen_inputs = valid
+    if inputs is not None:
+        chosen_inputs = []
+        for value in inputs:
+            text = str(value).strip()
+            index = int(text) if text.lstrip("-").isdigit() else None
+            if index not in valid:
+                raise AnalysisError(
+                    f"--input {text!r}: the file has no such input; choose from {choices} "
+                    "(comma-separated)"
+                )
+            chosen_inputs.append(index)
+        if not chosen_inputs:
+            raise AnalysisError(f"--input: no input given; choose from {choices}")
+    chosen_channels = list(CHANNEL_CHOICES)
+    if channels is not None:
+        chosen_channels = [str(c).strip() for c in channels]
+        for c in chosen_channels:
+            if c not in CHANNEL_CHOICES:
+                raise AnalysisError(
+                    f"--channel {c!r} is unknown; choose from {', '.join(CHANNEL_CHOICES)} "
+                    "(comma-separated)"
+                )
+        if not chosen_channels:
+            raise AnalysisError(f"--channel: none given; choose from {', '.join(CHANNEL_CHOICES)}")
+    wanted = {(i, c) for i in chosen_inputs for c in chosen_channels}
+    return [m for m in all_maps(rf) if m in wanted]
+
+
+def check_formats(formats: Sequence[str]) -> tuple[str, ...]:
+    """The figure formats asked for, checked: each of `FORMATS`, at least one.
+
+    **Raises:** `AnalysisError`, one line naming the valid choices.
+    """
+    chosen = []
+    for fmt in formats:
+        fmt = str(fmt).strip().lower()
+        if fmt not in FORMATS:
+            raise AnalysisError(
+                f"--format {fmt!r} is unknown; choose from {', '.join(FORMATS)} "
+                "(comma-separated, e.g. png,svg)"
+            )
+        if fmt not in chosen:
+            chosen.append(fmt)
+    if not chosen:
+        raise AnalysisError(f"--format: none given; choose from {', '.join(FORMATS)}")
+    return tuple(chosen)
+
+
+def write_maps(
+    rf: ResultFile,
+    out_dir: Path,
+    uncertainty: str,
+    formats: Sequence[str] = ("png",),
+    maps: Sequence[tuple[int, str]] | None = None,
+    processes: int | None = None,
+) -> list[Path]:
+    """Draw and write the maps (by default all, see `all_maps`) in `formats`.
+
+    The maps are drawn in parallel where there are cores (`drawpool.render_all`; `processes`
+    caps the processes, 1 draws them all here). Returns the paths written, map by map in the
+    order of `maps`, each map's formats in the order of `formats`.
+    """
     norm = colour_norm(rf)
-    written: list[Path] = []
-    for i in range(rf.n_inputs):
-        for channel in CHANNEL_CHOICES:
-            fig = draw(rf, i, channel, norm, uncertainty)
-            written += save(fig, figure_stem(out_dir, channel, i))
-    return written
+    maps = all_maps(rf) if maps is None else maps
+    specs = [map_spec(rf, i, c, norm, uncertainty) for i, c in maps]
+    written: dict[str, list[Path]] = {}
+    # closing: a failed write stops the workers at once
+    with closing(drawpool.render_all(specs, tuple(formats), processes)) as drawn:
+        for spec, files in drawn:
+            paths = []
+            for fmt in formats:
+                path = (out_dir / spec.name).with_suffix(f".{fmt}")
+                with replacing(path) as tmp:
+                    tmp.write_bytes(files[fmt])
+                paths.append(path)
+            written[spec.name] = paths
+    return [p for spec in specs for p in written[spec.name]]

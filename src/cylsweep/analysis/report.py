@@ -66,7 +66,7 @@ def _worst_rows(worst: dict[str, Any]) -> list[list[Any]]:
 
 def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Page:
     rf = session.rf
-    stats = session.fitmap(sample=sample)
+    stats = session.fitmap(sample=sample, reuse=True)  # the maps fitmap drew, if up to date
     worst = session.worst(theta=theta, sample=sample)
     cert = session.certify(sample)
     page = Page(f"cylsweep report: {rf.job.name}")

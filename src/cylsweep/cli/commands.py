@@ -161,12 +161,22 @@ def _theta_arg(path: str | None):
     return load_info_config(path).theta.to_theta()
 
 
+def _items(text: str | None) -> list[str] | None:
+    """A comma-separated option as its items; None where the option is not given."""
+    return None if text is None else [item for item in text.split(",") if item.strip()]
+
+
 def fitmap(args: argparse.Namespace) -> int:
     from cylsweep.analysis.fitmap import format_summary
 
     with _steps("fitmap") as steps:
         s = _session(args, steps)
-        stats = s.fitmap(sample=args.sample)
+        stats = s.fitmap(
+            sample=args.sample,
+            formats=_items(args.format) or [],
+            inputs=_items(args.input),
+            channels=_items(args.channel),
+        )
     if args.json:
         print(json.dumps(stats, indent=2))
         return 0

@@ -117,8 +117,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.set_defaults(func=commands.run)
 
-    _analysis_parser(
+    fitmap = _analysis_parser(
         add, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %%", commands.fitmap
+    )
+    fitmap.add_argument(
+        "--format",
+        default="png",
+        metavar="FORMATS",
+        help="figure formats, comma-separated, of png and svg (default png; png,svg for both)",
+    )
+    fitmap.add_argument(
+        "--input",
+        metavar="INDICES",
+        help="draw only the maps of these inputs, comma-separated indices (default: all)",
+    )
+    fitmap.add_argument(
+        "--channel",
+        metavar="CHANNELS",
+        help="draw only the maps of these channels, comma-separated, of "
+        f"{', '.join(CHANNEL_CHOICES)} (default: all)",
     )
     worst = _analysis_parser(
         add, "worst", "worst FIT on the grid, refined by a direct search", commands.worst
