@@ -124,6 +124,26 @@ class _Budget(io.RawIOBase):
         return n
 
 
+class _Trickle(io.RawIOBase):
+    """`raw` handed out 1 KiB at a time, so that what a decompressor has taken stays close to
+    what it has given (Python 3.12's gzip reads 128 KiB ahead: the whole of a small bomb,
+    which would let it expand 100 times that before the ratio is checked)."""
+
+    def __init__(self, raw):
+        self.raw, self.taken = raw, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        n = self.raw.readinto(memoryview(buffer)[:1024])
+        self.taken += n
+        return n
+
+    def tell(self) -> int:
+        return self.taken
+
+
 def _size(n: int) -> str:
     for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= scale:
@@ -141,8 +161,9 @@ def _open_text(path: Path) -> Iterator[io.TextIOWrapper]:
         )
     with open(path, "rb") as raw:
         if path.suffix == ".gz":
-            with gzip.GzipFile(fileobj=raw) as unzipped:
-                budget = _Budget(path, unzipped, compressed=raw)
+            compressed = _Trickle(raw)
+            with gzip.GzipFile(fileobj=compressed) as unzipped:
+                budget = _Budget(path, unzipped, compressed=compressed)
                 yield io.TextIOWrapper(io.BufferedReader(budget), "utf-8-sig", newline="")
         else:
             budget = _Budget(path, raw)
