@@ -36,19 +36,29 @@ def _addresses(executor):
     return [cluster.scheduler_address, *(w.worker_address for w in cluster.workers.values())]
 
 
-def test_it_listens_on_loopback_only_and_speaks_tls(executor):
-    me = psutil.Process()
-    listening = {
+def _listening(process):
+    return {
         (c.laddr.ip, c.laddr.port)
-        for p in [me, *me.children(recursive=True)]
-        for c in p.net_connections(kind="inet")
+        for c in process.net_connections(kind="inet")
         if c.status == psutil.CONN_LISTEN
     }
-    assert {ip for ip, _ in listening} == {"127.0.0.1"}, listening
+
+
+def test_it_listens_on_loopback_only_and_speaks_tls(executor):
+    # The worker processes, whole; in this process (which other tests share), the sockets of
+    # the cluster: the scheduler's and nannies' listeners and the scheduler's HTTP server.
+    pids = executor.client.run(os.getpid).values()
+    workers = set().union(*(_listening(psutil.Process(pid)) for pid in pids))
+    assert workers and {ip for ip, _ in workers} == {"127.0.0.1"}, workers
+    cluster = executor.cluster
+    http = getattr(cluster.scheduler, "http_server", None)
+    served = {s.getsockname()[:2] for s in getattr(http, "_sockets", {}).values()}
+    assert {ip for ip, _ in served} <= {"127.0.0.1"}, served
+    mine = _listening(psutil.Process())
     for address in _addresses(executor):
         assert address.startswith("tls://"), address
         host, port = address.removeprefix("tls://").rsplit(":", 1)
-        assert (host, int(port)) in listening
+        assert host == "127.0.0.1" and (host, int(port)) in mine | workers, address
     assert "TLS" in executor.provenance()["cluster"]
 
 
