@@ -348,6 +348,17 @@ def test_a_reader_that_never_returns_ends_in_one_line(command, tmp_path, repo_ro
     assert line.startswith(f"cylsweep {args[0]}: error:")
 
 
+def _plant(where: Path, kind: str, target: Path) -> None:
+    """Something that is not a file at `where`: a symlink to `target` ("symlink", or
+    "dangling_symlink" when `target` does not exist), a FIFO or a directory."""
+    if kind in ("symlink", "dangling_symlink"):
+        where.symlink_to(target)
+    elif kind == "fifo":
+        os.mkfifo(where)
+    else:
+        where.mkdir()
+
+
 @pytest.mark.parametrize("planted", ["symlink", "fifo", "directory"])
 def test_something_planted_at_the_reserve_name_is_refused_and_its_target_untouched(
     planted, tmp_path
@@ -359,12 +370,7 @@ def test_something_planted_at_the_reserve_name_is_refused_and_its_target_untouch
     reserve = tmp_path / f".{output.name}.reserve"
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
-    if planted == "symlink":
-        reserve.symlink_to(victim)
-    elif planted == "fifo":
-        os.mkfifo(reserve)
-    else:
-        reserve.mkdir()
+    _plant(reserve, planted, victim)
     ran = cli_process("run", job, "-q", timeout=300)
     assert ran.rc == 2, ran.err
     err = ran.err.strip().splitlines()
@@ -447,13 +453,7 @@ def test_something_planted_at_the_partial_name_is_refused_and_never_opened(plant
     victim = tmp_path / "victim.txt"
     if planted == "symlink":
         victim.write_text("precious")
-        partial.symlink_to(victim)
-    elif planted == "dangling_symlink":
-        partial.symlink_to(victim)
-    elif planted == "fifo":
-        os.mkfifo(partial)
-    else:
-        partial.mkdir()
+    _plant(partial, planted, victim)
     before = sorted(p.name for p in tmp_path.iterdir())
     ran = cli_process("run", job, "-q", flag, timeout=300)
     assert ran.rc == 2, ran.err

@@ -43,6 +43,7 @@ import numpy as np
 
 from cylsweep.errors import ExperimentError
 from cylsweep.runtime.outputs import replacing
+from cylsweep.store.disk import human
 
 REQUIRED = ("time", "u", "s", "p_cap", "p_rod")
 OPTIONAL = ("p_supply",)
@@ -107,7 +108,7 @@ class _Budget(io.RawIOBase):
         self.count += n
         if self.count > MAX_CSV_BYTES:
             raise ExperimentError(
-                f"{self.path}: more than {_size(MAX_CSV_BYTES)} of text, the most a CSV file "
+                f"{self.path}: more than {human(MAX_CSV_BYTES)} of text, the most a CSV file "
                 "may hold; write the data as HDF5, or split the recording"
             )
         if (
@@ -117,7 +118,7 @@ class _Budget(io.RawIOBase):
         ):
             raise ExperimentError(
                 f"{self.path}: expands more than {MAX_GZIP_RATIO}-fold (its first "
-                f"{_size(self.compressed.tell())} give {_size(self.count)} of text); measured "
+                f"{human(self.compressed.tell())} give {human(self.count)} of text); measured "
                 "data compress about ten-fold at most, so this is no recording: check the file "
                 "(if it is one, decompress it and give the .csv)"
             )
@@ -144,19 +145,12 @@ class _Trickle(io.RawIOBase):
         return self.taken
 
 
-def _size(n: int) -> str:
-    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
-        if n >= scale:
-            return f"{n / scale:.3g} {unit}"
-    return f"{n} bytes"
-
-
 @contextmanager
 def _open_text(path: Path) -> Iterator[io.TextIOWrapper]:
     """The file as UTF-8 text (without a leading byte-order mark), through a `_Budget`."""
     if path.suffix != ".gz" and path.stat().st_size > MAX_CSV_BYTES:
         raise ExperimentError(
-            f"{path}: {_size(path.stat().st_size)}, more than the {_size(MAX_CSV_BYTES)} a CSV "
+            f"{path}: {human(path.stat().st_size)}, more than the {human(MAX_CSV_BYTES)} a CSV "
             "file may hold; write the data as HDF5, or split the recording"
         )
     with open(path, "rb") as raw:
