@@ -9,6 +9,7 @@ independent single-model solves (`cylsweep.simulate`) and the sampled FIT (`fit_
 
 import base64
 import json
+import os
 import re
 import shutil
 import xml.etree.ElementTree as ET
@@ -23,10 +24,14 @@ import yaml
 import cylsweep as cs
 from browser import chromium_path, is_blank, render
 from cli_helpers import cli
+from cylsweep.analysis import responses
+from cylsweep.analysis.commands import Session
 from cylsweep.analysis.evaluate import PointEvaluator
+from cylsweep.analysis.responses import DENSE_SAMPLES
 from cylsweep.analysis.results import load
 from cylsweep.cli.main import main
 from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.model.params import EXPERIMENT_THETA, Theta
 from cylsweep.solve.fit import fit_ratio
 from cylsweep.solve.status import Status
 from sweep_helpers import read_arrays, read_attrs
@@ -224,7 +229,7 @@ def test_worst_json_grid_and_refined_worst(sweep, capsys):
     assert np.isfinite(data["max_displacement_error_mm"])
     assert data["max_displacement_error_mm"] >= 0
     figures = [Path(f) for f in data["figures"]]
-    assert {f.suffix for f in figures} == {".png", ".svg"}
+    assert {f.suffix for f in figures} == {".png"}  # SVG only on request
     for f in figures:
         assert f.parent == sweep.out and f.is_file()
         if f.suffix == ".png":
@@ -254,6 +259,48 @@ def test_worst_of_one_channel(sweep, capsys):
 
 
 # --- certify ---------------------------------------------------------------------------------
+
+
+def test_worst_again_solves_nothing_and_the_report_draws_nothing(sweep, monkeypatch):
+    """The search and the dense responses are cached; the report reuses the figure drawn
+    for the same file, point, θ and uncertainty (issue 24, item 2)."""
+    first = Session(sweep.h5, sweep.out).worst(sample=4)
+    solves, draws = [], []
+    call = PointEvaluator.__call__
+    monkeypatch.setattr(
+        PointEvaluator,
+        "__call__",
+        lambda self, *a, **k: solves.append(k.get("samples")) or call(self, *a, **k),
+    )
+    draw = responses.draw
+    monkeypatch.setattr(responses, "draw", lambda *a: draws.append(a) or draw(*a))
+
+    again = Session(sweep.h5, sweep.out).worst(sample=4)
+    assert (solves, len(draws)) == ([], 1)  # drawn again: the command was asked to
+    assert again == first
+    figure = sweep.out / "worst_min_responses.png"
+    stamp = figure.stat().st_mtime_ns
+    reused = Session(sweep.h5, sweep.out).worst(sample=4, reuse=True)
+    assert (solves, len(draws)) == ([], 1) and figure.stat().st_mtime_ns == stamp
+    assert reused == first
+
+    # other units: drawn again, solved not; the displacement error scales with L
+    theta = EXPERIMENT_THETA
+    longer = Theta(**{**theta.as_dict(), "L": 2 * theta.as_dict()["L"]})
+    other = Session(sweep.h5, sweep.out).worst(sample=4, theta=longer, reuse=True)
+    assert (solves, len(draws)) == ([], 2)
+    assert other["max_displacement_error_mm"] == pytest.approx(
+        2 * first["max_displacement_error_mm"], rel=1e-12
+    )
+    # a figure changed since it was drawn is drawn again
+    later = figure.stat().st_mtime_ns + 10**9
+    os.utime(figure, ns=(later, later))
+    Session(sweep.h5, sweep.out).worst(sample=4, theta=longer, reuse=True)
+    assert len(draws) == 3
+    # without the dense responses, the point is re-solved densely, and agrees
+    (sweep.out / "worst_min_dense.json").unlink()
+    assert Session(sweep.h5, sweep.out).worst(sample=4) == first
+    assert solves == [DENSE_SAMPLES]
 
 
 def test_certify_json(sweep, capsys):

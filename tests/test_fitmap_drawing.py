@@ -22,6 +22,7 @@ from cli_helpers import COARSE, cli
 from cylsweep.analysis import certificate, drawpool, fitmap, mapdraw
 from cylsweep.analysis.commands import FIGURES_FILE, Session
 from cylsweep.analysis.results import CHANNEL_CHOICES, load
+from cylsweep.run.progress import Steps, terminal_steps
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -293,3 +294,29 @@ def test_the_map_keeps_its_log_axis_contour_star_and_crosses_with_few_ticks(coar
     labels = [t.get_text() for t in panels[0].xaxis.get_ticklabels(minor=True)]
     assert not any(labels)  # the ticks between the labelled decades have no labels
     assert fig.get_layout_engine() is None  # a fixed layout: nothing solved when saved
+
+
+# --- what it says ----------------------------------------------------------------------------
+
+
+def test_fitmap_says_each_map_drawn_and_logs_it(coarse, tmp_path, caplog, no_solves):
+    said = []
+    maps = [(0, c) for c in CHANNEL_CHOICES]
+    with caplog.at_level(logging.INFO, logger="cylsweep.steps"):
+        Session(coarse, tmp_path / "out", progress=Steps(stage=said.append)).fitmap(
+            sample=1, inputs=[0]
+        )
+        # the command's own display logs every stage it shows (`-v`)
+        steps = terminal_steps("fitmap")  # stderr is not a terminal here: log only
+        Session(coarse, tmp_path / "out", progress=steps).fitmap(sample=1, reuse=True)
+    n = len(maps)
+    assert said == [f"fitmap: drawing {n} maps"] + [
+        f"fitmap: maps drawn {k} of {n}" for k in range(1, n + 1)
+    ]
+    logged = [r.getMessage() for r in caplog.records if r.name == "cylsweep.steps"]
+    # the second session: the certificate and input 0's maps are reused, input 1's drawn
+    assert logged[0] == "certificate: reused from certificate.json"
+    assert logged[1] == f"fitmap: {n} maps drawn before, reused"
+    assert logged[2:] == [f"fitmap: drawing {n} maps"] + [
+        f"fitmap: maps drawn {k} of {n}" for k in range(1, n + 1)
+    ]

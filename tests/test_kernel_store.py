@@ -112,6 +112,11 @@ def test_a_different_tolerance_value_reuses_the_kernel(store):
 def test_the_key_follows_the_source():
     digest = kernel_store.source_hash()
     assert len(digest) == 64 and digest == kernel_store.source_hash()
+    # A kernel's body is written in solve/ and model/ as well as engine/: an edit there too
+    # must key a new kernel, not run the stored one.
+    package = Path(kernel_store.__file__).resolve().parent.parent
+    names = {p.relative_to(package).as_posix() for p in kernel_store.source_files()}
+    assert {"solve/group.py", "model/equations.py", "engine/kernels.py"} <= names
 
 
 def test_one_kernel_runs_without_a_store_then_with_one_and_says_how_it_prepared(store):

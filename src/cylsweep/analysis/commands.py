@@ -13,6 +13,7 @@ command that fails leaves no directory it created empty behind.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -22,7 +23,7 @@ import matplotlib
 
 from cylsweep.analysis import certificate, fitmap, mapdraw, responses
 from cylsweep.analysis.cache import cached, store, stored, write_json
-from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
+from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
 from cylsweep.analysis.figures import FORMATS, save
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
@@ -130,7 +131,20 @@ class Session:
         out = self.certify_targets()
         out[self.out_dir / f"worst_{channel}.json"] = CACHE_KEYS
         out[self.out_dir / f"worst_{channel}_report.json"] = WORST_REPORT_KEYS
+        out[self._dense_file(channel)] = CACHE_KEYS
+        out[self._drawn_file(channel)] = CACHE_KEYS
         return out | self._figures(self.out_dir / f"worst_{channel}_responses")
+
+    def _figure_file(self, channel: str, fmt: str) -> Path:
+        """The response figure in format `fmt` (its stem where `fmt` is empty)."""
+        stem = self.out_dir / f"worst_{channel}_responses"
+        return stem.with_suffix(f".{fmt}") if fmt else stem
+
+    def _dense_file(self, channel: str) -> Path:
+        return self.out_dir / f"worst_{channel}_dense.json"
+
+    def _drawn_file(self, channel: str) -> Path:
+        return self.out_dir / f"worst_{channel}_figures.json"
 
     def refuse_foreign(self, targets: dict[Path, tuple[str, ...]], command: str) -> None:
         """Refuse, before any work, to replace a file that is not an output of `command`.
@@ -185,13 +199,15 @@ class Session:
             raise AnalysisError(f"--sample must be >= 0, got {size}")
         self.refuse_foreign(self.certify_targets(), "certify")
         with self.writing():
-            value, _ = cached(
+            value, reused = cached(
                 self.out_dir / "certificate.json",
                 _key(self.rf, size=size, seed=seed),
                 lambda: certificate.certify(
                     self.rf, self.evaluator, size, seed, stage=self.progress.stage
                 ),
             )
+        if reused:
+            self.progress.stage("certificate: reused from certificate.json")
         return value
 
     # --- fitmap -----------------------------------------------------------------------
@@ -276,7 +292,19 @@ class Session:
         }
         names = {m: fitmap.figure_name(m[1], m[0]) for m in maps}
         todo = [m for m in maps if not (reuse and set(formats) <= current.get(names[m], set()))]
-        fitmap.write_maps(self.rf, self.out_dir, uncertainty, formats, todo, processes)
+        if len(todo) < len(maps):
+            self.progress.stage(f"fitmap: {len(maps) - len(todo)} maps drawn before, reused")
+        if todo:
+            self.progress.stage(f"fitmap: drawing {len(todo)} maps")
+        fitmap.write_maps(
+            self.rf,
+            self.out_dir,
+            uncertainty,
+            formats,
+            todo,
+            processes,
+            drawn=lambda k, n: self.progress.stage(f"fitmap: maps drawn {k} of {n}"),
+        )
         for m in todo:
             name = names[m]
             kept = current.get(name, set()) - set(formats)
@@ -301,14 +329,18 @@ class Session:
         theta: Theta | None = None,
         sample: int = certificate.DEFAULT_SAMPLE,
         max_iterations: int = 40,
+        formats: Sequence[str] = ("png",),
+        reuse: bool = False,
     ) -> dict[str, Any]:
         """The lowest FIT of the file, refined off the grid: `cylsweep worst`.
 
         For each input, a direct search starts from its lowest grid points and re-solves
         off-grid points; the lowest of all is checked again at tighter and at
         MATLAB-default-like tolerances, and its responses are drawn densely sampled in
-        the units of `theta`. The search is cached in `worst_<channel>.json`; the report
-        and figure go to `worst_<channel>_report.json` and `worst_<channel>_responses`.
+        the units of `theta`. The search is cached in `worst_<channel>.json` and the dense
+        responses in `worst_<channel>_dense.json`; the report and figure go to
+        `worst_<channel>_report.json` and `worst_<channel>_responses`, and what was drawn
+        is recorded in `worst_<channel>_figures.json` (as `fitmap_figures.json`).
 
         **Arguments:**
 
@@ -318,47 +350,70 @@ class Session:
         - `sample`: the certificate's sample size (see `certify`).
         - `max_iterations`: the iteration cap of each input's direct search (its starts
           advance together).
+        - `formats`: the figure formats, of "png" and "svg"; a format not drawn loses its
+          old file.
+        - `reuse`: return the report recorded as up to date, figures and all, for the same
+          file, search, θ, uncertainty and formats, instead of drawing again (the report's
+          way).
 
         **Returns:** a JSON-ready report: the grid and refined worst points (overall and per
         input), the FIT changes at the other tolerances, the largest displacement error
         (mm) and when (s), the numerical uncertainty, the figures written.
 
-        **Raises:** `AnalysisError` if `channel` is unknown, a target is foreign (see
-        `refuse_foreign`), the channel's FIT is undefined everywhere, or a file cannot be
-        written.
+        **Raises:** `AnalysisError` if `channel` or a format is unknown, a target is foreign
+        (see `refuse_foreign`), the channel's FIT is undefined everywhere, or a file cannot
+        be written.
         """
         if channel not in CHANNEL_CHOICES:
             raise AnalysisError(
                 f"--channel {channel!r} is unknown; choose one of {', '.join(CHANNEL_CHOICES)}"
             )
+        formats = fitmap.check_formats(formats)
         self.refuse_foreign(self.worst_targets(channel), "worst")
         with self.writing():
-            return self._worst(channel, theta or EXPERIMENT_THETA, sample, max_iterations)
+            return self._worst(
+                channel, theta or EXPERIMENT_THETA, sample, max_iterations, formats, reuse
+            )
 
     def _worst(
-        self, channel: str, theta: Theta, sample: int, max_iterations: int
+        self,
+        channel: str,
+        theta: Theta,
+        sample: int,
+        max_iterations: int,
+        formats: tuple[str, ...],
+        reuse: bool,
     ) -> dict[str, Any]:
         cert = self.certify(sample)
+        search_key = _key(self.rf, channel=channel, max_iterations=max_iterations)
         search, _ = cached(
             self.out_dir / f"worst_{channel}.json",
-            _key(self.rf, channel=channel, max_iterations=max_iterations),
+            search_key,
             lambda: self._search(channel, max_iterations),
         )
         refined = search["refined_worst"]
-        self.progress.stage(f"worst: responses at the refined worst ({channel})")
-        ev_dense = self.evaluator(
-            refined["input"],
-            [refined["D"]],
-            [refined["A"]],
-            [refined["P"]],
-            samples=responses.DENSE_SAMPLES,
-        )
-        r = responses.in_display_units(ev_dense, 0, theta)
-        err_mm, t_err = r.max_error("s")
         uncertainty = max(
             float(cert["uncertainty"] or 0.0), float(search["refined_tighter_change"] or 0.0)
         )
         statement = f"numerical FIT uncertainty ≤ {uncertainty:.3g} %"
+        report_path = self.out_dir / f"worst_{channel}_report.json"
+        drawn_key = {
+            **search_key,
+            "theta": theta.as_dict(),
+            "statement": statement,
+            "formats": list(formats),
+            "look": responses.LOOK,
+            "matplotlib": matplotlib.__version__,
+        }
+        drawn = stored(self._drawn_file(channel), drawn_key, None)
+        if reuse and drawn and all(_stamp(self.out_dir / n) == st for n, st in drawn.items()):
+            self.progress.stage(f"worst: the responses drawn before ({channel}), reused")
+            out = json.loads(report_path.read_text(encoding="utf-8"))
+            out["figures"] = [str(self._figure_file(channel, fmt)) for fmt in formats]
+            return out
+        ev_dense = self._dense_responses(channel, search_key, refined)
+        r = responses.in_display_units(ev_dense, 0, theta)
+        err_mm, t_err = r.max_error("s")
         star = to_star(theta)
         title = (
             f"worst case ({channel}): FIT {refined['fit']:.2f} % at (D*, A*, P*) = "
@@ -371,7 +426,10 @@ class Session:
             f"L = {float(theta.L) * 1e3:g} mm, b = {float(theta.b) * 1e-6:g} MPa, "
             f"T_s = {float(scales(theta).time) * 1e3:.4g} ms"
         )
-        files = save(responses.draw(r, title, note), self.out_dir / f"worst_{channel}_responses")
+        self.progress.stage(f"worst: drawing the responses ({channel})")
+        files = save(responses.draw(r, title, note), self._figure_file(channel, ""), formats)
+        for fmt in set(FORMATS) - set(formats):
+            self._figure_file(channel, fmt).unlink(missing_ok=True)  # out of date
         out = dict(search)
         out |= {
             "max_displacement_error_mm": err_mm,
@@ -382,8 +440,31 @@ class Session:
             "certificate_uncertainty": cert["uncertainty"],
             "figures": [str(p) for p in files],
         }
-        write_json(self.out_dir / f"worst_{channel}_report.json", out)
+        write_json(report_path, out)
+        written = [report_path, *files]
+        store(self._drawn_file(channel), drawn_key, {p.name: _stamp(p) for p in written})
         return out
+
+    def _dense_responses(
+        self, channel: str, search_key: dict[str, Any], refined: dict[str, Any]
+    ) -> Evaluation:
+        """The pair at the refined worst point, sampled `responses.DENSE_SAMPLES` times:
+        re-solved, or read from `worst_<channel>_dense.json` when solved before."""
+        point = [refined["input"], refined["D"], refined["A"], refined["P"]]
+
+        def solve() -> dict[str, Any]:
+            self.progress.stage(f"worst: re-solving the refined worst densely ({channel})")
+            return self.evaluator(
+                refined["input"],
+                [refined["D"]],
+                [refined["A"]],
+                [refined["P"]],
+                samples=responses.DENSE_SAMPLES,
+            ).to_json()
+
+        key = {**search_key, "point": point, "samples": responses.DENSE_SAMPLES}
+        value, _ = cached(self._dense_file(channel), key, solve)
+        return Evaluation.from_json(value)
 
     def _search(self, channel: str, max_iterations: int) -> dict[str, Any]:
         rf = self.rf

@@ -9,7 +9,7 @@ from the file, so an analysis never solves a different problem than the sweep di
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -59,6 +59,24 @@ class Evaluation:
 
     def fit_min(self) -> np.ndarray:
         return min_over_channels(self.fit)
+
+    def to_json(self) -> dict[str, Any]:
+        """The arrays as {field: {"dtype", "data"}} (NaN becomes null, `cache.write_json`)."""
+        return {
+            f.name: {"dtype": str(a.dtype), "data": a.tolist()}
+            for f in fields(self)
+            for a in [np.asarray(getattr(self, f.name))]
+        }
+
+    @classmethod
+    def from_json(cls, value: dict[str, Any]) -> Evaluation:
+        """The inverse of `to_json` (null back to NaN in floating-point fields)."""
+        return cls(
+            **{
+                f.name: np.array(value[f.name]["data"], dtype=np.dtype(value[f.name]["dtype"]))
+                for f in fields(cls)
+            }
+        )
 
 
 class PointEvaluator:

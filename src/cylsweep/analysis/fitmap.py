@@ -12,7 +12,7 @@ the summary; the statistics are over the points where it is defined.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import closing
 from pathlib import Path
 from typing import Any
@@ -330,20 +330,22 @@ def write_maps(
     formats: Sequence[str] = ("png",),
     maps: Sequence[tuple[int, str]] | None = None,
     processes: int | None = None,
+    drawn: Callable[[int, int], None] = lambda done, total: None,
 ) -> list[Path]:
     """Draw and write the maps (by default all, see `all_maps`) in `formats`.
 
     The maps are drawn in parallel where there are cores (`drawpool.render_all`; `processes`
-    caps the processes, 1 draws them all here). Returns the paths written, map by map in the
-    order of `maps`, each map's formats in the order of `formats`.
+    caps the processes, 1 draws them all here); `drawn(done, total)` is told after each map
+    is written. Returns the paths written, map by map in the order of `maps`, each map's
+    formats in the order of `formats`.
     """
     norm = colour_norm(rf)
     maps = all_maps(rf) if maps is None else maps
     specs = [map_spec(rf, i, c, norm, uncertainty) for i, c in maps]
     written: dict[str, list[Path]] = {}
     # closing: a failed write stops the workers at once
-    with closing(drawpool.render_all(specs, tuple(formats), processes)) as drawn:
-        for spec, files in drawn:
+    with closing(drawpool.render_all(specs, tuple(formats), processes)) as rendered:
+        for spec, files in rendered:
             paths = []
             for fmt in formats:
                 path = (out_dir / spec.name).with_suffix(f".{fmt}")
@@ -351,4 +353,5 @@ def write_maps(
                     tmp.write_bytes(files[fmt])
                 paths.append(path)
             written[spec.name] = paths
+            drawn(len(written), len(specs))
     return [p for spec in specs for p in written[spec.name]]

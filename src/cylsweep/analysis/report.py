@@ -24,6 +24,7 @@ from cylsweep.analysis.summary import undefined_text
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import Theta
+from cylsweep.run.progress import Steps
 from cylsweep.solve.status import Status
 
 
@@ -67,7 +68,7 @@ def _worst_rows(worst: dict[str, Any]) -> list[list[Any]]:
 def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Page:
     rf = session.rf
     stats = session.fitmap(sample=sample, reuse=True)  # the maps fitmap drew, if up to date
-    worst = session.worst(theta=theta, sample=sample)
+    worst = session.worst(theta=theta, sample=sample, reuse=True)  # likewise
     cert = session.certify(sample)
     page = Page(f"cylsweep report: {rf.job.name}")
     page.paragraph(
@@ -233,20 +234,24 @@ def write(
     theta: Theta | None = None,
     sample: int = 64,
     overwrite: bool = False,
+    progress: Steps | None = None,
 ) -> Path:
     """Write the report of `results` to `html_path`, and the steps' outputs beside it.
 
     An existing file there is replaced if it is an output of the report or of its steps, any
-    other file only if `overwrite`; checked before any work.
+    other file only if `overwrite`; checked before any work. `progress` is told the stages.
     """
     html_path = Path(html_path)
     if html_path.is_dir():
         raise AnalysisError(f"-o {html_path} is a directory; give the report's file name")
     if html_path.suffix.lower() not in {".html", ".htm"}:
         raise AnalysisError(f"-o {html_path}: the report is HTML; give a name ending in .html")
-    session = Session(results, html_path.parent if str(html_path.parent) else Path("."), overwrite)
+    session = Session(
+        results, html_path.parent if str(html_path.parent) else Path("."), overwrite, progress
+    )
     targets = {html_path: REPORT_MARKERS} | session.fitmap_targets() | session.worst_targets("min")
     session.refuse_foreign(targets, "report")
     with session.writing():
         page = build(session, theta=theta, sample=sample)
+        session.progress.stage("report: writing the page")
         return page.write(html_path)

@@ -22,6 +22,10 @@ from cylsweep.model.params import Theta, scales
 #: Samples per trajectory for the figure and the displacement error (over the test period).
 DENSE_SAMPLES = 6000
 
+#: The version of the figure's look: part of the key under which a drawn figure is reused
+#: (`Session.worst`), so raise it with any change to what the figure shows.
+LOOK = 1
+
 #: channel -> (label, SI-to-display factor)
 DISPLAY = {
     "s": ("displacement s [mm]", 1e3),

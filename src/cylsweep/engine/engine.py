@@ -32,7 +32,6 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.engine import batching
@@ -307,7 +306,7 @@ class Engine:
             FIRST_STEP * t_u,
             survivor_probe=plan.survivor_probe if self.lockstep else 0,
         )
-        tail = (jnp.asarray(ts), Controls.from_settings(settings, t_u))
+        tail = (np.asarray(ts, dtype=float), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
         report = self.solved if lockstep is not None else None  # the primary pass only
         rounds = run_rounds(pool, advance, size, guess[rows], finished=report)
@@ -361,7 +360,7 @@ class Engine:
             (
                 (plan.signals[input_index],),
                 (ThetaStar(*points), lanes),
-                (jnp.asarray(ts), Controls.from_settings(settings, t_u)),
+                (np.asarray(ts, dtype=float), Controls.from_settings(settings, t_u)),
             ),
             self.devices[0],
         )
@@ -398,7 +397,7 @@ class Engine:
         t0 = 0.0
         for fraction in CHUNK_ENDS:
             t_stop = t_u if fraction == 1.0 else fraction * t_u
-            tail = (jnp.asarray(ts), t0, t_stop, t_u, budget, controls)
+            tail = (np.asarray(ts, dtype=float), t0, t_stop, t_u, budget, controls)
             reached = slice(
                 int(np.searchsorted(ts, t0, side="left")),
                 int(np.searchsorted(ts, t_stop, side="right")),
@@ -631,4 +630,6 @@ def _reference_outputs(x0: np.ndarray, theta: Any) -> np.ndarray:
 
 
 def _theta_of(D: np.ndarray, A: np.ndarray, P: np.ndarray) -> Any:
-    return ThetaStar(jnp.asarray(D), jnp.asarray(A), jnp.asarray(P)).as_theta()
+    return ThetaStar(
+        np.asarray(D, dtype=float), np.asarray(A, dtype=float), np.asarray(P, dtype=float)
+    ).as_theta()

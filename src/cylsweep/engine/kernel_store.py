@@ -93,12 +93,19 @@ def directory() -> Path | None:
     return _DIRECTORY[0]
 
 
+def source_files() -> list[Path]:
+    """cylsweep's source files, all of the package: a kernel's body is written in `solve` and
+    `model` as much as here."""
+    root = Path(__file__).resolve().parent.parent
+    return sorted(root.rglob("*.py"))
+
+
 @lru_cache(maxsize=1)
 def source_hash() -> str:
-    """sha256 of cylsweep's source files (names and contents)."""
-    root = Path(__file__).resolve().parent
+    """sha256 of cylsweep's source files (`source_files`: names and contents)."""
+    root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in source_files():
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()

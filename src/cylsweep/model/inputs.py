@@ -223,7 +223,7 @@ SIGNALS: dict[str, type[Signal]] = {
 
 def as_arrays(signal: Signal) -> Signal:
     """The same signal with every numeric field a float64 array (so jit traces, not bakes, it)."""
-    return type(signal)(*(jnp.asarray(getattr(signal, f), dtype=float) for f in _fields(signal)))
+    return type(signal)(*(np.asarray(getattr(signal, f), dtype=float) for f in _fields(signal)))
 
 
 def _fields(signal: Signal) -> tuple[str, ...]:

@@ -22,14 +22,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from types import ModuleType
 from typing import Any
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.errors import ParameterError
+from cylsweep.model.arrays import namespace
 
 
 def _is_concrete(value: Any) -> bool:
@@ -143,7 +144,8 @@ class ThetaStar(eqx.Module):
 
         (M, D, L, A_cap, A_rod, b, C, P) = (1, D*, 1, 1, A*, 1, 1, P*).
         """
-        one = jnp.ones_like(jnp.asarray(self.D, dtype=float))
+        xp = namespace(self.D)
+        one = xp.ones_like(xp.asarray(self.D, dtype=float))
         return Theta(M=one, D=self.D, L=one, A_cap=one, A_rod=self.A, b=one, C=one, P=self.P)
 
     def as_dict(self) -> dict[str, float]:
@@ -206,6 +208,10 @@ class Scales(eqx.Module):
         return u_star * self.input
 
 
+def _namespace(theta: Theta) -> ModuleType:
+    return namespace(*(getattr(theta, name) for name in THETA_FIELDS))
+
+
 def scales(theta: Theta) -> Scales:
     """The characteristic scales of Proposition 7 for dimensional parameters θ.
 
@@ -221,7 +227,8 @@ def scales(theta: Theta) -> Scales:
     and the input scale U_s = A_cap L / (C sqrt(b) T_s), in m (the units of the spool
     input u).
     """
-    time = jnp.sqrt(theta.M * theta.L / (theta.b * theta.A_cap))
+    xp = _namespace(theta)
+    time = xp.sqrt(theta.M * theta.L / (theta.b * theta.A_cap))
     return Scales(
         time=time,
         length=theta.L,
@@ -230,7 +237,7 @@ def scales(theta: Theta) -> Scales:
         force=theta.b * theta.A_cap,
         volume=theta.A_cap * theta.L,
         flow=theta.A_cap * theta.L / time,
-        input=theta.A_cap * theta.L / (theta.C * jnp.sqrt(theta.b) * time),
+        input=theta.A_cap * theta.L / (theta.C * xp.sqrt(theta.b) * time),
     )
 
 
@@ -245,7 +252,7 @@ def to_star(theta: Theta) -> ThetaStar:
     P* = P / b.
     """
     return ThetaStar(
-        D=theta.D * jnp.sqrt(theta.L / (theta.M * theta.b * theta.A_cap)),
+        D=theta.D * _namespace(theta).sqrt(theta.L / (theta.M * theta.b * theta.A_cap)),
         A=theta.A_rod / theta.A_cap,
         P=theta.P / theta.b,
     )

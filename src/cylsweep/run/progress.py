@@ -16,6 +16,7 @@ one line of a notebook cell's output (IPython's display, no widget needed).
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from collections.abc import Callable
@@ -229,11 +230,15 @@ class Steps:
     stop: Callable[[], None] = lambda: None
 
 
+_steps_log = logging.getLogger("cylsweep.steps")
+
+
 def terminal_steps(command: str) -> Steps:
     """A spinner on stderr with the stage, the points solved so far and the elapsed time;
-    nothing when stderr is not a terminal (a log, a pipe, a test)."""
+    nothing shown when stderr is not a terminal (a log, a pipe, a test). Every stage is
+    also logged (INFO on `cylsweep.steps`: `-v`)."""
     if not sys.stderr.isatty():
-        return Steps()
+        return Steps(stage=lambda text: _steps_log.info("%s", text))
     from rich.console import Console
     from rich.progress import Progress as Bar
     from rich.progress import SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -252,6 +257,7 @@ def terminal_steps(command: str) -> Steps:
     bar.start()
 
     def stage(text: str) -> None:
+        _steps_log.info("%s", text)
         bar.update(task, description=text)
 
     def solved(points: int) -> None:

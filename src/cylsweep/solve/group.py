@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.model.arrays import namespace
 from cylsweep.model.domain import domain_margins
 from cylsweep.model.equations import N_CHANNELS, Formulation, State, outputs
 from cylsweep.model.inputs import Signal
@@ -97,19 +98,20 @@ class GroupState(eqx.Module):
         lanes where `live` is 0 are padding: ended before they start."""
         G, M = x0.shape[:2]
         dtype = x0.dtype
-        alive = jnp.broadcast_to((live > 0)[:, None], (G, M))
-        zeros5 = jnp.zeros((G, N_CHANNELS), dtype)
+        xp = namespace(x0, live, dt0)  # numpy from the host: nothing to compile
+        alive = xp.broadcast_to((live > 0)[:, None], (G, M))
+        zeros5 = xp.zeros((G, N_CHANNELS), dtype)
         return cls(
             x=x0,
             alive=alive,
             fit_on=live > 0,
-            t_end=jnp.zeros((G, M), dtype),
-            ending=jnp.full((G, M), int(Ending.COMPLETED), jnp.int32),
-            boundary=jnp.zeros((G, M), jnp.int32),
-            steps_at_end=jnp.zeros((G, M), dtype),
-            effort=jnp.zeros(G, dtype),
-            dt_next=jnp.full(G, dt0, dtype),
-            t_fit=jnp.zeros(G, dtype),
+            t_end=xp.zeros((G, M), dtype),
+            ending=xp.full((G, M), int(Ending.COMPLETED), xp.int32),
+            boundary=xp.zeros((G, M), xp.int32),
+            steps_at_end=xp.zeros((G, M), dtype),
+            effort=xp.zeros(G, dtype),
+            dt_next=xp.full(G, dt0, dtype),
+            t_fit=xp.zeros(G, dtype),
             s1=zeros5,
             s2=zeros5,
             err=zeros5,

@@ -11,10 +11,10 @@ from typing import Any
 
 import diffrax
 import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.errors import ParameterError
+from cylsweep.model.arrays import namespace
 
 #: The solvers a job or `simulate` may name.
 SOLVERS = {
@@ -73,8 +73,9 @@ class Controls(eqx.Module):
 
     @classmethod
     def from_settings(cls, settings: SolverSettings, t_u: Any) -> Controls:
+        xp = namespace(t_u)  # numpy on the host: an eager JAX product compiles (arrays.py)
         return cls(
-            rtol=jnp.asarray(settings.rtol),
-            atol=jnp.asarray(settings.atol),
-            dtmin=jnp.asarray(settings.stall_step) * jnp.asarray(t_u),
+            rtol=xp.asarray(settings.rtol, dtype=float),
+            atol=xp.asarray(settings.atol, dtype=float),
+            dtmin=xp.asarray(settings.stall_step, dtype=float) * xp.asarray(t_u, dtype=float),
         )
