@@ -36,6 +36,9 @@ from cylsweep.solve.fit import fit_ratio
 from cylsweep.solve.status import Status
 from sweep_helpers import read_arrays, read_attrs
 
+#: No warning leaks from numpy (or anything else computing) into an analysis command.
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 NAME = "<script>alert(1)</script>"
 ESCAPED_NAME = "&lt;script&gt;alert(1)&lt;/script&gt;"
 FREQ = 0.15
@@ -249,13 +252,31 @@ def test_worst_json_grid_and_refined_worst(sweep, capsys):
 
 def test_worst_of_one_channel(sweep, capsys):
     rc, out, err = cli(
-        capsys, "worst", sweep.h5, "-o", sweep.out, "--sample", 4, "--json", "--channel", "s"
+        capsys,
+        "worst",
+        sweep.h5,
+        "-o",
+        sweep.out,
+        "--sample",
+        4,
+        "--json",
+        "--channel",
+        "s",
+        "--format",
+        "svg,png",
     )
     assert rc == 0, err
     data = json.loads(out)
     check_grid_worst(sweep, data["grid_worst"], "s")
     check_refined(sweep, data["refined_worst"], data["grid_worst"], "s")
-    assert (sweep.out / "worst_s_responses.png").is_file()
+    figures = sorted(Path(f) for f in data["figures"])
+    assert [f.name for f in figures] == ["worst_s_responses.png", "worst_s_responses.svg"]
+    assert not is_blank(figures[0])
+    assert ET.parse(figures[1]).getroot().tag.endswith("svg")
+    # PNG alone again: the SVG, no longer drawn, goes
+    rc, out, err = cli(capsys, "worst", sweep.h5, "-o", sweep.out, "--sample", 4, "--channel", "s")
+    assert rc == 0, err
+    assert figures[0].is_file() and not figures[1].exists()
 
 
 # --- certify ---------------------------------------------------------------------------------
@@ -354,8 +375,9 @@ def test_certify_reports_its_stages_and_every_point_it_re_solves(sweep, tmp_path
         f"certificate: {points} points at MATLAB-default-like tolerances",
     ]
     assert sum(solved) == 2 * points  # each point once per tolerance
-    session.certify(size=2)  # from the cache: nothing re-solved, nothing reported
-    assert sum(solved) == 2 * points and len(stages) == 2
+    session.certify(size=2)  # from the cache: nothing re-solved, and it says so
+    assert sum(solved) == 2 * points
+    assert stages[2:] == ["certificate: reused from certificate.json"]
 
 
 # --- report ----------------------------------------------------------------------------------

@@ -24,6 +24,9 @@ from cylsweep.analysis.commands import FIGURES_FILE, Session
 from cylsweep.analysis.results import CHANNEL_CHOICES, load
 from cylsweep.run.progress import Steps, terminal_steps
 
+#: No warning leaks from numpy (or anything else computing) into an analysis command.
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -229,6 +232,7 @@ def test_a_worker_loads_neither_jax_nor_the_package_init(coarse, tmp_path):
         "cylsweep.analysis.drawpool",
         "cylsweep.analysis.figures",
         "cylsweep.analysis.mapdraw",
+        "cylsweep.names",  # the formats: the one JAX-free home of the names
         "cylsweep.runtime",
         "cylsweep.runtime.outputs",
     }

@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "cylsweep"
 #: its own layer's package and from lower layers only.
 LAYERS = {
     "errors": 0,
+    "names": 0,
     "runtime": 0,
     "model": 1,
     "solve": 2,

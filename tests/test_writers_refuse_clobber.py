@@ -25,7 +25,7 @@ from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.report import REPORT_MARKERS
 from cylsweep.errors import ExperimentError
-from cylsweep.experiment import commands, data
+from cylsweep.experiment import data, synth
 from cylsweep.runtime.outputs import foreign_reason, replacing, writing_into
 
 
@@ -83,7 +83,7 @@ def test_synth_refuses_a_directory(capsys, tmp_path, repo_root, overwrite):
 
 def test_synth_with_overwrite_replaces_the_file(capsys, tmp_path, repo_root, monkeypatch):
     measurement = small_measurement()
-    monkeypatch.setattr(commands, "generate", lambda cfg, name: measurement)
+    monkeypatch.setattr(synth, "generate", lambda cfg, name: measurement)
     target = tmp_path / "data.csv.gz"
     target.write_bytes(b"old contents\n")
     rc, _, err = cli(capsys, "synth", repo_root / SYNTH, "-o", target, "--overwrite")
@@ -97,7 +97,7 @@ def test_synth_with_overwrite_replaces_the_file(capsys, tmp_path, repo_root, mon
 def test_a_failing_synth_write_leaves_neither_a_file_nor_a_directory(
     capsys, tmp_path, repo_root, monkeypatch, name
 ):
-    monkeypatch.setattr(commands, "generate", lambda cfg, name: small_measurement())
+    monkeypatch.setattr(synth, "generate", lambda cfg, name: small_measurement())
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")

@@ -25,8 +25,8 @@ __version__ = "0.1.0"
 
 #: Imported on first use, so that `import cylsweep` loads neither JAX nor xarray.
 _LAZY = {
-    "CHANNELS": ("cylsweep.model.equations", "CHANNELS"),
-    "MODELS": ("cylsweep.model.equations", "MODELS"),
+    "CHANNELS": ("cylsweep.names", "CHANNELS"),
+    "MODELS": ("cylsweep.names", "MODELS"),
     "State": ("cylsweep.model.equations", "State"),
     "Chirp": ("cylsweep.model.inputs", "Chirp"),
     "Sine": ("cylsweep.model.inputs", "Sine"),

@@ -2,9 +2,10 @@
 
 Each reads a result file, writes into an output directory and returns a JSON-able summary;
 `cylsweep.cli` only parses arguments and prints. The certificate and the worst-case search are
-cached in the output directory (`cache.py`), so a report after `worst` does not search again;
-the FIT maps are recorded there under the same kind of key (`fitmap_figures.json`), so a
-report after `fitmap` embeds them without drawing them again.
+cached in the output directory (`cache.py`), so a report after `worst` does not search again,
+and so are the worst case's dense responses; the FIT maps and the worst case's figure are
+recorded there under the same kind of key (`fitmap_figures.json`, `worst_<channel>_figures.json`),
+so a report after `fitmap` and `worst` embeds them without drawing them again.
 
 Before it works, a command checks every file it will write: its own earlier outputs (a file
 of the kind it writes under that name) are replaced, anything else only with `overwrite`. A

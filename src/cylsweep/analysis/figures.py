@@ -14,6 +14,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from cylsweep.names import FIGURE_FORMATS, VECTOR_FORMAT  # noqa: F401 (offered here too)
 from cylsweep.runtime.outputs import replacing
 
 STYLE = {
@@ -30,10 +31,9 @@ STYLE = {
 #: written, never parsed as mathtext (a `$` in a file name would otherwise fail the figure).
 PLAIN = {"parse_math": False}
 
-#: The vector format written beside every PNG (the FIT maps write it only on request).
-VECTOR_FORMAT = "svg"
-#: The formats a figure can be saved in.
-FORMATS = ("png", VECTOR_FORMAT)
+#: The formats a figure can be saved in; VECTOR_FORMAT, written beside every PNG (the FIT maps
+#: write it only on request), is one of them.
+FORMATS = FIGURE_FORMATS
 
 
 class StyledFigure(Figure):

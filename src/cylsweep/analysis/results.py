@@ -5,6 +5,9 @@ that does not exist, a file that is not HDF5, an HDF5 file that `cylsweep run` d
 a damaged file (one that h5py cannot read, or whose arrays do not fit together), and a file
 with no FIT computed yet. Trajectories are not loaded (they can be large); the
 analysis re-solves the few points it draws.
+
+Importing this module imports neither JAX nor h5py, and `check_file`, the first of `load`'s
+checks, imports no JAX: a missing file is refused at once (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -12,33 +15,18 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 
-from cylsweep.config.job import JobConfig
-from cylsweep.config.loading import parse, read_yaml_text
 from cylsweep.errors import AnalysisError, ConfigError
-from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.names import CHANNEL_CHOICES, CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
-from cylsweep.solve.fit import min_over_channels
-from cylsweep.solve.status import Status
-from cylsweep.store.dataset import input_label
-from cylsweep.store.layout import (
-    DONE,
-    FIT,
-    FIT_REASON,
-    INPUT_SPEC,
-    SOLVER_PASS,
-    STATUS,
-    T_E,
-    T_FIT,
-    T_U,
-)
 
-#: The channel names an analysis accepts: the five outputs, and their minimum.
-CHANNEL_CHOICES = (*CHANNELS, "min")
+if TYPE_CHECKING:
+    import h5py
+
+    from cylsweep.config.job import JobConfig
 
 AXES = ("D", "A", "P")
 
@@ -62,11 +50,30 @@ ATTRIBUTES = (
     "cluster",
 )
 
-#: The datasets an analysis reads; a file without one of them is refused.
-REQUIRED = (
-    *(v.name for v in (FIT, FIT_REASON, STATUS, T_E, T_FIT, DONE, SOLVER_PASS, T_U, INPUT_SPEC)),
-    *AXES,
-)
+
+def _required() -> tuple[str, ...]:
+    """`REQUIRED`: the datasets an analysis reads; a file without one of them is refused."""
+    from cylsweep.store.layout import (
+        DONE,
+        FIT,
+        FIT_REASON,
+        INPUT_SPEC,
+        SOLVER_PASS,
+        STATUS,
+        T_E,
+        T_FIT,
+        T_U,
+    )
+
+    layout = (FIT, FIT_REASON, STATUS, T_E, T_FIT, DONE, SOLVER_PASS, T_U, INPUT_SPEC)
+    return (*(v.name for v in layout), *AXES)
+
+
+def __getattr__(name: str) -> Any:
+    # REQUIRED is named in the result file's layout, whose module imports JAX: on first use.
+    if name == "REQUIRED":
+        return _required()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -105,6 +112,8 @@ class ResultFile:
                 f"unknown channel {channel!r}; choose one of {', '.join(CHANNEL_CHOICES)}"
             )
         if channel == "min":
+            from cylsweep.solve.fit import min_over_channels
+
             v = min_over_channels(self.fit)
         else:
             v = self.fit[..., CHANNELS.index(channel)]
@@ -112,6 +121,8 @@ class ResultFile:
 
     def exists_whole_period(self) -> np.ndarray:
         """(input, D, A, P): both models completed the whole test period."""
+        from cylsweep.solve.status import Status
+
         return np.all(self.status == int(Status.COMPLETED), axis=0)
 
     def is_log(self, axis: str) -> bool:
@@ -127,6 +138,8 @@ class ResultFile:
 
     def input_label(self, i: int) -> str:
         """A short label of input i, such as 'sine f* = 0.002'."""
+        from cylsweep.store.dataset import input_label
+
         return input_label(self.input_specs[i], i)
 
 
@@ -157,18 +170,34 @@ def load(path: str | Path) -> ResultFile:
     by `cylsweep run`, damaged (its stored config unreadable, missing datasets, shapes or
     values that no sweep writes), or has no finished point yet.
     """
+    path = check_file(path)
+    with deadline(path):
+        return _load(path)
+
+
+def check_file(path: str | Path) -> Path:
+    """The first checks of `load`, which read no more than the file's signature and import no
+    JAX: a command checks its result file with them before it imports what it computes with.
+
+    **Returns:** `path` as a `Path`.
+
+    **Raises:** `AnalysisError` if the file is missing, a directory, or not HDF5.
+    """
     path = Path(path)
     if not path.exists():
         raise AnalysisError(f"{path}: no such file; give the HDF5 file that `cylsweep run` wrote")
     if path.is_dir():
         raise AnalysisError(f"{path} is a directory; give the HDF5 result file")
+    import h5py
+
     if not h5py.is_hdf5(path):
         raise AnalysisError(f"{path}: not an HDF5 file; give the result file of `cylsweep run`")
-    with deadline(path):
-        return _load(path)
+    return path
 
 
 def _load(path: Path) -> ResultFile:
+    import h5py
+
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -196,7 +225,21 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
             f"{path}: an HDF5 file, but not one written by `cylsweep run` "
             "(no config_yaml/format_version attributes)"
         )
-    _require(f, path, REQUIRED)
+    from cylsweep.config.job import JobConfig
+    from cylsweep.config.loading import parse, read_yaml_text
+    from cylsweep.store.layout import (
+        DONE,
+        FIT,
+        FIT_REASON,
+        INPUT_SPEC,
+        SOLVER_PASS,
+        STATUS,
+        T_E,
+        T_FIT,
+        T_U,
+    )
+
+    _require(f, path, _required())
     # Only the attributes an analysis uses: HDF5 can hang on a damaged attribute it reads.
     attrs = {k: f.attrs[k] for k in ATTRIBUTES if k in f.attrs}
     attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in attrs.items()}
@@ -238,6 +281,8 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
 def _check_consistent(rf: ResultFile) -> None:
     """The arrays fit together and the grid is what a sweep writes; a damaged file fails here
     when h5py read it without noticing."""
+    from cylsweep.solve.status import Status
+
     point = (rf.n_inputs, len(rf.D), len(rf.A), len(rf.P))
     expected = {
         "fit": (*point, len(CHANNELS)),

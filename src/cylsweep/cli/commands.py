@@ -1,7 +1,10 @@
 """The commands: each parses nothing, calls the library with its arguments, and prints.
 
 Imports are inside each command, so that `cylsweep --help` and a bad argument answer at once,
-and so that device settings are made before JAX starts (`configure_cpu_devices`).
+and so that device settings are made before JAX starts (`configure_cpu_devices`). A command
+checks what it can without JAX first (its config file, its options, that its result file
+exists), then `_start_jax` turns on the compilation cache, and only then does it import what
+computes (docs/performance.md; tests/test_startup.py).
 """
 
 from __future__ import annotations
@@ -19,6 +22,15 @@ from cylsweep.errors import UsageError
 from cylsweep.run.progress import Steps, terminal_progress, terminal_steps
 
 
+def _start_jax() -> None:
+    """The command is about to import JAX and compile: turn on the persistent compilation
+    cache first (`cylsweep.engine.compilation_cache`; `bench` does not, it measures
+    compilation)."""
+    from cylsweep.engine import compilation_cache
+
+    compilation_cache.enable()
+
+
 def _answer(args: argparse.Namespace, out: Any, text: Callable[[Any], str]) -> int:
     """Print a command's result: one JSON object with --json, else as `text` writes it."""
     print(json.dumps(out, indent=2) if args.json else text(out))
@@ -27,9 +39,11 @@ def _answer(args: argparse.Namespace, out: Any, text: Callable[[Any], str]) -> i
 
 def info(args: argparse.Namespace) -> int:
     from cylsweep.config.info import load_info_config
-    from cylsweep.model.nondimensional import describe
 
     cfg = load_info_config(args.config)
+    _start_jax()
+    from cylsweep.model.nondimensional import describe
+
     signal = cfg.input.to_signal() if cfg.input is not None else None
     summary = describe(cfg.theta.to_theta(), signal)
     if args.json:
@@ -40,13 +54,8 @@ def info(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.summary import format_summary, summarize
     from cylsweep.config.job import load_job
-    from cylsweep.engine.devices import configure_cpu_devices
-    from cylsweep.job.plan import plan_job
-    from cylsweep.run.executors.choice import with_command_line
-    from cylsweep.run.runner import Limits, apply_overrides, dry_run, guard_size, run
-    from cylsweep.run.sizing import parse_size
+    from cylsweep.config.overrides import apply_overrides, with_command_line
 
     job, _ = load_job(args.config)
     job = apply_overrides(job, args.output, args.tile_size)
@@ -59,10 +68,17 @@ def run(args: argparse.Namespace) -> int:
         from cylsweep.run.executors.dask import prepare_driver
 
         prepare_driver()  # before JAX starts here
-    limits = Limits(
-        disk=None if args.max_disk is None else parse_size(args.max_disk, "--max-disk"),
-        memory=None if args.max_memory is None else parse_size(args.max_memory, "--max-memory"),
-    )
+    from cylsweep.run.sizing import parse_size
+
+    disk = None if args.max_disk is None else parse_size(args.max_disk, "--max-disk")
+    memory = None if args.max_memory is None else parse_size(args.max_memory, "--max-memory")
+    _start_jax()
+    from cylsweep.analysis.summary import format_summary, summarize
+    from cylsweep.engine.devices import configure_cpu_devices
+    from cylsweep.job.plan import plan_job
+    from cylsweep.run.runner import Limits, dry_run, guard_size, run
+
+    limits = Limits(disk=disk, memory=memory)
     configure_cpu_devices()
     if args.dry_run:
         guard_size(job, Path(job.output), resume=False, limits=limits)
@@ -146,6 +162,10 @@ def _steps(command: str) -> Iterator[Steps]:
 
 
 def _session(args: argparse.Namespace, steps: Steps):
+    from cylsweep.analysis.results import check_file
+
+    check_file(args.results)  # the first checks of `Session`'s, before JAX
+    _start_jax()
     from cylsweep.analysis.commands import Session
     from cylsweep.engine.devices import configure_cpu_devices
 
@@ -154,11 +174,17 @@ def _session(args: argparse.Namespace, steps: Steps):
 
 
 def _theta_arg(path: str | None):
+    """The θ block of --theta, checked (a `ThetaBlock`: `.to_theta()` imports JAX), or None."""
     if path is None:
         return None
     from cylsweep.config.info import load_info_config
 
-    return load_info_config(path).theta.to_theta()
+    return load_info_config(path).theta
+
+
+def _theta(block) -> Any:
+    """The `Theta` of a block of `_theta_arg`, or None."""
+    return None if block is None else block.to_theta()
 
 
 def _items(text: str | None) -> list[str] | None:
@@ -167,8 +193,6 @@ def _items(text: str | None) -> list[str] | None:
 
 
 def fitmap(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.fitmap import format_summary
-
     with _steps("fitmap") as steps:
         s = _session(args, steps)
         stats = s.fitmap(
@@ -180,6 +204,8 @@ def fitmap(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(stats, indent=2))
         return 0
+    from cylsweep.analysis.fitmap import format_summary
+
     print(format_summary(stats))
     print(f"  {stats['numerical_uncertainty']}")
     print(f"  {len(stats['figures'])} figures in {s.out_dir}/")
@@ -187,10 +213,15 @@ def fitmap(args: argparse.Namespace) -> int:
 
 
 def worst(args: argparse.Namespace) -> int:
-    theta = _theta_arg(args.theta)
+    block = _theta_arg(args.theta)
     with _steps("worst") as steps:
         s = _session(args, steps)
-        out = s.worst(channel=args.channel, theta=theta, sample=args.sample)
+        out = s.worst(
+            channel=args.channel,
+            theta=_theta(block),
+            sample=args.sample,
+            formats=_items(args.format) or [],
+        )
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -213,21 +244,27 @@ def certify(args: argparse.Namespace) -> int:
 
 
 def report(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.results import check_file
+
+    block = _theta_arg(args.theta)
+    # Before JAX. `write` checks -o first: where both are wrong, the file is named here first.
+    check_file(args.results)
+    _start_jax()
     from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.report import write
     from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    from pathlib import Path
-
     target = args.output or str(default_output_dir(Path(args.results)) / "report.html")
-    path = write(
-        args.results,
-        target,
-        theta=_theta_arg(args.theta),
-        sample=args.sample,
-        overwrite=args.overwrite,
-    )
+    with _steps("report") as steps:
+        path = write(
+            args.results,
+            target,
+            theta=_theta(block),
+            sample=args.sample,
+            overwrite=args.overwrite,
+            progress=steps,
+        )
     print(f"report written to {path}")
     return 0
 
@@ -255,7 +292,9 @@ def bench(args: argparse.Namespace) -> int:
 def validate(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_validate
 
-    out = run_validate(args.config, args.data, args.output, overwrite=args.overwrite)
+    out = run_validate(
+        args.config, args.data, args.output, overwrite=args.overwrite, before_jax=_start_jax
+    )
     return _answer(args, out, format.validate)
 
 
@@ -272,6 +311,7 @@ def identify(args: argparse.Namespace) -> int:
             args.model,
             overwrite=args.overwrite,
             stage=steps.stage,
+            before_jax=_start_jax,
         )
     return _answer(args, out, format.identify)
 
@@ -279,20 +319,25 @@ def identify(args: argparse.Namespace) -> int:
 def synth(args: argparse.Namespace) -> int:
     from cylsweep.experiment.commands import run_synth
 
-    out = run_synth(args.config, args.output, args.experiment, overwrite=args.overwrite)
+    out = run_synth(
+        args.config, args.output, args.experiment, overwrite=args.overwrite, before_jax=_start_jax
+    )
     return _answer(args, out, format.synth)
 
 
 def show(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.results import load
+
+    rf = load(args.results)
+    block = _theta_arg(args.theta)
+    _start_jax()
     from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.figures import save
-    from cylsweep.analysis.results import load
     from cylsweep.analysis.show import draw, point, write_csv
     from cylsweep.errors import AnalysisError
     from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
 
-    rf = load(args.results)
-    theta = _theta_arg(args.theta)
+    theta = _theta(block)
     out_dir = Path(args.output) if args.output else default_output_dir(Path(args.results))
     pt = point(rf, args.D, args.A, args.P, input=args.input, solve=args.solve)
     # No dots in the stem: the figure's suffix replaces whatever follows the last one.
@@ -317,14 +362,16 @@ def show(args: argparse.Namespace) -> int:
 
 
 def compare(args: argparse.Namespace) -> int:
+    from cylsweep.analysis.results import load
+
+    a, b = load(args.a), load(args.b)
+    _start_jax()
     from cylsweep.analysis.compare import compare as compare_files
     from cylsweep.analysis.compare import delta_map, format_comparison
     from cylsweep.analysis.figures import save
-    from cylsweep.analysis.results import load
     from cylsweep.errors import AnalysisError
     from cylsweep.runtime.outputs import refuse_foreign, writing_into
 
-    a, b = load(args.a), load(args.b)
     out = compare_files(a, b)
     default = Path("results") / f"compare_{Path(args.a).stem}_{Path(args.b).stem}"
     out_dir = Path(args.output) if args.output else default
@@ -347,9 +394,11 @@ def compare(args: argparse.Namespace) -> int:
 
 def summary(args: argparse.Namespace) -> int:
     from cylsweep.analysis.results import load
-    from cylsweep.analysis.summary import format_summary, summarize
 
     load(args.results)  # a missing, foreign or damaged file is refused in one line here
+    _start_jax()
+    from cylsweep.analysis.summary import format_summary, summarize
+
     out = summarize(args.results)
     print(json.dumps(out, indent=2) if args.json else format_summary(out))
     return 0

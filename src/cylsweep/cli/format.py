@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from cylsweep.model.equations import CHANNELS
+from cylsweep.names import CHANNELS
 
 
 def info(summary: dict[str, Any], with_input: bool) -> str:

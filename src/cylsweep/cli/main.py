@@ -1,4 +1,10 @@
-"""`cylsweep`: parse the arguments, run the command, report a `CylsweepError` in one line."""
+"""`cylsweep`: parse the arguments, run the command, report a `CylsweepError` in one line.
+
+Nothing here imports JAX, matplotlib or h5py: `--version`, `--help` and the errors found
+before a command computes answer at once (docs/performance.md; tests/test_startup.py). Each
+command imports what it uses, and turns on the compilation cache just before it needs JAX
+(`cylsweep.cli.commands`).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +12,10 @@ import os
 import sys
 from collections.abc import Sequence
 
+from cylsweep import store
 from cylsweep.cli.parser import build_parser
 from cylsweep.errors import CylsweepError
 from cylsweep.runtime import hang_guard, stderr_filter
-from cylsweep.store import writer as store
 
 
 def _logging(verbosity: int) -> None:
@@ -24,23 +30,26 @@ def _logging(verbosity: int) -> None:
         root.setLevel(logging.DEBUG if verbosity > 1 else logging.INFO)
 
 
+def _figures_to_files() -> None:
+    """Figures go to files; never open a window: matplotlib's Agg backend, chosen without
+    importing matplotlib (a command that draws imports it; its worker processes inherit it)."""
+    if "matplotlib" in sys.modules:
+        sys.modules["matplotlib"].use("Agg")
+    else:
+        os.environ["MPLBACKEND"] = "Agg"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _logging(getattr(args, "verbose", 0))
-    import matplotlib
-
-    matplotlib.use("Agg")  # figures go to files; never open a window
-    if args.command != "bench":  # the benchmark measures compilation, so it never skips it
-        from cylsweep.engine import compilation_cache
-
-        compilation_cache.enable()
+    _figures_to_files()
     hang_guard.enable(args.command)
     try:
         return args.func(args)
     except CylsweepError as exc:
         print(f"cylsweep {args.command}: error: {exc}", file=sys.stderr)
-        if store.ABANDONED:
+        if store.abandoned():
             stderr_filter.exit_now(exc.exit_code)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -1,4 +1,9 @@
-"""The command line: every command, its arguments and their help."""
+"""The command line: every command, its arguments and their help.
+
+It imports no JAX, matplotlib or h5py (its choices come from `cylsweep.names`, the commands
+import what they use), so that `--version`, `--help` and a bad argument answer at once
+(docs/performance.md; tests/test_startup.py).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,8 @@ import argparse
 from typing import Any
 
 from cylsweep import __version__
-from cylsweep.analysis.results import CHANNEL_CHOICES
 from cylsweep.cli import commands
-from cylsweep.config.job import EXECUTOR_KINDS
-from cylsweep.model.equations import MODELS
+from cylsweep.names import CHANNEL_CHOICES, EXECUTOR_KINDS, MODELS
 
 #: --overwrite of the commands that replace their own earlier outputs.
 OWN_OUTPUTS_HELP = (
@@ -120,12 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     fitmap = _analysis_parser(
         add, "fitmap", "FIT heatmaps over (D*, A*, P*) and the share above 90 %%", commands.fitmap
     )
-    fitmap.add_argument(
-        "--format",
-        default="png",
-        metavar="FORMATS",
-        help="figure formats, comma-separated, of png and svg (default png; png,svg for both)",
-    )
+    _format_option(fitmap)
     fitmap.add_argument(
         "--input",
         metavar="INDICES",
@@ -151,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="YAML file with a theta: block whose scales give the figure's units "
         "(default: the seed's experimental θ)",
     )
+    _format_option(worst)
     certify = _analysis_parser(
         add,
         "certify",
@@ -274,3 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     summary.add_argument("--json", action="store_true", help="print one JSON object")
     summary.set_defaults(func=commands.summary)
     return parser
+
+
+def _format_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--format",
+        default="png",
+        metavar="FORMATS",
+        help="figure formats, comma-separated, of png and svg (default png; png,svg for both)",
+    )

@@ -1,14 +1,21 @@
-"""Blocks shared by the configuration files: dimensional θ and the test inputs."""
+"""Blocks shared by the configuration files: dimensional θ and the test inputs.
+
+Reading and checking a block imports no JAX: the model's objects (`Theta`, the signals), which
+are JAX arrays, are imported by the methods that build them (`to_theta`, `to_signal`), so that
+an error in a file answers at once (docs/performance.md).
+"""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, get_args
+from typing import TYPE_CHECKING, Annotated, Literal, get_args
 
 from pydantic import Field, model_validator
 
 from cylsweep.config.loading import UNION_TAGS, Block, Number, PositiveNumber
-from cylsweep.model.inputs import Chirp, MultiSine, Signal, Sine, Step, Tabulated, schroeder_phases
-from cylsweep.model.params import Theta
+
+if TYPE_CHECKING:
+    from cylsweep.model.inputs import Signal
+    from cylsweep.model.params import Theta
 
 
 class ThetaBlock(Block):
@@ -30,6 +37,8 @@ class ThetaBlock(Block):
         return self
 
     def to_theta(self) -> Theta:
+        from cylsweep.model.params import Theta
+
         return Theta.from_mapping(self.model_dump())
 
 
@@ -39,6 +48,8 @@ class SineInput(Block):
     frequency: PositiveNumber = Field(description="frequency (Hz, or 1/T_s when non-dimensional)")
 
     def to_signal(self) -> Signal:
+        from cylsweep.model.inputs import Sine
+
         return Sine(self.amplitude, self.frequency)
 
 
@@ -50,6 +61,8 @@ class ChirpInput(Block):
     duration: PositiveNumber
 
     def to_signal(self) -> Signal:
+        from cylsweep.model.inputs import Chirp
+
         return Chirp(self.amplitude, self.f0, self.f1, self.duration)
 
 
@@ -60,6 +73,8 @@ class StepInput(Block):
     duration: PositiveNumber
 
     def to_signal(self) -> Signal:
+        from cylsweep.model.inputs import Step
+
         return Step(self.amplitude, self.time, self.duration)
 
 
@@ -77,6 +92,8 @@ class TabulatedInput(Block):
         return self
 
     def to_signal(self) -> Signal:
+        from cylsweep.model.inputs import Tabulated
+
         return Tabulated(self.times, self.values)
 
 
@@ -104,6 +121,8 @@ class MultiSineInput(Block):
     duration: PositiveNumber
 
     def to_signal(self) -> Signal:
+        from cylsweep.model.inputs import MultiSine, schroeder_phases
+
         n = len(self.frequencies)
         return MultiSine([self.amplitude] * n, self.frequencies, schroeder_phases(n), self.duration)
 

@@ -7,14 +7,12 @@ import re
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from cylsweep.config.blocks import InputBlock
 from cylsweep.config.loading import Block, Integer, Number, PositiveNumber, parse, read_yaml
 from cylsweep.errors import ConfigError
-from cylsweep.model.equations import MODELS
-from cylsweep.solve.settings import SOLVERS
+from cylsweep.names import EXECUTOR_KINDS, MODELS, SOLVER_NAMES
 
 
 class AxisSpec(Block):
@@ -63,6 +61,8 @@ class AxisSpec(Block):
     def points(self) -> list[float]:
         if self.values is not None:
             return [float(v) for v in self.values]
+        import numpy as np  # here: reading a job file needs no numpy (docs/performance.md)
+
         if self.linspace is not None:
             return [float(v) for v in np.linspace(*self.linspace, self.num)]
         return [float(v) for v in np.logspace(*self.logspace, self.num)]
@@ -147,11 +147,9 @@ class DurationSpec(Block):
         return self
 
 
-SolverName = Literal[tuple(SOLVERS)]  # type: ignore[valid-type]
+SolverName = Literal[SOLVER_NAMES]  # type: ignore[valid-type]
 ModelName = Literal[MODELS]  # type: ignore[valid-type]
 
-#: Where a sweep's tiles are solved (`cylsweep.run.executors`).
-EXECUTOR_KINDS = ("local", "dask", "slurm")
 ExecutorKind = Literal[EXECUTOR_KINDS]  # type: ignore[valid-type]
 
 

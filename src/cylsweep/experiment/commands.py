@@ -1,25 +1,28 @@
-"""The three experiment commands as library calls; `cli.py` only parses and prints."""
+"""The three experiment commands as library calls; `cli.py` only parses and prints.
+
+What solves and draws (JAX, matplotlib) is imported once the config, the options, the
+targets and the data have been checked, so that an error in them answers at once
+(docs/performance.md).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from cylsweep.analysis.cache import write_json
-from cylsweep.analysis.figures import VECTOR_FORMAT
 from cylsweep.config.info import load_info_config
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
-from cylsweep.experiment.config import load_synth_config
-from cylsweep.experiment.figures import validation_figure
-from cylsweep.experiment.identify import identify, parse_free
-from cylsweep.experiment.synth import generate
-from cylsweep.experiment.validate import validate
-from cylsweep.model.params import THETA_FIELDS, THETA_UNITS, Theta
+from cylsweep.experiment.config import load_synth_config, parse_free
+from cylsweep.names import THETA_FIELDS, THETA_UNITS, VECTOR_FORMAT
 from cylsweep.runtime.outputs import refuse_existing, refuse_foreign, replacing, writing_into
+
+if TYPE_CHECKING:
+    from cylsweep.model.params import Theta
 
 FIGURE_FORMATS = ("png", VECTOR_FORMAT)
 #: Top-level keys of validation.json: what tells an earlier output of `validate` apart.
@@ -36,6 +39,7 @@ def run_validate(
     data_path: str | Path,
     out_dir: str | Path | None,
     overwrite: bool = False,
+    before_jax: Callable[[], None] = lambda: None,
 ) -> dict:
     """Both models against measured data: `cylsweep validate`.
 
@@ -53,6 +57,8 @@ def run_validate(
     - `out_dir`: the directory to write into; by default
       `results/experiment/<data file name>/`.
     - `overwrite`: let it replace files that are not its own earlier outputs.
+    - `before_jax`: called once the inputs are checked, before JAX is imported (the command
+      line turns on the compilation cache there).
 
     **Returns:** the summary written to `validation.json`: per model its end status and
     FIT table, the samples in the fit, θ, the config, the figures written.
@@ -61,13 +67,18 @@ def run_validate(
     cannot be used, the output directory is a file, a target is foreign, or a file cannot
     be written.
     """
-    theta = load_info_config(config).theta.to_theta()
+    block = load_info_config(config).theta
     out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
     _refuse_file_as_directory(out)
     targets = {out / "validation.json": VALIDATION_KEYS}
     targets |= {out / f"validation.{ext}": () for ext in FIGURE_FORMATS}
     refuse_foreign(targets, overwrite, ExperimentError, "validate")
     measurement = data.load(data_path)
+    before_jax()
+    from cylsweep.experiment.figures import validation_figure
+    from cylsweep.experiment.validate import validate
+
+    theta = block.to_theta()
     result = validate(theta, measurement)
     summary = result.summary() | {"config": str(config), "theta": theta.as_dict()}
     with writing_into(out, ExperimentError):
@@ -101,6 +112,7 @@ def run_identify(
     model: str = "proposed",
     overwrite: bool = False,
     stage: Callable[[str], None] = lambda text: None,
+    before_jax: Callable[[], None] = lambda: None,
 ) -> dict:
     """Estimate some parameters of θ from measured data: `cylsweep identify`.
 
@@ -122,6 +134,8 @@ def run_identify(
     - `model`: the model fitted, "proposed" or "conventional".
     - `overwrite`: let it replace an existing `identified.yaml` or `identify.json`.
     - `stage`: told what is being done (reading, the fit, validation), for progress.
+    - `before_jax`: called once the inputs are checked, before JAX is imported (the command
+      line turns on the compilation cache there).
 
     **Returns:** the summary written to `identify.json`.
 
@@ -130,7 +144,7 @@ def run_identify(
     is constant), the output directory is a file, a target exists without `overwrite`, or
     a file cannot be written.
     """
-    theta0 = load_info_config(config).theta.to_theta()
+    block = load_info_config(config).theta
     names = parse_free(free)
     out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
     _refuse_file_as_directory(out)
@@ -140,6 +154,11 @@ def run_identify(
     stage(f"reading {data_path}")
     measurement = data.load(data_path)
     crossval = data.load(crossval_path) if crossval_path is not None else None
+    before_jax()
+    from cylsweep.experiment.identify import identify
+    from cylsweep.experiment.validate import validate
+
+    theta0 = block.to_theta()
     stage(
         f"Levenberg–Marquardt on {len(measurement.time)} samples, free {', '.join(names)} "
         "(the first run compiles the model and its Jacobian)"
@@ -173,7 +192,11 @@ def run_identify(
 
 
 def run_synth(
-    config: str | Path, output: str | Path, experiment: str | None, overwrite: bool = False
+    config: str | Path,
+    output: str | Path,
+    experiment: str | None,
+    overwrite: bool = False,
+    before_jax: Callable[[], None] = lambda: None,
 ) -> dict:
     """Generate one synthetic experiment and write it as a data file: `cylsweep synth`.
 
@@ -189,6 +212,8 @@ def run_synth(
     - `experiment`: the name of the experiment in `synth.experiments`; by default the
       first.
     - `overwrite`: let it replace an existing `output`.
+    - `before_jax`: called once the inputs are checked, before JAX is imported (the command
+      line turns on the compilation cache there).
 
     **Returns:** a dict: the `experiment`, the `output` path, its `samples`, `duration_s`
     and `sample_interval_s`.
@@ -201,6 +226,9 @@ def run_synth(
     refuse_existing(output, overwrite, ExperimentError, "data file (.csv, .csv.gz or .h5)")
     cfg = load_synth_config(config)
     name = experiment or next(iter(cfg.synth.experiments))
+    before_jax()
+    from cylsweep.experiment.synth import generate
+
     measurement = generate(cfg, name)
     comment = (
         f"synthetic experiment {name!r} of {Path(config).as_posix()} "

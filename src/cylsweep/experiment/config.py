@@ -1,8 +1,10 @@
-"""The file of `cylsweep synth`: a synthetic experiment from a richer truth than the model."""
+"""The file of `cylsweep synth`: a synthetic experiment from a richer truth than the model; and
+`--free` of `cylsweep identify`. Both are checked without JAX (docs/performance.md)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -10,6 +12,8 @@ from pydantic import ConfigDict, Field, model_validator
 
 from cylsweep.config.blocks import ChirpInput, MultiSineInput, ThetaBlock
 from cylsweep.config.loading import Block, Integer, Number, PositiveNumber, parse, read_yaml
+from cylsweep.errors import ExperimentError
+from cylsweep.names import THETA_FIELDS
 
 
 class FrictionBlock(Block):
@@ -84,3 +88,18 @@ class SynthConfig(Block):
 
 def load_synth_config(path: str | Path) -> SynthConfig:
     return parse(SynthConfig, read_yaml(path), path)
+
+
+def parse_free(text: str | Sequence[str]) -> tuple[str, ...]:
+    """'D,b,C' -> ('D', 'b', 'C'), each a field of θ, no repeats."""
+    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text)]
+    names = [n for n in names if n]
+    unknown = [n for n in names if n not in THETA_FIELDS]
+    if unknown or not names:
+        raise ExperimentError(
+            f"--free: unknown parameter {', '.join(unknown) or '(none given)'}; choose from "
+            f"{', '.join(THETA_FIELDS)}"
+        )
+    if len(set(names)) != len(names):
+        raise ExperimentError(f"--free: a parameter is named twice in {','.join(names)}")
+    return tuple(names)

@@ -39,6 +39,7 @@ import numpy as np
 import optimistix as optx
 
 from cylsweep.errors import ExperimentError
+from cylsweep.experiment.config import parse_free  # noqa: F401 (offered here too)
 from cylsweep.experiment.data import Measurement
 from cylsweep.experiment.drive import solve_on_times
 from cylsweep.experiment.validate import (
@@ -57,21 +58,6 @@ DEFAULT_FREE = ("D", "b", "C")
 #: makes the cost jitter between nearby parameters, and Levenberg–Marquardt then spends its
 #: steps rejecting that jitter (docs/performance.md, "Numbers kept out of the code").
 IDENTIFY_SETTINGS = SolverSettings(method="tsit5", rtol=1e-10, atol=1e-12)
-
-
-def parse_free(text: str | Sequence[str]) -> tuple[str, ...]:
-    """'D,b,C' -> ('D', 'b', 'C'), each a field of θ, no repeats."""
-    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text)]
-    names = [n for n in names if n]
-    unknown = [n for n in names if n not in THETA_FIELDS]
-    if unknown or not names:
-        raise ExperimentError(
-            f"--free: unknown parameter {', '.join(unknown) or '(none given)'}; choose from "
-            f"{', '.join(THETA_FIELDS)}"
-        )
-    if len(set(names)) != len(names):
-        raise ExperimentError(f"--free: a parameter is named twice in {','.join(names)}")
-    return tuple(names)
 
 
 def with_values(theta: Theta, free: Sequence[str], values: Any) -> Theta:

@@ -26,9 +26,8 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from cylsweep.model.params import Theta
+from cylsweep.names import CHANNELS, MODELS
 
-MODELS = ("conventional", "proposed")
-CHANNELS = ("s", "v", "p_cap", "p_rod", "f")
 N_CHANNELS = len(CHANNELS)
 
 

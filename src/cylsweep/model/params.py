@@ -31,6 +31,7 @@ import numpy as np
 
 from cylsweep.errors import ParameterError
 from cylsweep.model.arrays import namespace
+from cylsweep.names import THETA_FIELDS, THETA_UNITS  # noqa: F401 (offered here too)
 
 
 def _is_concrete(value: Any) -> bool:
@@ -51,17 +52,6 @@ def _check_positive(name: str, value: Any) -> None:
         _require(array > 0, lambda: f"{name} must be positive, got {value!r}")
 
 
-THETA_FIELDS = ("M", "D", "L", "A_cap", "A_rod", "b", "C", "P")
-THETA_UNITS = {
-    "M": "kg",
-    "D": "N s/m",
-    "L": "m",
-    "A_cap": "m^2",
-    "A_rod": "m^2",
-    "b": "Pa",
-    "C": "m^(5/2)/kg^(1/2)",
-    "P": "Pa",
-}
 THETA_LONG_NAMES = {
     "M": "moving mass",
     "D": "viscous damping coefficient",

@@ -10,10 +10,10 @@ from pathlib import Path
 from typing import Any
 
 from cylsweep.config.job import JobConfig
+from cylsweep.config.overrides import apply_overrides  # noqa: F401 (offered here too)
 from cylsweep.engine import kernel_store
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine, TileResult
-from cylsweep.errors import StoreError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import FIT_METHOD, Plan, plan_job
 from cylsweep.job.plan import resolved_yaml as _resolved_yaml
@@ -29,29 +29,6 @@ from cylsweep.store.layout import Layout
 from cylsweep.store.writer import ResultStore
 
 _log = logging.getLogger("cylsweep.run")
-
-
-def apply_overrides(job: JobConfig, output: str | None, tile_size: int | None) -> JobConfig:
-    """`job` with the `-o` and `--tile-size` options of `cylsweep run` applied.
-
-    **Arguments:**
-
-    - `job`: a validated job (`cylsweep.config.job.load_job`).
-    - `output`: the result file's path, replacing `job.output`; None keeps the job's.
-    - `tile_size`: points per tile, replacing `job.tile_size`; None keeps the job's.
-
-    **Returns:** a copy of `job` with those keys changed, or `job` itself if neither is given.
-
-    **Raises:** `StoreError` if `tile_size` is below 1.
-    """
-    changes: dict[str, Any] = {}
-    if output is not None:
-        changes["output"] = output
-    if tile_size is not None:
-        if tile_size < 1:
-            raise StoreError(f"--tile-size must be >= 1, got {tile_size}")
-        changes["tile_size"] = tile_size
-    return job.model_copy(update=changes) if changes else job
 
 
 def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:

@@ -15,14 +15,11 @@ import numpy as np
 
 from cylsweep.errors import ParameterError
 from cylsweep.model.arrays import namespace
+from cylsweep.names import SOLVER_NAMES
 
 #: The solvers a job or `simulate` may name.
-SOLVERS = {
-    "tsit5": diffrax.Tsit5,
-    "dopri5": diffrax.Dopri5,
-    "dopri8": diffrax.Dopri8,
-    "kvaerno5": diffrax.Kvaerno5,
-}
+_SOLVER_CLASSES = (diffrax.Tsit5, diffrax.Dopri5, diffrax.Dopri8, diffrax.Kvaerno5)
+SOLVERS = dict(zip(SOLVER_NAMES, _SOLVER_CLASSES, strict=True))
 
 #: The explicit solvers: those that `cylsweep.solve.group` can step as groups of points.
 EXPLICIT = ("tsit5", "dopri5", "dopri8")

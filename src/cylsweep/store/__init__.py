@@ -7,3 +7,16 @@
 - `disk`: the free-space check and the reserve behind it.
 - `provenance`: what a file records about how it was made.
 """
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def abandoned() -> list[Path]:
+    """`writer.ABANDONED`, the files whose handle could not be closed after a failed write,
+    read without importing the writer (and JAX with it): a process that never imported it
+    wrote no file."""
+    writer = sys.modules.get(f"{__name__}.writer")
+    return list(writer.ABANDONED) if writer is not None else []

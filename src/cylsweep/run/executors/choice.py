@@ -19,10 +19,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import ValidationError
-
 from cylsweep.config.job import ExecutorSpec, JobConfig, local_cluster_workers
-from cylsweep.errors import ConfigError
+from cylsweep.config.overrides import FLAGS, with_command_line  # noqa: F401 (offered here too)
 from cylsweep.job.plan import Plan
 from cylsweep.run.executors.base import Executor, default_workers
 from cylsweep.run.executors.local import LocalExecutor
@@ -39,57 +37,6 @@ def start(spec: ExecutorSpec, **dask_options: Any) -> Executor:
     from cylsweep.run.executors.dask import DaskExecutor
 
     return DaskExecutor(spec, **dask_options)
-
-
-#: The command-line flag of each key of `ExecutorSpec` it can set.
-FLAGS = {
-    "kind": "--executor",
-    "cluster": "--cluster",
-    "scheduler": "--scheduler",
-    "slurm": "executor.slurm",
-}
-
-
-def with_command_line(
-    job: JobConfig, executor: str | None, cluster: str | None, scheduler: str | None
-) -> JobConfig:
-    """`job` with the executor flags of `cylsweep run` applied.
-
-    `--cluster` or `--scheduler` alone imply `--executor dask`, and either replaces the other
-    one given in the job file; `--executor local` ignores the job file's cluster settings, and
-    `--executor slurm` its cluster or scheduler (it uses the job file's `slurm` block, or the
-    defaults). Problems are one-line `ConfigError`s naming the flag.
-    """
-    changes: dict[str, Any] = {}
-    if cluster is not None:
-        changes |= {"cluster": cluster, "scheduler": None, "security": None}
-    if scheduler is not None:
-        changes |= {"scheduler": scheduler, "cluster": None}
-    if executor is not None:
-        changes["kind"] = executor
-    elif changes:
-        changes["kind"] = "dask"
-    if not changes:
-        return job
-    if cluster is not None and scheduler is not None:
-        raise ConfigError("--cluster and --scheduler exclude each other; choose one")
-    if executor in ("local", "slurm"):
-        if cluster is not None or scheduler is not None:
-            flag = "--cluster" if cluster is not None else "--scheduler"
-            raise ConfigError(f"{flag} needs --executor dask")
-        changes |= {"cluster": None, "scheduler": None}
-        if executor == "local":
-            changes["security"] = None
-    if changes["kind"] != "slurm":
-        changes["slurm"] = None
-    try:
-        spec = ExecutorSpec.model_validate(job.executor.model_dump() | changes)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        field = str(first["loc"][0]) if first["loc"] else ""
-        text = first["msg"].removeprefix("Value error, ")
-        raise ConfigError(f"{FLAGS.get(field, 'executor')}: {text}") from None
-    return job.model_copy(update={"executor": spec})
 
 
 def planned_workers(spec: ExecutorSpec) -> int | None:
