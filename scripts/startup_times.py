@@ -25,21 +25,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-COMMANDS = [
-    "info",
-    "run",
-    "fitmap",
-    "worst",
-    "certify",
-    "report",
-    "bench",
-    "validate",
-    "identify",
-    "synth",
-    "show",
-    "compare",
-    "summary",
-]
 
 #: A job file that fails validation: the grid's A* lies outside (0, 1].
 BAD_CONFIG = (
@@ -56,7 +41,7 @@ def cases(scratch: Path) -> list[tuple[str, list[str]]]:
     bad = scratch / "bad.yaml"
     bad.write_text(BAD_CONFIG)
     out = [("--version", ["--version"]), ("--help", ["--help"])]
-    out += [(f"{c} --help", [c, "--help"]) for c in COMMANDS]
+    out += [(f"{c} --help", [c, "--help"]) for c in commands()]
     out += [
         ("run missing.yaml", ["run", "missing.yaml"]),
         ("run bad.yaml", ["run", str(bad)]),
@@ -75,6 +60,14 @@ def cases(scratch: Path) -> list[tuple[str, list[str]]]:
         ("synth missing.yaml", ["synth", "missing.yaml", "-o", "out.csv"]),
     ]
     return out
+
+
+def commands() -> list[str]:
+    """The commands of the `cylsweep` measured, from its parser."""
+    from cylsweep.cli.parser import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return list(sub.choices)
 
 
 def command() -> list[str]:

@@ -15,6 +15,24 @@ SYNTH = "configs/synth.yaml"
 COARSE = "results/reference/coarse.h5"
 CROSSVAL = "results/experiment/crossval.csv.gz"
 
+#: Every command of `cylsweep`, as a user reads them in `--help` (the parser is checked
+#: against this list, tests/test_cli_help.py).
+COMMANDS = [
+    "info",
+    "show",
+    "compare",
+    "summary",
+    "run",
+    "fitmap",
+    "worst",
+    "certify",
+    "report",
+    "bench",
+    "validate",
+    "identify",
+    "synth",
+]
+
 #: `cylsweep` as a user starts it.
 CYLSWEEP = (sys.executable, "-m", "cylsweep")
 #: The environment of those processes: this one's, with Python's warnings off.

@@ -4,24 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from cli_helpers import COMMANDS
 from cylsweep.cli.main import main
 from cylsweep.cli.parser import build_parser
-
-COMMANDS = [
-    "info",
-    "show",
-    "compare",
-    "summary",
-    "run",
-    "fitmap",
-    "worst",
-    "certify",
-    "report",
-    "bench",
-    "validate",
-    "identify",
-    "synth",
-]
 
 
 def test_the_parser_knows_every_command():

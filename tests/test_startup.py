@@ -20,6 +20,7 @@ from typing import NamedTuple
 import pytest
 
 import cylsweep
+from cli_helpers import COMMANDS
 from cylsweep import names
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,21 +32,6 @@ HEAVY = ("jax", "jaxlib", "equinox", "diffrax", "matplotlib", "xarray")
 #: Nor these, where no result file is opened.
 NO_FILE = ("h5py",)
 
-COMMANDS = [
-    "info",
-    "run",
-    "fitmap",
-    "worst",
-    "certify",
-    "report",
-    "bench",
-    "validate",
-    "identify",
-    "synth",
-    "show",
-    "compare",
-    "summary",
-]
 
 MISSING_RESULTS = "missing.h5: no such file; give the HDF5 file that `cylsweep run` wrote"
 

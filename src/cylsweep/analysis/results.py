@@ -53,20 +53,20 @@ ATTRIBUTES = (
 
 def _required() -> tuple[str, ...]:
     """`REQUIRED`: the datasets an analysis reads; a file without one of them is refused."""
-    from cylsweep.store.layout import (
-        DONE,
-        FIT,
-        FIT_REASON,
-        INPUT_SPEC,
-        SOLVER_PASS,
-        STATUS,
-        T_E,
-        T_FIT,
-        T_U,
-    )
+    from cylsweep.store import layout as lay
 
-    layout = (FIT, FIT_REASON, STATUS, T_E, T_FIT, DONE, SOLVER_PASS, T_U, INPUT_SPEC)
-    return (*(v.name for v in layout), *AXES)
+    read = (
+        lay.FIT,
+        lay.FIT_REASON,
+        lay.STATUS,
+        lay.T_E,
+        lay.T_FIT,
+        lay.DONE,
+        lay.SOLVER_PASS,
+        lay.T_U,
+        lay.INPUT_SPEC,
+    )
+    return (*(v.name for v in read), *AXES)
 
 
 def __getattr__(name: str) -> Any:
@@ -227,17 +227,7 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         )
     from cylsweep.config.job import JobConfig
     from cylsweep.config.loading import parse, read_yaml_text
-    from cylsweep.store.layout import (
-        DONE,
-        FIT,
-        FIT_REASON,
-        INPUT_SPEC,
-        SOLVER_PASS,
-        STATUS,
-        T_E,
-        T_FIT,
-        T_U,
-    )
+    from cylsweep.store import layout as lay
 
     _require(f, path, _required())
     # Only the attributes an analysis uses: HDF5 can hang on a damaged attribute it reads.
@@ -248,7 +238,7 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         job = parse(JobConfig, read_yaml_text(attrs["config_yaml"], source), source)
     except ConfigError as exc:
         raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
-    done = f[DONE.name][...]
+    done = f[lay.DONE.name][...]
     if not np.isin(done, (0, 1)).all():
         raise AnalysisError(damaged(path, "done holds values other than 0 and 1"))
     done = done.astype(bool)
@@ -266,15 +256,15 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         A=f["A"][...],
         P=f["P"][...],
         spacing=spacing,
-        input_specs=[json.loads(s) for s in f[INPUT_SPEC.name].asstr()[...]],
-        T_u=f[T_U.name][...],
-        fit=f[FIT.name][...],
-        fit_reason=f[FIT_REASON.name][...],
-        status=f[STATUS.name][...],
-        t_e=f[T_E.name][...],
-        t_fit=f[T_FIT.name][...],
+        input_specs=[json.loads(s) for s in f[lay.INPUT_SPEC.name].asstr()[...]],
+        T_u=f[lay.T_U.name][...],
+        fit=f[lay.FIT.name][...],
+        fit_reason=f[lay.FIT_REASON.name][...],
+        status=f[lay.STATUS.name][...],
+        t_e=f[lay.T_E.name][...],
+        t_fit=f[lay.T_FIT.name][...],
         done=done,
-        solver_pass=f[SOLVER_PASS.name][...],
+        solver_pass=f[lay.SOLVER_PASS.name][...],
     )
 
 
