@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -333,6 +334,7 @@ def show(args: argparse.Namespace) -> int:
     _start_jax()
     from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.figures import save
+    from cylsweep.analysis.fitmap import check_formats
     from cylsweep.analysis.show import draw, point, write_csv
     from cylsweep.errors import AnalysisError
     from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
@@ -346,18 +348,27 @@ def show(args: argparse.Namespace) -> int:
     stem = out_dir / (
         f"show_input{pt.input}_{numbers}" + ("_solved" if pt.source == "solved" else "")
     )
-    targets = {stem.with_suffix(".png"): (), stem.with_suffix(".svg"): ()}
-    if args.csv:
+    formats = check_formats(_items(args.format) or [])
+    targets = {stem.with_suffix(f".{fmt}"): () for fmt in formats}
+    if args.csv == "file":
         targets[stem.with_suffix(".csv")] = ("t_s,",)
     refuse_foreign(targets, args.overwrite, AnalysisError, "show")
     with writing_into(out_dir, AnalysisError):
-        files = [str(p) for p in save(draw(pt, rf.input_label(pt.input), theta), stem)]
-        if args.csv:
+        figure = draw(pt, rf.input_label(pt.input), theta)
+        files = [str(p) for p in save(figure, stem, formats)]
+        if args.csv == "file":
             with replacing(stem.with_suffix(".csv")) as tmp:
                 write_csv(pt, tmp, theta)
             files.append(str(stem.with_suffix(".csv")))
     out = pt.summary() | {"files": files}
-    print(json.dumps(out, indent=2) if args.json else format.point(out))
+    text = json.dumps(out, indent=2) if args.json else format.point(out)
+    if args.csv == "-":  # stdout holds the CSV alone, so that it can be piped
+        with tempfile.TemporaryDirectory() as scratch:
+            write_csv(pt, Path(scratch) / "responses.csv", theta)
+            sys.stdout.write((Path(scratch) / "responses.csv").read_text())
+        print(text, file=sys.stderr)
+    else:
+        print(text)
     return 0
 
 

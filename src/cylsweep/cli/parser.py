@@ -8,7 +8,10 @@ import what they use), so that `--version`, `--help` and a bad argument answer a
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from typing import Any
+
+import shtab
 
 from cylsweep import __version__
 from cylsweep.cli import commands
@@ -53,18 +56,37 @@ def _verbosity() -> argparse.ArgumentParser:
     return common
 
 
-def build_parser() -> argparse.ArgumentParser:
+class CommandLine(argparse.ArgumentParser):
+    """The top-level parser: an argument that no part of the command line knows is reported
+    with the usage of the command it was given to, not with the top-level usage."""
+
+    commands: dict[str, argparse.ArgumentParser]
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> Any:
+        parsed, extra = self.parse_known_args(args, namespace)
+        if extra:
+            owner = self.commands.get(getattr(parsed, "command", None) or "", self)
+            owner.error(f"unrecognized arguments: {' '.join(extra)}")
+        return parsed
+
+
+def build_parser() -> CommandLine:
     common = _verbosity()
-    parser = argparse.ArgumentParser(
+    parser = CommandLine(
         prog="cylsweep",
         description="Compare the conventional and the proposed hydraulic-cylinder models.",
+        epilog="Shell completion: cylsweep --print-completion bash > "
+        "~/.local/share/bash-completion/completions/cylsweep (or zsh, tcsh).",
         parents=[common],
     )
     parser.add_argument("--version", action="version", version=f"cylsweep {__version__}")
+    shtab.add_argument_to(parser, ["--print-completion"], help="print a shell completion script")
     sub = parser.add_subparsers(dest="command", required=True)
+    parser.commands = {}
 
     def add(name: str, **kwargs: Any) -> argparse.ArgumentParser:
-        return sub.add_parser(name, parents=[common], **kwargs)
+        parser.commands[name] = sub.add_parser(name, parents=[common], **kwargs)
+        return parser.commands[name]
 
     info = add("info", help="show θ*, the scales and the non-dimensional input")
     info.add_argument("config", help="YAML file with a theta: block (and optionally input:)")
@@ -245,7 +267,16 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument(
         "-o", "--output", help="output directory (default results/<file stem>/)", default=None
     )
-    show.add_argument("--csv", action="store_true", help="also write the responses as CSV")
+    _format_option(show)
+    show.add_argument(
+        "--csv",
+        nargs="?",
+        const="file",
+        choices=["file", "-"],
+        metavar="-",
+        help="also write the responses as CSV beside the figure; `--csv -` prints them to "
+        "stdout instead (and the summary to stderr)",
+    )
     show.add_argument("--json", action="store_true", help="print one JSON object")
     show.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     show.set_defaults(func=commands.show)
@@ -272,7 +303,22 @@ def build_parser() -> argparse.ArgumentParser:
     summary.add_argument("results", help="HDF5 result file of `cylsweep run`")
     summary.add_argument("--json", action="store_true", help="print one JSON object")
     summary.set_defaults(func=commands.summary)
+    _complete_paths(parser.commands.values())
     return parser
+
+
+def _complete_paths(commands: Any) -> None:
+    """Shell completion offers files for every positional argument (result files, configs)
+    and for -o/--output and the options that name a file."""
+    for cmd in commands:
+        for action in cmd._actions:
+            names = set(action.option_strings)
+            if (not names and action.dest != "help") or names & PATH_OPTIONS:
+                action.complete = shtab.FILE  # type: ignore[attr-defined]
+
+
+#: The options whose value is a path.
+PATH_OPTIONS = {"-o", "--output", "--theta", "--data", "--validate"}
 
 
 def _format_option(parser: argparse.ArgumentParser) -> None:
