@@ -75,7 +75,7 @@ def test_summary_counts_undefined_points_by_reason(edited):
 
     text = format_summary(summary)
     assert _line(text, "p_cap").endswith(
-        "% > 90 % of 123 defined; 5 undefined (constant reference 4, unresolved integral 1)"
+        "% of 123 defined; 5 undefined (constant reference 4, unresolved integral 1)"
     )
     assert "2 undefined (not finite 1, unresolved integral 1)" in _line(text, "f")
     assert _line(text, "min").endswith(
@@ -159,7 +159,7 @@ def _quick_fitmap(monkeypatch):
     """`cylsweep fitmap` without the certificate's solves and with one map, of p_cap and input
     0, of the twelve (both slow, and covered by test_analysis_cli.py)."""
 
-    def one_map(rf, out_dir, uncertainty, formats=("png",), maps=None, processes=None):
+    def one_map(rf, out_dir, uncertainty, formats=("png",), maps=None, processes=None, drawn=None):
         fig = fitmap.draw(rf, 0, "p_cap", fitmap.colour_norm(rf), uncertainty)
         return save(fig, fitmap.figure_stem(out_dir, "p_cap", 0), formats)
 

@@ -187,9 +187,31 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 entry["where"] = _location(f, index)
             out["fit"][name] = entry
         out["failed_tiles"] = json.loads(f.attrs.get("failed_tiles", "[]"))
-        out["wall_time_s"] = float(f.attrs.get("wall_time_s", np.nan))
-        out["trajectories_per_s"] = float(f.attrs.get("trajectories_per_s", np.nan))
+        out |= _timing(f.attrs.get("run_history", "[]"), out["points_done"])
     return out
+
+
+def _timing(history_text: Any, points_done: int) -> dict[str, Any]:
+    """The time of the runs that finished on a file, and the rate of what they solved.
+
+    A run that was interrupted records nothing: the points it solved count as done, not as
+    timed. So the rate is the finished runs' trajectories over their wall time, never all
+    trajectories over the last run's time, and the time is NaN where no run finished.
+    """
+    try:
+        history = json.loads(history_text)
+        walls = [float(h["wall_s"]) for h in history]
+        timed = sum(int(h["points"]) for h in history)
+    except (ValueError, TypeError, KeyError):
+        history, walls, timed = [], [], 0
+    wall = sum(walls) if history else float("nan")
+    return {
+        "runs": len(history),
+        "wall_time_s": wall,
+        "points_timed": timed,
+        "points_untimed": max(points_done - timed, 0),
+        "trajectories_per_s": 2 * timed / wall if history and wall > 0 else float("nan"),
+    }
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -206,26 +228,30 @@ def format_summary(summary: dict[str, Any]) -> str:
     """
     lines = [
         f"{summary['file']}: {summary['points_done']}/{summary['points']} points "
-        f"(input x D* x A* x P*), {summary['wall_time_s']:.1f} s, "
-        f"{summary['trajectories_per_s']:.0f} trajectories/s"
+        f"(input x D* x A* x P*)",
+        "  " + _timing_text(summary),
     ]
     for model, counts in summary["status"].items():
         parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
         lines.append(f"  {model:12s} {parts}")
-    lines.append("  FIT [%]   min (where: input, D*, A*, P*)              median   share > 90 %")
+    rows = [("FIT [%]", "min", "where (input, D*, A*, P*)", "median", "share > 90 %", "")]
     for name, e in summary["fit"].items():
         undefined = undefined_text(e)
         if "min" not in e:
-            lines.append(
-                f"  {name:8s}  undefined everywhere" + (f": {undefined}" if undefined else "")
-            )
+            rows.append((name, "undefined everywhere", "", "", "", undefined))
             continue
         w = e["where"]
-        lines.append(
-            f"  {name:8s} {e['min']:8.3f} (in {w['input']}, {w['D']:.3g}, {w['A']:.3g}, "
-            f"{w['P']:.3g})   {e['median']:8.3f}   {100 * e['fraction_above_90']:5.1f} % > 90 % "
-            f"of {e['defined']} defined" + (f"; {undefined}" if undefined else "")
+        rows.append(
+            (
+                name,
+                f"{e['min']:.3f}",
+                f"{w['input']}, {w['D']:.3g}, {w['A']:.3g}, {w['P']:.3g}",
+                f"{e['median']:.3f}",
+                f"{100 * e['fraction_above_90']:.1f} % of {e['defined']} defined",
+                undefined,
+            )
         )
+    lines += _aligned(rows)
     failed = summary.get("failed_tiles", [])
     if failed:
         first = failed[0]
@@ -234,3 +260,44 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"points not done (tile {first['tile']}: {first['error']}); rerun with --resume"
         )
     return "\n".join(lines)
+
+
+def _timing_text(summary: dict[str, Any]) -> str:
+    runs, untimed = summary.get("runs", 0), summary.get("points_untimed", 0)
+    if not runs:
+        text = "time not recorded: no run on this file has finished"
+    else:
+        text = (
+            f"{summary['wall_time_s']:.1f} s in {runs} run{'s' if runs > 1 else ''}, "
+            f"{summary['trajectories_per_s']:.0f} trajectories/s"
+        )
+    if untimed:
+        text += f"; {untimed} points solved by an interrupted run, whose time is not recorded"
+    return text
+
+
+def _aligned(rows: list[tuple[str, ...]]) -> list[str]:
+    """Rows as columns: text left-aligned, numbers right-aligned, two spaces apart, then
+    what is undefined; an "undefined everywhere" row spans the number columns."""
+    widths = [max(len(r[k]) for r in rows if not _spanning(r)) for k in range(5)]
+    out = []
+    for r in rows:
+        if _spanning(r):
+            cells = [r[0].ljust(widths[0]), r[1]]
+        else:
+            cells = [
+                r[0].ljust(widths[0]),
+                r[1].rjust(widths[1]),
+                r[2].ljust(widths[2]),
+                r[3].rjust(widths[3]),
+                r[4].rjust(widths[4]),
+            ]
+        line = "  " + "  ".join(cells).rstrip()
+        if r[5]:
+            line += (": " if _spanning(r) else "; ") + r[5]
+        out.append(line)
+    return out
+
+
+def _spanning(row: tuple[str, ...]) -> bool:
+    return row[1] == "undefined everywhere"

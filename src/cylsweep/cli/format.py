@@ -27,7 +27,40 @@ def info(summary: dict[str, Any], with_input: bool) -> str:
 
 
 def dry_run(estimate: dict[str, Any]) -> str:
-    return "\n".join(f"{key:24s} {value}" for key, value in estimate.items())
+    """The estimate of `run --dry-run` for a person: sizes in KB/MB/GB, times in s or min
+    (`--json` keeps the plain numbers)."""
+    from cylsweep.store.disk import human
+
+    def shown(key: str, value: Any) -> str:
+        if key.endswith("_bytes") or key.startswith("file_bytes"):
+            return human(value)
+        if key.endswith("_s"):
+            return duration(value)
+        if isinstance(value, list):
+            return " x ".join(str(v) for v in value)
+        return str(value)
+
+    names = {
+        "file_bytes_uncompressed": "file size at most",
+        "memory_bytes": "memory",
+        "estimated_run_s": "estimated run",
+        "estimated_compile_s": "estimated compilation",
+    }
+    return "\n".join(
+        f"{names.get(key, key.replace('_', ' ')):26s} {shown(key, value)}"
+        for key, value in estimate.items()
+    )
+
+
+def duration(seconds: float) -> str:
+    """`4.2 s`, `3 min 05 s`, `2 h 04 min` (rounded for a person)."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, sec = divmod(round(seconds), 60)
+    if minutes < 60:
+        return f"{minutes} min {sec:02d} s"
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours} h {minutes:02d} min"
 
 
 def worst(path: Any, channel: str, out: dict[str, Any]) -> str:

@@ -276,11 +276,14 @@ def _run_tiles(
     if store.file.attrs.get("code_id") != provenance.code_id():
         store.set_attrs({"mixed_versions": 1})  # a resume that --allow-other-version let in
     total_wall = sum(h["wall_s"] for h in history)
+    # what the finished runs solved, over their time: a run that was interrupted recorded
+    # neither its points nor its time (`cylsweep.analysis.summary`)
+    timed = sum(h["points"] for h in history)
     store.set_attrs(
         {
             "run_history": json.dumps(history),
             "wall_time_s": total_wall,
-            "trajectories_per_s": 2 * plan.grid.n_points / total_wall if total_wall else 0.0,
+            "trajectories_per_s": 2 * timed / total_wall if total_wall else 0.0,
             "complete": int(store.done_mask().all()),
             "failed_tiles": json.dumps([f.as_dict() for f in failures]),
         }
