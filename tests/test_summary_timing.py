@@ -1,4 +1,5 @@
-"""Honest figures for partial and resumed runs, and estimates in human units (issue 25)."""
+"""Honest figures for partial and resumed runs, estimates in human units, and lines that fit
+logs (issue 25)."""
 
 import json
 import math
@@ -87,3 +88,14 @@ def test_the_dry_run_speaks_in_human_units():
         "estimated run              9.9 s",
         "estimated compilation      3 min 05 s",
     ]
+
+
+def test_a_long_note_stays_one_line_in_a_log(capfd):
+    from cylsweep.run.progress import terminal_progress
+
+    note = "loading the pair kernel (dopri8, group) from the kernel store; " * 3
+    progress = terminal_progress()  # stderr is a pipe here, as in a log
+    progress.note(note.strip())
+    progress.stop()
+    err = capfd.readouterr().err
+    assert note.strip() in err.splitlines()

@@ -140,7 +140,8 @@ def terminal_progress() -> Progress:
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
         TextColumn("{task.fields[eta]}"),
-        console=Console(stderr=True),
+        # soft_wrap: a note is one line in a log, where rich would break it at 80 columns
+        console=Console(stderr=True, soft_wrap=True),
         transient=False,
     )
     task: list[Any] = []
