@@ -590,13 +590,37 @@ def test_unknown_channel_is_a_usage_error(sweep, capsys, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_report_must_be_html(sweep, capsys, tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    ("output", "page"),
+    [
+        (None, "results/tiny/report.html"),  # the default directory, as every analysis's
+        ("out", "out/report.html"),  # -o DIR, as every command that writes several files
+        ("out/sub", "out/sub/report.html"),
+        ("out/index.html", "out/index.html"),  # a page's own name
+        ("out/INDEX.HTM", "out/INDEX.HTM"),
+    ],
+)
+def test_report_writes_into_a_directory_or_names_its_page(
+    sweep, capsys, tmp_path, monkeypatch, output, page
+):
+    from cylsweep.analysis import report
+
     monkeypatch.chdir(tmp_path)
-    rc, _, err = cli(capsys, "report", sweep.h5, "-o", tmp_path / "sub" / "something.txt")
+    asked = []
+    monkeypatch.setattr(report, "write", lambda results, target, **kw: asked.append(target))
+    rc, out, err = cli(capsys, "report", sweep.h5, *(["-o", output] if output else []))
+    assert rc == 0, err
+    assert [Path(a) for a in asked] == [Path(page)]
+
+
+def test_report_into_a_file_that_is_not_a_directory_is_refused(sweep, capsys, tmp_path):
+    taken = tmp_path / "notes.txt"
+    taken.write_text("keep me\n")
+    rc, _, err = cli(capsys, "report", sweep.h5, "-o", taken)
     lines = err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and "Traceback" not in err
-    assert ".html" in lines[0] and "something.txt" in lines[0]
-    assert list(tmp_path.iterdir()) == []
+    assert "notes.txt" in lines[0] and "not a directory" in lines[0]
+    assert taken.read_text() == "keep me\n"
 
 
 def test_output_directory_that_is_a_file_is_refused(sweep, capsys, tmp_path):

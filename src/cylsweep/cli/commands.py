@@ -256,7 +256,9 @@ def report(args: argparse.Namespace) -> int:
     from cylsweep.engine.devices import configure_cpu_devices
 
     configure_cpu_devices()
-    target = args.output or str(default_output_dir(Path(args.results)) / "report.html")
+    out = Path(args.output) if args.output else default_output_dir(Path(args.results))
+    # -o DIR as for every command that writes several files; a .html name is the page itself
+    target = out if out.suffix.lower() in {".html", ".htm"} else out / "report.html"
     with _steps("report") as steps:
         path = write(
             args.results,

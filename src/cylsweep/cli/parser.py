@@ -17,6 +17,10 @@ from cylsweep import __version__
 from cylsweep.cli import commands
 from cylsweep.names import CHANNEL_CHOICES, EXECUTOR_KINDS, MODELS
 
+#: What -o means wherever a command writes more than one file. Where it writes one (`run`,
+#: `synth`), -o FILE is that file; everywhere else -o DIR is the directory.
+OUTPUT_DIR = "the directory to write into"
+
 #: --overwrite of the commands that replace their own earlier outputs.
 OWN_OUTPUTS_HELP = (
     "also replace existing files that are not outputs of this command (without it, a file "
@@ -29,7 +33,7 @@ def _analysis_parser(add, name: str, help_text: str, func) -> argparse.ArgumentP
     cmd = add(name, help=help_text)
     cmd.add_argument("results", help="HDF5 result file of `cylsweep run`")
     cmd.add_argument(
-        "-o", "--output", help="output directory (default results/<file stem>/)", default=None
+        "-o", "--output", metavar="DIR", help=f"{OUTPUT_DIR} (default results/<file stem>/)"
     )
     cmd.add_argument(
         "--sample",
@@ -120,7 +124,9 @@ def build_parser() -> CommandLine:
         metavar="SIZE",
         help="allow an estimated memory use up to SIZE (default: the memory available now)",
     )
-    run.add_argument("-o", "--output", help="result file (overrides the job's output)")
+    run.add_argument(
+        "-o", "--output", metavar="FILE", help="the result file (overrides the job's output)"
+    )
     run.add_argument("--tile-size", type=int, help="points per tile (overrides tile_size)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -183,7 +189,11 @@ def build_parser() -> CommandLine:
     report = add("report", help="one self-contained HTML page of a sweep")
     report.add_argument("results", help="HDF5 result file of `cylsweep run`")
     report.add_argument(
-        "-o", "--output", help="the HTML file (default results/<file stem>/report.html)"
+        "-o",
+        "--output",
+        metavar="DIR",
+        help=f"{OUTPUT_DIR}: report.html and the steps' outputs (default results/<file stem>/; "
+        "a name ending in .html names the page itself)",
     )
     report.add_argument("--sample", type=int, default=64, help="certificate sample (default 64)")
     report.add_argument("--theta", help="YAML file with a theta: block for the figure's units")
@@ -194,7 +204,11 @@ def build_parser() -> CommandLine:
     bench.add_argument("--quick", action="store_true", help="a smaller run, about a minute")
     bench.add_argument("--json", action="store_true", help="print bench.json to stdout")
     bench.add_argument(
-        "-o", "--output", default="results/bench", help="output directory (default results/bench/)"
+        "-o",
+        "--output",
+        metavar="DIR",
+        default="results/bench",
+        help=f"{OUTPUT_DIR} (default results/bench/)",
     )
     bench.set_defaults(func=commands.bench)
 
@@ -202,7 +216,10 @@ def build_parser() -> CommandLine:
     validate.add_argument("config", help="YAML file with a theta: block (dimensional, SI)")
     validate.add_argument("--data", required=True, help="measured data: CSV, CSV.gz or HDF5")
     validate.add_argument(
-        "-o", "--output", help="output directory (default results/experiment/<data name>/)"
+        "-o",
+        "--output",
+        metavar="DIR",
+        help=f"{OUTPUT_DIR} (default results/experiment/<data name>/)",
     )
     validate.add_argument("--json", action="store_true", help="print one JSON object")
     validate.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
@@ -224,7 +241,8 @@ def build_parser() -> CommandLine:
     ident.add_argument(
         "-o",
         "--output",
-        help="directory for identified.yaml and identify.json "
+        metavar="DIR",
+        help=f"{OUTPUT_DIR}: identified.yaml and identify.json "
         "(default results/experiment/<data name>/)",
     )
     ident.add_argument("--json", action="store_true", help="print one JSON object")
@@ -238,7 +256,13 @@ def build_parser() -> CommandLine:
 
     synth = add("synth", help="a realistic synthetic experiment from a richer truth")
     synth.add_argument("config", help="YAML file with theta: and synth: blocks")
-    synth.add_argument("-o", "--output", required=True, help="data file to write (.csv[.gz]/.h5)")
+    synth.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        required=True,
+        help="the data file to write (.csv[.gz]/.h5)",
+    )
     synth.add_argument("--experiment", help="name under synth.experiments (default: the first one)")
     synth.add_argument("--json", action="store_true", help="print one JSON object")
     synth.add_argument(
@@ -265,7 +289,7 @@ def build_parser() -> CommandLine:
         "(default: the seed's experimental θ)",
     )
     show.add_argument(
-        "-o", "--output", help="output directory (default results/<file stem>/)", default=None
+        "-o", "--output", metavar="DIR", help=f"{OUTPUT_DIR} (default results/<file stem>/)"
     )
     _format_option(show)
     show.add_argument(
@@ -289,8 +313,8 @@ def build_parser() -> CommandLine:
     compare.add_argument(
         "-o",
         "--output",
-        help="output directory for the ΔFIT maps (default results/compare_<A>_<B>/)",
-        default=None,
+        metavar="DIR",
+        help=f"{OUTPUT_DIR}: the ΔFIT maps (default results/compare_<A>_<B>/)",
     )
     compare.add_argument(
         "--channel", choices=CHANNEL_CHOICES, default="min", help="channel of the maps"
