@@ -32,7 +32,10 @@ def pair(tmp_path_factory):
 def test_a_sweep_from_python_writes_what_the_command_writes(pair):
     cli_file, api_file, ds = pair
     assert_same_results(read_arrays(api_file), read_arrays(cli_file))
-    np.testing.assert_array_equal(ds.fit.values, read_arrays(cli_file, ("fit",))["fit"])
+    stored = read_arrays(cli_file, ("fit",))["fit"]
+    np.testing.assert_array_equal(ds.fit.sel(channel=list(cs.CHANNELS)).values, stored)
+    # and the "min" channel the CLI offers is the lowest defined FIT of the five
+    np.testing.assert_array_equal(ds.fit.sel(channel="min").values, np.nanmin(stored, axis=-1))
     assert ds.encoding["source"].endswith("api.h5")
 
 

@@ -120,19 +120,98 @@ def test_to_si_scales_time_outputs_and_parameters_by_theta(result):
     ds = cs.open(result)
     si = cs.to_si(ds, theta)
     sc = scales(theta)
-    np.testing.assert_allclose(si.time.values, ds.time.values * float(sc.time))
-    np.testing.assert_allclose(si.t_e.values, ds.t_e.values * float(sc.time))
-    b = float(theta.b)
-    p_cap = si.trajectories.sel(channel="p_cap").values
-    np.testing.assert_allclose(p_cap, ds.trajectories.sel(channel="p_cap").values * b)
-    s = si.trajectories.sel(channel="s").values
-    np.testing.assert_allclose(s, ds.trajectories.sel(channel="s").values * float(theta.L))
+    with h5py.File(result, "r") as f:
+        time, t_e, stored = f["time"][...], f["t_e"][...], f["trajectories"][...]
+        done = f["done"][...].astype(bool)
+    np.testing.assert_allclose(si.time.values, time * float(sc.time))
+    t_e = np.where(done[None], t_e, np.nan)
+    np.testing.assert_allclose(si.t_e.values, t_e * float(sc.time), equal_nan=True)
+    # Each output is its own variable, in SI units: the file's channel times its scale.
+    factors = {"s": theta.L, "v": theta.L / sc.time, "p_cap": theta.b, "p_rod": theta.b}
+    factors["f"] = theta.b * theta.A_cap
+    stored = np.where(done[None, ..., None, None], stored, np.nan)
+    for i, (channel, factor) in enumerate(factors.items()):
+        assert si[channel].dims == ("model", "input", "D", "A", "P", "sample"), channel
+        expected = stored[..., i] * float(factor)
+        np.testing.assert_allclose(si[channel].values, expected, rtol=1e-6, equal_nan=True)
+    assert "trajectories" not in si  # five units cannot label one CF variable
     # D* = D sqrt(L / (M b A_cap)): back to N s/m with θ's M, L, A_cap and b.
+    b = float(theta.b)
     d_star = si.D_si.values * np.sqrt(float(theta.L) / (float(theta.M) * b * float(theta.A_cap)))
     np.testing.assert_allclose(d_star, ds.D.values)
     np.testing.assert_allclose(si.P_si.values, ds.P.values * b)
-    assert list(si.channel_si_units.values) == ["m", "m s-1", "Pa", "Pa", "N"]
     assert ds.time.attrs["units"] == "1"  # the original is left as it was
+
+
+def test_to_si_labels_its_data_in_si_units_and_so_do_its_plots(result):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    si = cs.to_si(cs.open(result), cs.EXPERIMENT_THETA)
+    named = [n for n in si.variables if "units" in si[n].attrs and "long_name" in si[n].attrs]
+    labels = {n: (si[n].attrs["long_name"], si[n].attrs["units"]) for n in named}
+    assert labels["time"] == ("time t", "s")
+    assert labels["t_e"] == ("end of numerical existence t_e", "s")
+    assert labels["T_u"] == ("test period T_u", "s")
+    assert labels["p_cap"] == ("cap-side pressure p_cap", "Pa")
+    assert labels["s"] == ("piston displacement s", "m")
+    assert labels["v"] == ("piston velocity v", "m s-1")
+    assert labels["f"] == ("driving force f", "N")
+    for name, (long_name, units) in labels.items():
+        if units in ("s", "m", "m s-1", "Pa", "N"):
+            assert "T_s" not in long_name and "*" not in long_name, name
+        assert "see " not in units, name
+        assert _parses(units), (name, units)
+    lines = si.p_cap.isel(model=1, input=0, D=0, A=1, P=2).plot(x="time")
+    axes = lines[0].axes
+    assert axes.get_xlabel() == "time t [s]"
+    assert axes.get_ylabel() == "cap-side pressure p_cap [Pa]"
+    matplotlib.pyplot.close(axes.figure)
+
+
+def test_the_dataset_offers_the_channels_of_the_cli_and_the_api(result):
+    from cylsweep.names import CHANNEL_CHOICES
+    from cylsweep.solve.fit import min_over_channels
+
+    ds = cs.open(result)
+    assert tuple(ds.channel.values) == CHANNEL_CHOICES
+    with h5py.File(result, "r") as f:
+        fit, reason = f["fit"][...], f["fit_reason"][...]
+        done = f["done"][...].astype(bool)
+    expected = np.where(done, min_over_channels(fit), np.nan)
+    np.testing.assert_array_equal(ds.sel(channel="min").fit.values, expected)
+    np.testing.assert_array_equal(
+        ds.fit.sel(channel="p_cap").values, np.where(done, fit[..., 2], np.nan)
+    )
+    assert "min" in ds.fit.attrs["comment"]
+    # A selection of several channels in any order reads the same values.
+    picked = ds.fit.sel(channel=["min", "s"]).values
+    np.testing.assert_array_equal(picked[..., 0], expected)
+    np.testing.assert_array_equal(picked[..., 1], np.where(done, fit[..., 0], np.nan))
+    # Trajectories and FIT reasons have no "min": NaN there, and their attributes say so.
+    assert np.isnan(ds.trajectories.sel(channel="min").values).all()
+    assert np.isnan(ds.fit_reason.sel(channel="min").values).all()
+    assert (ds.fit_reason_label.sel(channel="min").values == "").all()
+    np.testing.assert_array_equal(
+        ds.fit_reason.sel(channel="f").values, np.where(done, reason[..., 4], np.nan)
+    )
+    for name in ("trajectories", "fit_reason"):
+        assert 'NaN at channel "min"' in ds[name].attrs["comment"], name
+    assert list(ds.channel_units.values) == ["L", "L/T_s", "b", "b", "b A_cap", ""]
+
+
+def test_the_min_channel_is_the_lowest_defined_fit(result, tmp_path):
+    changed = tmp_path / "undefined.h5"
+    changed.write_bytes(result.read_bytes())
+    with h5py.File(changed, "r+") as f:
+        fit = f["fit"][...]
+        f["fit"][0, 1, 0, 2, 1] = np.nan  # v undefined: the min is over the four others
+        f["fit"][0, 0, 1, 0, :] = np.nan  # none defined: no min
+    with cs.open(changed) as ds:
+        lowest = ds.fit.sel(channel="min")
+        assert lowest.isel(input=0, D=1, A=0, P=2).item() == np.delete(fit[0, 1, 0, 2], 1).min()
+        assert np.isnan(lowest.isel(input=0, D=0, A=1, P=0).item())
+        assert lowest.isel(input=0, D=0, A=0, P=0).item() == fit[0, 0, 0, 0].min()
 
 
 def test_open_refuses_a_missing_or_foreign_file_in_one_line(tmp_path):
