@@ -6,7 +6,7 @@ numpy (`tests/scipy_reference.py`, which shares no code with cylsweep's solver),
 scipy's DOP853 at rtol 1e-12, atol 1e-14 over [0, T_u] with terminal events on the six domain
 boundaries. scipy's end is classified (a boundary crossed at t, completed, or scipy failing, with
 the time and state it reached), and the script says which file agrees with it: same status and
-t_e within 1e-6 relative (--t-rel). `stalled` and `left_domain:s_max` with s at 1/2 are the same
+t_e within 1e-6 relative (--t-rel). `stalled` and `left_domain_s_max` with s at 1/2 are the same
 physical end (the end of the stroke); such a pair is a tie when both t_e match scipy's end time.
 
 Run from the repository root (at most --jobs worker processes, each solve cut at --time-limit s):
@@ -35,20 +35,20 @@ from scipy.integrate import solve_ivp
 RTOL, ATOL = 1e-12, 1e-14
 T_REL = 1e-6  # relative t_e tolerance for "agrees" (--t-rel)
 STROKE_END = 1e-6  # 1/2 - s below this: scipy's end is at the end of the stroke
-LABELS = [
+LABELS = [  # the file's codes, in order (cylsweep.solve.status.Status, its labels)
     "completed",
-    "left_domain:s_min",
-    "left_domain:s_max",
-    "left_domain:p_cap_min",
-    "left_domain:p_cap_max",
-    "left_domain:p_rod_min",
-    "left_domain:p_rod_max",
+    "left_domain_s_min",
+    "left_domain_s_max",
+    "left_domain_p_cap_min",
+    "left_domain_p_cap_max",
+    "left_domain_p_rod_min",
+    "left_domain_p_rod_max",
     "stalled",
     "max_steps",
     "solver_failure",
 ]
-SHORT = {lab: lab.removeprefix("left_domain:") for lab in LABELS}
-STALLED, S_MAX = "stalled", "left_domain:s_max"
+SHORT = {lab: lab.removeprefix("left_domain_") for lab in LABELS}
+STALLED, S_MAX = "stalled", "left_domain_s_max"
 
 _REF = Path(__file__).resolve().parents[1] / "tests" / "scipy_reference.py"
 _spec = importlib.util.spec_from_file_location("scipy_reference", _REF)

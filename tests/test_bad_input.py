@@ -16,10 +16,13 @@ SIGNAL = cs.Sine(0.01, 0.15)
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"model": "hybrid"}, "unknown model 'hybrid'"),
-        ({"coordinates": "volume", "model": "conventional"}, "no 'volume' coordinates"),
+        ({"model": "hybrid"}, "model='hybrid' is unknown; choose one of conventional, proposed"),
+        (
+            {"coordinates": "volume", "model": "conventional"},
+            "coordinates='volume' is unknown for the conventional model; choose one of casimir",
+        ),
         ({"samples": 1}, "samples must be an integer >= 2"),
-        ({"duration": -1.0}, "duration must be positive"),
+        ({"duration": -1.0}, "duration must be a positive number"),
         ({"initial": "resting"}, "unknown initial state 'resting'"),
         (
             {"initial": [0.0, 0.0, 0.02, 0.001]},
@@ -31,7 +34,7 @@ SIGNAL = cs.Sine(0.01, 0.15)
 )
 def test_simulate_refuses_bad_arguments(kwargs, message):
     args = {"model": "proposed", "theta": THETA, "signal": SIGNAL} | kwargs
-    with pytest.raises((ParameterError, ValueError), match=message):
+    with pytest.raises(ParameterError, match=message):
         cs.simulate(args.pop("model"), args.pop("theta"), args.pop("signal"), **args)
 
 

@@ -29,7 +29,7 @@ def test_stroke_end_point_stalls_where_scipy_stops():
 def test_left_domain_reports_the_boundary_and_nans_after_t_e():
     sim = cs.simulate("proposed", cs.ThetaStar(10.0, 0.05, 1.0), cs.Sine(0.01, 0.15))
     assert sim.status == Status.LEFT_DOMAIN_P_ROD_MAX
-    assert sim.status.label == "left_domain:p_rod_max"
+    assert sim.status.label == "left_domain_p_rod_max"
     assert sim.final_state.p_rod == pytest.approx(1.0, rel=1e-9)
     after = sim.t > sim.t_e
     assert after.any() and (~after).any()

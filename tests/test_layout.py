@@ -198,4 +198,4 @@ def test_every_status_mapping_derives_from_the_one_table():
     on_host = status_of(event, boundary)
     in_kernel = np.asarray(status_of(jnp.asarray(event), jnp.asarray(boundary)))
     assert on_host.tolist() == in_kernel.tolist()
-    assert [Status(int(s)).label for s in on_host] == [f"left_domain:{b}" for b in BOUNDARIES]
+    assert [Status(int(s)).label for s in on_host] == [f"left_domain_{b}" for b in BOUNDARIES]

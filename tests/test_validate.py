@@ -77,7 +77,7 @@ def test_existence_interval_is_honoured(richer_data):
     result = validate(theta, richer_data)
     # The end of the stroke ends existence by the event or, as V -> 0, by the stall rule.
     labels = {r.status.label for r in result.runs.values()}
-    assert labels <= {"left_domain:s_max", "stalled"}
+    assert labels <= {"left_domain_s_max", "stalled"}
     assert result.t_end < richer_data.time[-1]
     assert result.t_end == min(r.t_e for r in result.runs.values())
     assert result.mask.sum() == np.sum(richer_data.time <= result.t_end)

@@ -8,6 +8,7 @@ through a host callback, and XLA:CPU hoists a solver's whole loop into one funct
 
 import os
 import sys
+from typing import TYPE_CHECKING
 
 from cylsweep.runtime import xla_setup
 
@@ -21,9 +22,23 @@ if "jax" in sys.modules:  # imported before cylsweep: its configuration is alrea
 
 from cylsweep.errors import CylsweepError, ParameterError  # noqa: E402
 
+if TYPE_CHECKING:  # the lazy names below, with their real signatures, for type checkers and IDEs
+    from cylsweep.analysis.show import fit_map, show
+    from cylsweep.model.equations import State
+    from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated
+    from cylsweep.model.params import EXPERIMENT_THETA, Scales, Theta, ThetaStar, scales, to_star
+    from cylsweep.names import CHANNELS, MODELS
+    from cylsweep.run.api import sweep
+    from cylsweep.solve.settings import SolverSettings
+    from cylsweep.solve.single import Simulation, simulate
+    from cylsweep.solve.status import Status
+    from cylsweep.store.dataset import open_results as open  # noqa: F401  (not in __all__)
+    from cylsweep.store.dataset import to_si
+
 __version__ = "0.1.0"
 
-#: Imported on first use, so that `import cylsweep` loads neither JAX nor xarray.
+#: Imported on first use, so that `import cylsweep` loads neither JAX nor xarray. Keep it and
+#: the `TYPE_CHECKING` imports above alike (tests/test_api_surface.py checks).
 _LAZY = {
     "CHANNELS": ("cylsweep.names", "CHANNELS"),
     "MODELS": ("cylsweep.names", "MODELS"),
@@ -51,10 +66,12 @@ _LAZY = {
 
 
 def __dir__() -> list[str]:
-    return sorted(__all__)
+    """The whole API, lazy names included, for tab completion: `__all__` and `open`, which
+    `from cylsweep import *` leaves out so as not to replace the builtin `open`."""
+    return sorted({*__all__, *_LAZY})
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     if name in _LAZY:
         import importlib
 
@@ -63,6 +80,7 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'cylsweep' has no attribute {name!r}")
 
 
+#: What `from cylsweep import *` gives: the API but `open` (use `cylsweep.open`).
 __all__ = [
     "CHANNELS",
     "EXPERIMENT_THETA",
@@ -82,7 +100,6 @@ __all__ = [
     "ThetaStar",
     "__version__",
     "fit_map",
-    "open",
     "scales",
     "show",
     "simulate",

@@ -8,6 +8,10 @@ are also `ValueError`s, so that pydantic reports them with the key path of the v
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 class CylsweepError(Exception):
     """A request that cylsweep cannot carry out; the message is one line."""
@@ -59,3 +63,45 @@ class AccuracyError(CylsweepError):
 
 class UnsafeCacheError(CylsweepError):
     """The cache directory could let another user run code in this process."""
+
+
+#: The command line's words for an option, and the Python API's for the same, in the order
+#: they are replaced (longer phrases first). The library's messages name the command line's
+#: options; `python_terms` rewords them for `cylsweep.sweep`, `show` and `fit_map`.
+PYTHON_TERMS: tuple[tuple[str, str], ...] = (
+    (
+        r"\(cylsweep run CONFIG --resume -o (\S+)\)",
+        r"(cylsweep.sweep(job, resume=True, output='\1'))",
+    ),
+    (r"--resume --allow-other-version", "resume=True, allow_other_version=True"),
+    (r"--allow-other-version", "allow_other_version=True"),
+    (r"--resume", "resume=True"),
+    (r"--overwrite", "overwrite=True"),
+    (r"--max-memory SIZE", "max_memory=BYTES"),
+    (r"--max-memory", "max_memory"),
+    (r"--max-disk SIZE", "max_disk=BYTES"),
+    (r"--max-disk", "max_disk"),
+    (r"--input (-?\d+):", r"input=\1 is out of range:"),
+    (r"--input ", "input="),
+    (r"--solve", "solve=True"),
+    (r"(?<![\w-])-o(?![\w-])", "output=PATH"),
+)
+
+
+def in_python_terms(message: str) -> str:
+    """`message` with the command line's options named as the Python API's parameters."""
+    for pattern, replacement in PYTHON_TERMS:
+        message = re.sub(pattern, replacement, message)
+    return message
+
+
+@contextmanager
+def python_terms() -> Iterator[None]:
+    """Reword the `CylsweepError`s raised inside it in the Python API's terms
+    (`in_python_terms`); the error keeps its class, attributes and traceback."""
+    try:
+        yield
+    except CylsweepError as exc:
+        if exc.args and isinstance(exc.args[0], str):
+            exc.args = (in_python_terms(exc.args[0]), *exc.args[1:])
+        raise

@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
@@ -21,11 +21,14 @@ import numpy as np
 from cylsweep.analysis import fitmap, responses
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
 from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
-from cylsweep.errors import AnalysisError
+from cylsweep.errors import AnalysisError, python_terms
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
 from cylsweep.solve.status import Status
 from cylsweep.store.layout import TIME, TRAJECTORIES
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 @dataclass
@@ -88,11 +91,15 @@ def point(
     range when it is not solved, or a grid point that is not done yet.
     """
     rf = results if isinstance(results, ResultFile) else load(results)
-    if not 0 <= input < rf.n_inputs:
-        raise AnalysisError(f"--input {input}: the file has inputs 0 to {rf.n_inputs - 1}")
-    requested = (float(D), float(A), float(P))
+    _check_input(rf, input)
+    try:
+        requested = (float(D), float(A), float(P))
+    except (TypeError, ValueError):
+        raise AnalysisError(f"a point needs three numbers D, A, P; got {(D, A, P)!r}") from None
     if not (requested[0] > 0 and 0 < requested[1] <= 1 and requested[2] > 0):
-        raise AnalysisError("a point needs D* > 0, 0 < A* <= 1 and P* > 0")
+        raise AnalysisError(
+            f"a point needs D* > 0, 0 < A* <= 1 and P* > 0; got (D*, A*, P*) = {requested}"
+        )
     d, a, p = (
         _nearest(getattr(rf, axis), x, rf.is_log(axis))
         for axis, x in zip(("D", "A", "P"), requested, strict=True)
@@ -156,7 +163,18 @@ def _solved(rf: ResultFile, input: int, requested: tuple) -> Point:
     )
 
 
-def draw(pt: Point, label: str, theta: Theta | None = None) -> Any:
+def _check_input(rf: ResultFile, input: Any) -> None:
+    """Refuse an input index the file does not have (in the command line's words; the
+    Python API rewords it, `python_terms`)."""
+    if isinstance(input, bool) or not isinstance(input, int | np.integer):
+        raise AnalysisError(
+            f"--input {input!r} is not an input index; the file has inputs 0 to {rf.n_inputs - 1}"
+        )
+    if not 0 <= input < rf.n_inputs:
+        raise AnalysisError(f"--input {input}: the file has inputs 0 to {rf.n_inputs - 1}")
+
+
+def draw(pt: Point, label: str, theta: Theta | None = None) -> Figure:
     """The responses of `pt` in the units of θ (the seed's experimental θ by default)."""
     theta = theta or EXPERIMENT_THETA
     r = responses.in_display_units(pt.evaluation, 0, theta)
@@ -187,7 +205,7 @@ def show(
     input: int = 0,
     theta: Theta | None = None,
     solve: bool = False,
-) -> Any:
+) -> Figure:
     """The time responses of both models at a point, as a matplotlib `Figure`.
 
     **Arguments:** those of `point`, and `theta`, the dimensional θ whose units the figure
@@ -195,13 +213,20 @@ def show(
 
     **Returns:** the figure (not saved, not shown: in a notebook it displays as the cell's
     value).
+
+    **Raises:** `AnalysisError` as `point` does, its message in these arguments' terms.
     """
-    rf = load(results)
-    pt = point(rf, D, A, P, input=input, solve=solve)
-    return draw(pt, rf.input_label(input), theta)
+    with python_terms():
+        if theta is not None and not isinstance(theta, Theta):
+            raise AnalysisError(
+                f"theta must be a dimensional cylsweep.Theta or None, got {type(theta).__name__}"
+            )
+        rf = load(results)
+        pt = point(rf, D, A, P, input=input, solve=solve)
+        return draw(pt, rf.input_label(input), theta)
 
 
-def fit_map(results: str | Path, channel: str = "min", *, input: int = 0) -> Any:
+def fit_map(results: str | Path, channel: str = "min", *, input: int = 0) -> Figure:
     """One input's FIT map over (D*, A*, P*) as a matplotlib `Figure`.
 
     **Arguments:**
@@ -209,13 +234,18 @@ def fit_map(results: str | Path, channel: str = "min", *, input: int = 0) -> Any
     - `results`: a result file of `cylsweep run`.
     - `channel`: one of s, v, p_cap, p_rod, f, or min (the minimum over the channels).
     - `input`: the index of the test input.
+
+    **Raises:** `AnalysisError` for a file that cannot be analysed, an unknown channel or an
+    input the file does not have.
     """
-    rf = load(results)
-    if channel not in CHANNEL_CHOICES:
-        raise AnalysisError(f"unknown channel {channel!r}; choose one of {CHANNEL_CHOICES}")
-    if not 0 <= input < rf.n_inputs:
-        raise AnalysisError(f"input {input}: the file has inputs 0 to {rf.n_inputs - 1}")
-    return fitmap.draw(rf, input, channel, fitmap.colour_norm(rf), "")
+    with python_terms():
+        if channel not in CHANNEL_CHOICES:
+            raise AnalysisError(
+                f"unknown channel {channel!r}; choose one of {', '.join(CHANNEL_CHOICES)}"
+            )
+        rf = load(results)
+        _check_input(rf, input)
+        return fitmap.draw(rf, input, channel, fitmap.colour_norm(rf), "")
 
 
 def write_csv(pt: Point, path: Path, theta: Theta | None = None) -> None:

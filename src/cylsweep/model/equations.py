@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 import equinox as eqx
 import jax.numpy as jnp
 
+from cylsweep.errors import ParameterError
 from cylsweep.model.params import Theta
 from cylsweep.names import CHANNELS, MODELS
 
@@ -308,11 +309,11 @@ FORMULATIONS: dict[tuple[str, str], type[Formulation]] = {
 def formulation(model: str, coordinates: str = "pressure") -> Formulation:
     """The formulation of `model` in `coordinates` ("pressure", "casimir", or "volume")."""
     if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}; choose one of {', '.join(MODELS)}")
+        raise ParameterError(f"unknown model {model!r}; choose one of {', '.join(MODELS)}")
     key = (model, coordinates)
     if key not in FORMULATIONS:
         known = sorted(c for m, c in FORMULATIONS if m == model)
-        raise ValueError(
+        raise ParameterError(
             f"model {model!r} has no {coordinates!r} coordinates; choose one of {', '.join(known)}"
         )
     return FORMULATIONS[key](model)

@@ -21,7 +21,15 @@ import numpy as np
 
 from cylsweep.errors import ParameterError
 from cylsweep.model.domain import BOUNDARIES, domain_margins
-from cylsweep.model.equations import CHANNELS, Formulation, State, formulation, outputs
+from cylsweep.model.equations import (
+    CHANNELS,
+    FORMULATIONS,
+    MODELS,
+    Formulation,
+    State,
+    formulation,
+    outputs,
+)
 from cylsweep.model.inputs import Signal, as_arrays
 from cylsweep.model.params import Theta, ThetaStar, scales
 from cylsweep.solve.integrate import integrate
@@ -165,7 +173,10 @@ def initial_state(kind: str | Sequence[float], theta: Theta) -> State:
         raise ParameterError(
             f"unknown initial state {kind!r}; use 'paper', 'balanced' or [s, v, p_cap, p_rod]"
         )
-    values = tuple(float(x) for x in kind)
+    try:
+        values = tuple(float(x) for x in kind)
+    except (TypeError, ValueError):
+        values = ()
     if len(values) != 4 or not all(np.isfinite(values)):
         raise ParameterError(f"an explicit initial state needs 4 finite numbers, got {kind!r}")
     state = State(*values)
@@ -233,17 +244,23 @@ def simulate(
 
     **Returns:** a `Simulation`. A point that leaves the domain is a normal result with its
     status and t_e; nothing is raised for it.
+
+    **Raises:** `ParameterError`, one line naming the argument and what it accepts, for an
+    unknown model or coordinates, a θ, signal or settings of the wrong kind, or a bad
+    `samples`, `duration` or `initial`.
     """
+    _check_arguments(model, theta, signal, samples, settings, coordinates)
     settings = settings or SolverSettings()
     form = formulation(model, coordinates)
-    if int(samples) != samples or samples < 2:
-        raise ParameterError(f"samples must be an integer >= 2, got {samples!r}")
     dimensional = isinstance(theta, Theta)
     params = theta if dimensional else theta.as_theta()
     params = jax.tree.map(lambda a: jnp.asarray(a, dtype=float), params)
-    t_u = float(signal.default_duration() if duration is None else duration)
+    try:
+        t_u = float(signal.default_duration() if duration is None else duration)
+    except (TypeError, ValueError):
+        t_u = float("nan")
     if not (np.isfinite(t_u) and t_u > 0):
-        raise ParameterError(f"duration must be positive, got {duration!r}")
+        raise ParameterError(f"duration must be a positive number, got {duration!r}")
     sc = scales(params)
     x0 = State(*(jnp.asarray(x, dtype=float) for x in initial_state(initial, params)))
     ts = jnp.linspace(0.0, t_u, int(samples))
@@ -273,3 +290,38 @@ def simulate(
         num_rejected=int(raw.num_rejected),
         final_state=State(*(float(c) for c in raw.final)),
     )
+
+
+def _check_arguments(
+    model: Any, theta: Any, signal: Any, samples: Any, settings: Any, coordinates: Any
+) -> None:
+    """`simulate`'s arguments of the wrong kind or out of range, each as one `ParameterError`
+    that names the argument and its valid choices."""
+    if model not in MODELS:
+        raise ParameterError(f"model={model!r} is unknown; choose one of {', '.join(MODELS)}")
+    known = sorted(c for m, c in FORMULATIONS if m == model)
+    if coordinates not in known:
+        raise ParameterError(
+            f"coordinates={coordinates!r} is unknown for the {model} model; choose one of "
+            f"{', '.join(known)}"
+        )
+    if not isinstance(theta, Theta | ThetaStar):
+        raise ParameterError(
+            f"theta must be a cylsweep.Theta (dimensional) or cylsweep.ThetaStar, got "
+            f"{type(theta).__name__}"
+        )
+    if not isinstance(signal, Signal):
+        raise ParameterError(
+            f"signal must be a cylsweep input (Sine, Step, Chirp, Tabulated, ...), got "
+            f"{type(signal).__name__}"
+        )
+    if settings is not None and not isinstance(settings, SolverSettings):
+        raise ParameterError(
+            f"settings must be a cylsweep.SolverSettings or None, got {type(settings).__name__}"
+        )
+    try:
+        whole = int(samples) == samples and samples >= 2
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if isinstance(samples, bool) or not whole:
+        raise ParameterError(f"samples must be an integer >= 2, got {samples!r}")

@@ -59,14 +59,14 @@ class Status(IntEnum):
 
     @property
     def label(self) -> str:
-        if self.is_left_domain:
-            return "left_domain:" + self.name.removeprefix("LEFT_DOMAIN_").lower()
+        """The one spelling of the status everywhere: printed, in JSON and in result files'
+        CF `flag_meanings` (one word each), e.g. `completed`, `left_domain_p_cap_min`."""
         return self.name.lower()
 
     @property
     def flag_meaning(self) -> str:
-        """The label as a CF flag meaning: one word, `left_domain_<boundary>`."""
-        return self.label.replace(":", "_")
+        """The label as a CF flag meaning; the same word as `label`."""
+        return self.label
 
     @property
     def is_left_domain(self) -> bool:
