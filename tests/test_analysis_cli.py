@@ -608,7 +608,7 @@ def test_report_writes_into_a_directory_or_names_its_page(
     monkeypatch.chdir(tmp_path)
     asked = []
     monkeypatch.setattr(report, "write", lambda results, target, **kw: asked.append(target))
-    rc, out, err = cli(capsys, "report", sweep.h5, *(["-o", output] if output else []))
+    rc, _, err = cli(capsys, "report", sweep.h5, *(["-o", output] if output else []))
     assert rc == 0, err
     assert [Path(a) for a in asked] == [Path(page)]
 

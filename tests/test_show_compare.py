@@ -102,6 +102,27 @@ def test_compare_reports_the_change_of_fit_point_for_point(runs, capsys, tmp_pat
     assert text.rc == 0 and "status changes, proposed" in text.out
 
 
+def test_compare_says_first_how_the_two_runs_configs_differ(runs, capsys, tmp_path):
+    a, b, _ = runs
+    out = compare(a, b)
+    # the output paths differ too, but A and B name them
+    assert out["config_changes"] == [
+        {"key": "solver.rtol", "a": 1e-08, "b": 1e-06},
+        {"key": "solver.atol", "a": 1e-10, "b": 1e-08},
+    ]
+    ran = cli(capsys, "compare", a, b, "-o", tmp_path)
+    assert ran.rc == 0, ran.err
+    assert ran.out.splitlines()[2:5] == [
+        "config: 2 keys differ (A → B)",
+        "  solver.rtol: 1e-08 → 1e-06",
+        "  solver.atol: 1e-10 → 1e-08",
+    ]
+    assert (
+        json.loads(cli(capsys, "compare", a, a, "-o", tmp_path, "--json").out)["config_changes"]
+        == []
+    )
+
+
 def test_compare_refuses_two_grids_in_one_line(runs, capsys, tmp_path):
     a, _, _ = runs
     other = write_job(tmp_path, "other", grid={**BASE["grid"], "P": {"values": [0.01]}})

@@ -3,7 +3,8 @@
 The cube is shown as small multiples: one D* x A* heatmap per P* value. With more than
 `MAX_PANELS` values of P*, the panels show `MAX_PANELS` of them, evenly spaced in index from
 the first to the last, with the slice that holds the figure's worst point swapped in for its
-nearest neighbour in that list. All panels of all figures of one file share one colour scale,
+nearest neighbour in that list; such a figure says which slices it shows, and the summary
+which each map shows (`shown_slices`). All panels of all figures of one file share one colour scale,
 centred on 90 % so that the seed's threshold is where the colours turn; a contour marks it.
 Points where the FIT is undefined are hatched and counted, by reason, in the caption and in
 the summary; the statistics are over the points where it is defined.
@@ -11,6 +12,7 @@ the summary; the statistics are over the points where it is defined.
 
 from __future__ import annotations
 
+import textwrap
 import warnings
 from collections.abc import Callable, Sequence
 from contextlib import closing
@@ -86,6 +88,38 @@ def summary(rf: ResultFile) -> dict[str, Any]:
     out["points_done"], out["points_total"] = int(rf.done.sum()), int(rf.done.size)
     out["all_inputs"] = {c: _stats(rf, rf.done, c) for c in CHANNEL_CHOICES}
     out["exists_whole_period"] = float(exists[rf.done].mean())
+    slices = shown_slices(rf)
+    if slices:
+        out["p_slices"] = {"total": len(rf.P), "shown": slices}
+    return out
+
+
+def _map_values(rf: ResultFile, input_index: int, channel: str) -> np.ndarray:
+    """(D, A, P) FIT of one map, NaN where undefined or not done."""
+    done = rf.done[input_index]
+    if channel == "min":
+        values = np.where(done, min_over_channels(rf.fit[input_index]), np.nan)
+    else:
+        values = rf.values(channel)[input_index]
+    return np.where(np.isfinite(values), values, np.nan)
+
+
+def _worst(values: np.ndarray) -> tuple[int, int, int] | None:
+    if not np.isfinite(values).any():
+        return None
+    return tuple(int(k) for k in np.unravel_index(int(np.nanargmin(values)), values.shape))
+
+
+def shown_slices(rf: ResultFile) -> dict[str, list[float]]:
+    """Per map (by file stem), the P* values of the slices it shows, where a map shows only
+    some of them (more than `MAX_PANELS`); empty where every map shows them all."""
+    if len(rf.P) <= MAX_PANELS:
+        return {}
+    out = {}
+    for i, c in all_maps(rf):
+        worst = _worst(_map_values(rf, i, c))
+        panels = panel_indices(len(rf.P), None if worst is None else worst[2])
+        out[figure_name(c, i)] = [float(rf.P[p]) for p in panels]
     return out
 
 
@@ -124,7 +158,30 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  both models exist over the whole test period at "
         f"{100 * s['exists_whole_period']:.1f} % of the points"
     )
+    if s.get("p_slices"):
+        lines += slices_text(s["p_slices"])
     return "\n".join(lines)
+
+
+def slices_text(p_slices: dict[str, Any]) -> list[str]:
+    """The summary's lines of the P* slices the maps show (see `shown_slices`)."""
+    by_set: dict[tuple[float, ...], list[str]] = {}
+    for name, values in p_slices["shown"].items():
+        by_set.setdefault(tuple(values), []).append(name)
+    n = len(next(iter(by_set)))
+    lines = [
+        f"  {n} of {p_slices['total']} P* slices shown in each map (evenly spaced, with the "
+        "worst point's):"
+    ]
+    for values, names in by_set.items():
+        lines.append("    P* = " + ", ".join(f"{v:.3g}" for v in values))
+        if len(by_set) > 1:  # which maps show these
+            lines.append(
+                textwrap.fill(
+                    ", ".join(names), 88, initial_indent=" " * 6, subsequent_indent=" " * 6
+                )
+            )
+    return lines
 
 
 def panel_indices(n: int, must: int | None) -> list[int]:
@@ -193,18 +250,13 @@ def map_spec(
 ) -> MapSpec:
     """What the map of one input and channel draws (see `draw`), as plain arrays."""
     done = rf.done[input_index]
-    if channel == "min":
-        values = np.where(done, min_over_channels(rf.fit[input_index]), np.nan)
-    else:
-        values = rf.values(channel)[input_index]
-    values = np.where(np.isfinite(values), values, np.nan)
+    values = _map_values(rf, input_index, channel)
     undefined, partly = undefined_points(rf, input_index, channel)
     entry = fit_entry(rf.fit[input_index][done], rf.fit_reason[input_index][done], channel)
     outside = ~rf.exists_whole_period()[input_index] & done
-    worst = None
+    worst = _worst(values)
     worst_text = ""
-    if np.isfinite(values).any():
-        worst = tuple(int(k) for k in np.unravel_index(int(np.nanargmin(values)), values.shape))
+    if worst is not None:
         worst_text = (
             f"; worst ★ {values[worst]:.2f} % at (D*, A*, P*) = "
             f"({rf.D[worst[0]]:.3g}, {rf.A[worst[1]]:.3g}, {rf.P[worst[2]]:.3g})"

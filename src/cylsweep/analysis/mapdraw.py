@@ -11,6 +11,10 @@ ran again for every format). Log axes carry a tick per decade and no minor ticks
 decades (hundreds of them per figure cost more than they showed). Maps of one layout are
 drawn one after the other into one figure (`MapCanvas`, `render_many`), so that its axes
 and their ticks are made once.
+
+What a map shows is said on it: the colour bar has a tick at its centre (90 %), the axes end
+at the bounds that D* and A* cannot cross (`BOUNDS`: the cells at a bound are cut there),
+and a figure that shows only some of the P* slices says which (`slice_note`).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from cylsweep.analysis.figures import PLAIN, figure_bytes, new_figure
 
 #: The version of the maps' look: part of the key under which drawn maps are reused, so
 #: raise it with any change to what a map shows.
-LOOK = 2
+LOOK = 3
 
 #: How a done point without a FIT is drawn: hatched, over a grey darker than the one of the
 #: points not done.
@@ -52,6 +56,14 @@ WORST_MARK = {
     "linewidths": 1.0,
 }
 
+#: The bounds that each drawn axis cannot cross (A* = A_rod/A_cap lies in (0, 1], D* > 0): the
+#: cells' edges, half a cell beyond the first and last grid values, are clipped to them.
+BOUNDS = {"D": (0.0, np.inf), "A": (0.0, 1.0)}
+#: The round steps between the colour bar's ticks (times a power of ten): the least that
+#: makes at most `BAR_TICKS` ticks on a side of the centre.
+STEPS = (1.0, 2.0, 2.5, 3.0, 5.0)
+BAR_TICKS = 3
+
 #: The fixed layout, in inches: panels, the gaps between them, and the margins that hold the
 #: tick labels and axis labels (10 pt), the panel titles (12 pt), the colour bar and its
 #: labels, and each line of the figure title (8 pt).
@@ -62,6 +74,8 @@ MARGIN = {"left": 0.62, "bottom": 0.52, "right": 1.05, "top": 0.38}
 LABEL_OFFSET = (0.36, 0.45)  # of the D* label below its panel, of the A* label left of it
 TITLE_LINE = 0.135
 TITLE_SIZE = 8
+#: Points between a panel and its title: room for a star at the top bound (A* = 1).
+TITLE_PAD = 9.0
 BAR = {"gap": 0.25, "width": 0.17, "shrink": 0.9}
 #: Most characters a title line holds per inch of figure width at 8 pt (DejaVu Sans).
 TITLE_CHARS_PER_INCH = 17
@@ -100,8 +114,11 @@ class MapSpec:
     title: str
 
 
-def cell_edges(values: np.ndarray, log: bool) -> np.ndarray:
-    """Cell boundaries around grid values: midpoints, geometric on a log axis."""
+def cell_edges(
+    values: np.ndarray, log: bool, bounds: tuple[float, float] = (-np.inf, np.inf)
+) -> np.ndarray:
+    """Cell boundaries around grid values: midpoints, geometric on a log axis; the outer
+    edges clipped to `bounds` (those of the variable, see `BOUNDS`)."""
     v = np.log10(values) if log else np.asarray(values, dtype=float)
     if len(v) == 1:
         half = 0.5 if log else max(abs(v[0]) * 0.05, 0.05)
@@ -109,7 +126,63 @@ def cell_edges(values: np.ndarray, log: bool) -> np.ndarray:
     else:
         mid = (v[1:] + v[:-1]) / 2
         edges = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
-    return 10.0**edges if log else edges
+    edges = 10.0**edges if log else edges
+    return np.clip(edges, *bounds)
+
+
+def slice_note(grid: GridAxes, panels: list[int] | tuple[int, ...]) -> str:
+    """The line that says which P* slices a figure shows, where it shows only some ("8 of 12
+    P* slices shown: P* = ..."); "" where it shows them all."""
+    if len(panels) >= len(grid.P):
+        return ""
+    shown = ", ".join(f"{grid.P[p]:.3g}" for p in panels)
+    return f"{len(panels)} of {len(grid.P)} P* slices shown: P* = {shown}"
+
+
+def heading(title: str, grid: GridAxes, panels: list[int] | tuple[int, ...]) -> str:
+    """The figure title: `title`, and the slice note (`slice_note`) where there is one."""
+    note = slice_note(grid, panels)
+    return f"{title}\n{note}" if note else title
+
+
+def bar_ticks(vmin: float, vcenter: float, vmax: float) -> list[float]:
+    """Ticks of a two-slope colour bar: its centre, and on each side at most `BAR_TICKS` round
+    steps from it; an end of the bar is ticked too unless a tick is within a third of a step."""
+
+    def side(end: float) -> list[float]:
+        span = abs(end - vcenter)
+        if not span > 0:
+            return []
+        power = 10.0 ** np.floor(np.log10(span / BAR_TICKS))
+        step = next(
+            s * f for f in (power, 10 * power) for s in STEPS if span / (s * f) <= BAR_TICKS
+        )
+        n = int(np.floor(span / step + 1e-9))
+        out = [vcenter + np.sign(end - vcenter) * k * step for k in range(1, n + 1)]
+        if span - n * step > step / 3:
+            out.append(end)
+        return out
+
+    return sorted({round(float(t), 12) for t in [vcenter, *side(vmin), *side(vmax)]})
+
+
+def hatch_cells(
+    ax: Any, d_edges: np.ndarray, a_edges: np.ndarray, mask: np.ndarray, gid: str
+) -> Any:
+    """The cells of a (D, A) `mask` hatched (`UNDEFINED_STYLE`); the artist, `gid` its id."""
+    # pcolor leaves the masked cells out, so only the undefined ones are hatched
+    hatched = np.ma.masked_array(np.zeros(mask.T.shape), mask=~mask.T)
+    return ax.pcolor(
+        d_edges,
+        a_edges,
+        hatched,
+        cmap=ListedColormap([UNDEFINED_STYLE["face"]]),
+        hatch=UNDEFINED_STYLE["hatch"],
+        edgecolor=UNDEFINED_STYLE["edge"],
+        linewidth=0,
+        gid=gid,
+        zorder=2,
+    )
 
 
 def wrap_title(title: str, width_in: float) -> str:
@@ -131,7 +204,8 @@ def _log_ticks(axis: Any) -> None:
 class PanelGrid:
     """A figure of D* x A* panels, one per chosen P* index, up to four a row, in the fixed
     layout: the axes scaled, titled and labelled, the unused slots left empty, a colour bar's
-    axes at the right, the title on top. The callers draw into `panels`."""
+    axes at the right, the title on top (with the slice note, `heading`). The axes end at the
+    cells' outer edges, clipped to the variables' `BOUNDS`. The callers draw into `panels`."""
 
     fig: Any
     axes: np.ndarray
@@ -151,7 +225,7 @@ class PanelGrid:
         pw, ph = PANEL_SIZE
         gap_x, gap_y = GAP[0], GAP[1] + (GAP_TICKS if partial else 0.0)
         width = MARGIN["left"] + cols * pw + (cols - 1) * gap_x + MARGIN["right"]
-        title = wrap_title(title, width)
+        title = wrap_title(heading(title, grid, panels), width)
         top = MARGIN["top"] + TITLE_LINE * (title.count("\n") + 1)
         height = top + rows * ph + (rows - 1) * gap_y + MARGIN["bottom"]
         fig = new_figure(width, height, layout=None)
@@ -173,7 +247,7 @@ class PanelGrid:
             ax.set_xscale("log" if grid.d_log else "linear")
             ax.set_yscale("log" if grid.a_log else "linear")
             # a fixed y: matplotlib otherwise measures every tick label to place the title
-            ax.set_title(f"P* = {grid.P[p]:.3g}", y=1.0)
+            ax.set_title(f"P* = {grid.P[p]:.3g}", y=1.0, pad=TITLE_PAD)
             # fixed label places: matplotlib otherwise measures the tick labels of every
             # panel that shares the axis to place each label
             if k % cols == 0:
@@ -193,35 +267,31 @@ class PanelGrid:
         cax = fig.add_axes(
             (x0 / width, y0 / height, BAR["width"] / width, bar_h * BAR["shrink"] / height)
         )
-        heading = fig.suptitle(title, fontsize=TITLE_SIZE, y=1 - 0.06 / height, va="top", **PLAIN)
+        text = fig.suptitle(title, fontsize=TITLE_SIZE, y=1 - 0.06 / height, va="top", **PLAIN)
+        d_edges = cell_edges(grid.D, grid.d_log, BOUNDS["D"])
+        a_edges = cell_edges(grid.A, grid.a_log, BOUNDS["A"])
         for ax, _ in drawn:  # the cells' edges, whatever is drawn (and removed) later
-            ax.set_xlim(cell_edges(grid.D, grid.d_log)[[0, -1]])
-            ax.set_ylim(cell_edges(grid.A, grid.a_log)[[0, -1]])
+            ax.set_xlim(d_edges[[0, -1]])
+            ax.set_ylim(a_edges[[0, -1]])
             ax.set_autoscale_on(False)
-        return cls(
-            fig,
-            axes,
-            drawn,
-            cell_edges(grid.D, grid.d_log),
-            cell_edges(grid.A, grid.a_log),
-            cax,
-            grid,
-            heading,
-        )
+        return cls(fig, axes, drawn, d_edges, a_edges, cax, grid, text)
 
     def retitle(self, panels: list[int] | tuple[int, ...], title: str) -> None:
         """Show other P* slices (as many) and another figure title."""
         for (ax, _), p in zip(self.panels, panels, strict=True):
-            ax.set_title(f"P* = {self.grid.P[p]:.3g}", y=1.0)
+            ax.set_title(f"P* = {self.grid.P[p]:.3g}", y=1.0, pad=TITLE_PAD)
         self.panels = [(ax, p) for (ax, _), p in zip(self.panels, panels, strict=True)]
-        self.heading.set_text(wrap_title(title, self.fig.get_figwidth()))
+        self.heading.set_text(
+            wrap_title(heading(title, self.grid, panels), self.fig.get_figwidth())
+        )
 
-    def colorbar(self, mesh: Any, label: str, extend: str = "neither") -> Any:
-        """The colour bar of `mesh` in the bar's axes; none (the axes removed) without one."""
+    def colorbar(self, mesh: Any, label: str, extend: str = "neither", ticks: Any = None) -> Any:
+        """The colour bar of `mesh` in the bar's axes (at `ticks` if given); none (the axes
+        removed) without one."""
         if mesh is None:
             self.cax.remove()
             return None
-        bar = self.fig.colorbar(mesh, cax=self.cax, extend=extend)
+        bar = self.fig.colorbar(mesh, cax=self.cax, extend=extend, ticks=ticks)
         bar.set_label(label)
         bar.ax.yaxis.set_minor_locator(NullLocator())
         return bar
@@ -255,7 +325,12 @@ class MapCanvas:
         vmin, vcenter, vmax = spec.norm
         self.norm = TwoSlopeNorm(vmin=vmin, vcenter=vcenter, vmax=vmax)
         self.cmap = cmap()
-        self.grid.colorbar(ScalarMappable(self.norm, self.cmap), "FIT [%]", extend="min")
+        self.grid.colorbar(
+            ScalarMappable(self.norm, self.cmap),
+            "FIT [%]",
+            extend="min",
+            ticks=bar_ticks(vmin, vcenter, vmax),  # 90 % (the centre) among them
+        )
         self._artists: list[Any] = []
 
     @property
@@ -265,11 +340,12 @@ class MapCanvas:
     def fits(self, spec: MapSpec) -> bool:
         """Whether `spec` draws into this figure: same grid, panel count, scale and number of
         title lines."""
+        title = wrap_title(heading(spec.title, spec.grid, spec.panels), self.fig.get_figwidth())
         return (
             len(spec.panels) == len(self.spec.panels)
             and spec.norm == self.spec.norm
             and _same_grid(spec.grid, self.spec.grid)
-            and wrap_title(spec.title, self.fig.get_figwidth()).count("\n") == self.lines
+            and title.count("\n") == self.lines
         )
 
     def draw(self, spec: MapSpec) -> Figure:
@@ -289,20 +365,7 @@ class MapCanvas:
             )
             undefined = spec.undefined[:, :, p]
             if undefined.any():
-                # pcolor leaves the masked cells out, so only the undefined ones are hatched
-                hatched = np.ma.masked_array(np.zeros(z.shape), mask=~undefined.T)
-                add(
-                    ax.pcolor(
-                        *edges,
-                        hatched,
-                        cmap=ListedColormap([UNDEFINED_STYLE["face"]]),
-                        hatch=UNDEFINED_STYLE["hatch"],
-                        edgecolor=UNDEFINED_STYLE["edge"],
-                        linewidth=0,
-                        gid=f"{UNDEFINED_GID}-P{p}",
-                        zorder=2,
-                    )
-                )
+                add(hatch_cells(ax, *edges, undefined, f"{UNDEFINED_GID}-P{p}"))
             if np.isfinite(spec.values[:, :, p]).sum() >= 4 and len(g.D) > 1 and len(g.A) > 1:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
@@ -315,9 +378,21 @@ class MapCanvas:
             for mask, style, gid in marks:
                 dd, aa = np.nonzero(mask[:, :, p])
                 if dd.size:
-                    add(ax.scatter(g.D[dd], g.A[aa], zorder=3, rasterized=True, gid=gid, **style))
+                    # unclipped: a mark at a bound (A* = 1) is drawn whole, over the frame
+                    add(
+                        ax.scatter(
+                            g.D[dd],
+                            g.A[aa],
+                            zorder=3,
+                            rasterized=True,
+                            gid=gid,
+                            clip_on=False,
+                            **style,
+                        )
+                    )
             if spec.worst is not None and spec.worst[2] == p:
-                add(ax.scatter(g.D[spec.worst[0]], g.A[spec.worst[1]], zorder=4, **WORST_MARK))
+                d, a = g.D[spec.worst[0]], g.A[spec.worst[1]]
+                add(ax.scatter(d, a, zorder=4, clip_on=False, **WORST_MARK))
         self.spec = spec
         return self.fig
 

@@ -24,7 +24,7 @@ DENSE_SAMPLES = 6000
 
 #: The version of the figure's look: part of the key under which a drawn figure is reused
 #: (`Session.worst`), so raise it with any change to what the figure shows.
-LOOK = 1
+LOOK = 2
 
 #: channel -> (label, SI-to-display factor)
 DISPLAY = {
@@ -70,7 +70,8 @@ def in_display_units(ev: Evaluation, k: int, theta: Theta) -> Responses:
 
 
 def draw(r: Responses, title: str, note: str) -> Any:
-    """Five channels over the test period, and the enlarged displacement panel."""
+    """Five channels over the test period, and the enlarged displacement panel; the legend
+    above the first panel, outside the data (so that it hides no point)."""
     fig = new_figure(7.5, 10.5)
     axes = fig.subplots(6, 1)
     conv, prop = MODELS.index("conventional"), MODELS.index("proposed")
@@ -80,7 +81,15 @@ def draw(r: Responses, title: str, note: str) -> Any:
         _dots_and_circles(ax, r.t, r.y[conv, :, k], r.y[prop, :, k], every)
         ax.set_ylabel(DISPLAY[c][0])
         ax.axvline(r.t_fit, color="0.6", lw=0.6, ls="--")
-    axes[0].legend(loc="best")
+    # above the first panel, in the margin that the layout keeps for it
+    axes[0].legend(
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.0),
+        ncols=2,
+        frameon=False,
+        borderaxespad=0.2,
+        markerscale=2,
+    )
     err, t_err = r.max_error("s")
     ax = axes[5]
     if np.isfinite(t_err):
