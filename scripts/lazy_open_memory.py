@@ -7,8 +7,8 @@ samples (float32; 2 x 32^3 x 20000 x 5 x 4 B = 24.4 GiB of trajectories by defau
 which one 4^3 block is written and the rest left unwritten, so that it takes tens of MB of
 disk. A fresh process warms up on a small file, then opens the big one and reads one
 point's trajectories, the whole FIT at `min`, the status labels and `to_si(...).p_cap` at
-that point; the peak RSS before and after is printed (docs/performance.md). The files are
-removed at the end.
+that point; how far that raised the resident memory (its high-water mark, reset first) is
+printed (docs/performance.md). Linux only. The files are removed at the end.
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ def main() -> None:
         small = lazy.result_file(Path(scratch) / "small.h5", 4, 50)
         with h5py.File(big) as f:
             gib = f["trajectories"].nbytes / 2**30
-        measure = lazy.MEASURE.split("# The instrument's check")[0] + (
-            "print(json.dumps({'warm_peak_mb': before, 'peak_after_mb': peak_mb()}))\n"
+        measure = lazy.MEASURE.split("def whole_channel")[0] + (
+            "print(json.dumps({'selected_mb': selected, 'rss_mb': status_mb('VmRSS')}))\n"
         )
         ran = subprocess.run(
             [sys.executable, "-c", measure, str(big), str(small), json.dumps(lazy.POINT)],
@@ -49,8 +49,8 @@ def main() -> None:
         out = json.loads(ran.stdout)
         print(
             f"trajectories {gib:.1f} GiB ({big.stat().st_size / 2**20:.0f} MiB on disk); "
-            f"peak RSS {out['warm_peak_mb']:.0f} MB after the warm-up, "
-            f"{out['peak_after_mb']:.0f} MB after the selection"
+            f"the selection raised the resident memory by {out['selected_mb']:.1f} MB at most "
+            f"(the process holds {out['rss_mb']:.0f} MB)"
         )
 
 

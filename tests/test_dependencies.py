@@ -44,6 +44,7 @@ IMPORT_TO_DIST = {
     "matplotlib": ("matplotlib", None),
     "pydantic": ("pydantic", None),
     "rich": ("rich", None),
+    "shtab": ("shtab", None),
     "xarray": ("xarray", None),
     "h5netcdf": ("h5netcdf", None),
     "scipy": ("scipy", None),

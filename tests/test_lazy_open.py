@@ -70,14 +70,25 @@ def files(tmp_path_factory):
     small.unlink()
 
 
-#: Run in a fresh process: peak RSS (ru_maxrss) before and after a selection of the big file,
-#: after the same selection of the small one has imported and warmed up everything.
+#: Run in a fresh process: how far the resident memory rises above where it stood (Linux's
+#: VmHWM, reset to the current RSS through /proc/self/clear_refs before each measurement, so
+#: that an earlier peak, e.g. while importing, cannot hide a rise), for a selection of the
+#: big file, after the same selection of the small one has imported and warmed up everything.
 MEASURE = """
-import json, resource, sys
+import json, sys
 import cylsweep as cs
 
-def peak_mb():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+def status_mb(field):
+    with open("/proc/self/status") as f:
+        line = next(x for x in f if x.startswith(field + ":"))
+    return int(line.split()[1]) / 1024
+
+def rise_mb(work):
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # the high-water mark back to the current RSS
+    base = status_mb("VmRSS")
+    kept = work()
+    return status_mb("VmHWM") - base, kept
 
 def select(path):
     with cs.open(path) as ds:
@@ -89,21 +100,25 @@ def select(path):
         return trajectory, lowest, labels, p_cap
 
 select(sys.argv[2])
-before = peak_mb()
-trajectory, lowest, labels, p_cap = select(sys.argv[1])
-selected = peak_mb() - before
-# The instrument's check: one channel of one model, read whole, does show.
-with cs.open(sys.argv[1]) as ds:
-    ds.trajectories.isel(model=0, channel=0).values
+selected, (trajectory, lowest, labels, p_cap) = rise_mb(lambda: select(sys.argv[1]))
+
+def whole_channel():  # the instrument's check: one channel of one model, read whole, shows
+    with cs.open(sys.argv[1]) as ds:
+        return ds.trajectories.isel(model=0, channel=0).values
+
+whole, _ = rise_mb(whole_channel)
 print(json.dumps({
     "selected_mb": selected,
-    "whole_channel_mb": peak_mb() - before,
+    "whole_channel_mb": whole,
     "trajectory": trajectory.tolist(),
     "p_cap": p_cap.tolist(),
 }))
 """
 
 
+@pytest.mark.skipif(
+    not Path("/proc/self/clear_refs").exists(), reason="measures memory through Linux's /proc"
+)
 def test_a_selection_reads_its_part_of_the_file_only(files):
     big, small = files
     with h5py.File(big, "r") as f:
@@ -200,7 +215,9 @@ def test_chunks_without_dask_say_how_to_install_it_in_one_line(files):
     out = json.loads(ran.stdout)
     base, message, builtin = out["error"]
     assert base == "StoreError" and not builtin
-    assert "\n" not in message and "chunks=" in message and "pip install dask" in message
+    assert (
+        "\n" not in message and "chunks=" in message and "pip install 'cylsweep[dask]'" in message
+    )
     with h5py.File(small, "r") as f:
         fit = f["fit"][0, 0, 0, 0]
         stored = f["trajectories"][0, 0, 0, 0, 0, :, 2]

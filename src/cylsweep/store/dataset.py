@@ -72,8 +72,8 @@ SI_LONG_NAMES = {
 
 #: What `chunks=` says without dask.
 NO_DASK = (
-    "chunks= needs dask, which is not installed: `pip install dask` (or the `cluster` extra, "
-    "`pip install 'cylsweep[cluster]'`), or leave chunks out to read lazily without it"
+    "chunks= needs dask, which is not installed: pip install 'cylsweep[dask]' (or the "
+    "cluster extra), or leave chunks out to read lazily without it"
 )
 
 
