@@ -1,6 +1,7 @@
 """The `cylsweep` command: `main.main` parses the arguments, runs the command and turns every
 `CylsweepError` into one line and its exit code.
 
-`parser` holds the arguments, `commands` the commands (library calls), `format` how they
-print, `progress` the sweep's progress bar.
+`parser` holds the arguments (importing no JAX), `commands` the commands (cheap checks, then
+the library calls), `format` how they print; the progress displays are
+`cylsweep.run.progress`'s.
 """
