@@ -187,10 +187,22 @@ def test_chunks_give_dask_arrays_of_the_same_values(files):
     assert "\n" not in str(bad.value)
 
 
-#: Run in a fresh process in which `import dask` fails, as where it is not installed.
+#: Run in a fresh process where dask is hidden, as where it is not installed: the path finder
+#: finds no `dask`, so `import dask` fails and `importlib.util.find_spec("dask")` is None.
+#: (Not `sys.modules["dask"] = None`: xarray takes a name in sys.modules for dask imported.)
 WITHOUT_DASK = """
-import json, sys
-sys.modules["dask"] = None
+import importlib.machinery, importlib.util, json, sys
+
+class WithoutDask(importlib.machinery.PathFinder):
+    @classmethod
+    def find_spec(cls, name, path=None, target=None):
+        if name == "dask" or name.startswith("dask."):
+            return None
+        return super().find_spec(name, path, target)
+
+sys.meta_path[:] = [
+    WithoutDask if f is importlib.machinery.PathFinder else f for f in sys.meta_path
+]
 import cylsweep as cs
 try:
     cs.open(sys.argv[1], chunks={})
@@ -199,7 +211,8 @@ except cs.CylsweepError as exc:
 with cs.open(sys.argv[1]) as ds:  # without chunks, dask is not needed
     lowest = ds.fit.sel(channel="min").isel(input=0, D=0, A=0, P=0).item()
     trajectory = ds.trajectories.isel(model=0, input=0, D=0, A=0, P=0, channel=2).values
-print(json.dumps({"error": error, "min": lowest, "p_cap": trajectory.tolist()}))
+hidden = "dask" not in sys.modules and importlib.util.find_spec("dask") is None
+print(json.dumps({"error": error, "min": lowest, "p_cap": trajectory.tolist(), "hidden": hidden}))
 """
 
 
@@ -213,6 +226,7 @@ def test_chunks_without_dask_say_how_to_install_it_in_one_line(files):
     )
     assert ran.returncode == 0, ran.stderr
     out = json.loads(ran.stdout)
+    assert out["hidden"]  # the stand-in for a machine without dask holds
     base, message, builtin = out["error"]
     assert base == "StoreError" and not builtin
     assert (
