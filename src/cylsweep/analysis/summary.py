@@ -17,6 +17,7 @@ from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import FitReason, min_over_channels
 from cylsweep.solve.status import Status
 from cylsweep.store.layout import DONE, FIT, FIT_REASON, INPUT_SPEC, STATUS, STATUS_UNSET
+from cylsweep.store.resume_check import read_history
 
 
 def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
@@ -187,11 +188,11 @@ def summarize(path: str | Path) -> dict[str, Any]:
                 entry["where"] = _location(f, index)
             out["fit"][name] = entry
         out["failed_tiles"] = json.loads(f.attrs.get("failed_tiles", "[]"))
-        out |= _timing(f.attrs.get("run_history", "[]"), out["points_done"])
+        out |= _timing(f.attrs, out["points_done"])
     return out
 
 
-def _timing(history_text: Any, points_done: int) -> dict[str, Any]:
+def _timing(attrs: Any, points_done: int) -> dict[str, Any]:
     """The time of the runs that finished on a file, and the rate of what they solved.
 
     A run that was interrupted records nothing: the points it solved count as done, not as
@@ -199,7 +200,7 @@ def _timing(history_text: Any, points_done: int) -> dict[str, Any]:
     trajectories over the last run's time, and the time is NaN where no run finished.
     """
     try:
-        history = json.loads(history_text)
+        history = read_history(attrs)
         walls = [float(h["wall_s"]) for h in history]
         timed = sum(int(h["points"]) for h in history)
     except (ValueError, TypeError, KeyError):

@@ -93,20 +93,22 @@ def directory() -> Path | None:
     return _DIRECTORY[0]
 
 
+#: The cylsweep package, whose sources key the stored kernels.
+_PACKAGE = Path(__file__).resolve().parent.parent
+
+
 def source_files() -> list[Path]:
     """cylsweep's source files, all of the package: a kernel's body is written in `solve` and
     `model` as much as here."""
-    root = Path(__file__).resolve().parent.parent
-    return sorted(root.rglob("*.py"))
+    return sorted(_PACKAGE.rglob("*.py"))
 
 
 @lru_cache(maxsize=1)
 def source_hash() -> str:
     """sha256 of cylsweep's source files (`source_files`: names and contents)."""
-    root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
     for path in source_files():
-        digest.update(str(path.relative_to(root)).encode())
+        digest.update(str(path.relative_to(_PACKAGE)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
