@@ -78,7 +78,7 @@ def test_same_bits_whatever_the_batch_and_the_neighbours(alone):
 
 def test_under_grouping_a_tile_is_the_same_bits_alone_or_in_its_window():
     """The engine solves and writes each tile of a window on its own under `group` batching
-    (`Engine._parts`), which is right only if a tile's groups and fallback never see the
+    (`Engine.parts`), which is right only if a tile's groups and fallback never see the
     other tiles of its window."""
     job = JobConfig.model_validate({**JOB, "solver": {**JOB["solver"], "batching": "group"}})
     engine = Engine(plan_job(job))

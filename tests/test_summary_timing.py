@@ -78,6 +78,7 @@ def test_the_dry_run_speaks_in_human_units():
             "file_bytes_uncompressed": 138548352,
             "memory_bytes": 1565285024,
             "estimated_run_s": 9.8621055600006,
+            "estimated_run_error_s": 74.2,
             "estimated_compile_s": 185.4,
         }
     )
@@ -85,8 +86,8 @@ def test_the_dry_run_speaks_in_human_units():
         "grid                       2 x 12 x 12 x 12",
         "file size at most          132.1 MB",
         "memory                     1.5 GB",
-        "estimated run              9.9 s",
-        "estimated compilation      3 min 05 s",
+        "estimated run              9.9 s ± 1 min 14 s",
+        "  of which loading kernels 3 min 05 s",
     ]
 
 

@@ -44,11 +44,14 @@ def dry_run(estimate: dict[str, Any]) -> str:
         "file_bytes_uncompressed": "file size at most",
         "memory_bytes": "memory",
         "estimated_run_s": "estimated run",
-        "estimated_compile_s": "estimated compilation",
+        "estimated_compile_s": "  of which loading kernels",
     }
+    rows = {key: shown(key, value) for key, value in estimate.items()}
+    if "estimated_run_s" in rows and "estimated_run_error_s" in rows:
+        del rows["estimated_run_error_s"]
+        rows["estimated_run_s"] += f" ± {duration(estimate['estimated_run_error_s'])}"
     return "\n".join(
-        f"{names.get(key, key.replace('_', ' ')):26s} {shown(key, value)}"
-        for key, value in estimate.items()
+        f"{names.get(key, key.replace('_', ' ')):26s} {text}" for key, text in rows.items()
     )
 
 

@@ -596,7 +596,7 @@ class Engine:
         try:
             for _, window, pending in windows:
                 wanted = {t.index for t in pending}
-                for part in self._parts(window, pending):
+                for part in self.parts(window, pending):
                     for result in self.solve_window(part):
                         if result.tile.index in wanted:
                             write(result)
@@ -604,7 +604,7 @@ class Engine:
             if preparing is not None:  # a process must not exit while XLA compiles
                 preparing.join()
 
-    def _parts(self, window: Sequence[Tile], pending: Sequence[Tile]) -> list[Sequence[Tile]]:
+    def parts(self, window: Sequence[Tile], pending: Sequence[Tile]) -> list[Sequence[Tile]]:
         """What to solve of a window, in order. Where lanes do not step together (`group` and
         `map` batching), each pending tile alone, so that it is written as soon as it is solved
         and an interrupt keeps every finished tile: no bit of a tile depends on the others

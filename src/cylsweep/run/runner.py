@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cylsweep.config.job import JobConfig
 from cylsweep.config.overrides import apply_overrides  # noqa: F401 (offered here too)
 from cylsweep.engine import kernel_store
@@ -17,7 +19,7 @@ from cylsweep.engine.engine import Engine, TileResult
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import FIT_METHOD, Plan, plan_job
 from cylsweep.job.plan import resolved_yaml as _resolved_yaml
-from cylsweep.run import sizing
+from cylsweep.run import estimate, sizing
 from cylsweep.run.executors.base import Executor, TileFailure
 from cylsweep.run.executors.choice import executor_workers, start, window_size_for
 from cylsweep.run.progress import Progress
@@ -53,12 +55,12 @@ def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
 
 
 def dry_run(plan: Plan) -> dict[str, Any]:
-    """What a sweep would need, and a rough time estimate, without writing anything.
+    """What a sweep would need, and how long it would take here, without writing anything.
 
-    For each input, the middle tile of its tiles is solved twice on the sweep's devices
-    (`cylsweep.engine.devices.sweep_devices`): the second solve, times the input's tile
-    count, estimates the run; what the first took longer estimates the compilation. The
-    cost varies across the grid, so this is an estimate, not a bound. Sizes come from
+    The time is measured, not modelled: a spread sample of each input's tiles (about 5 %,
+    3 to 12 per input) is solved on the sweep's devices and scaled by points
+    (`cylsweep.run.estimate`); loading the kernels is timed apart, and added. Measured against
+    the runs themselves: within 0.75x to 1.5x (docs/performance.md). Sizes come from
     `cylsweep.run.sizing.footprint`.
 
     **Arguments:**
@@ -68,22 +70,22 @@ def dry_run(plan: Plan) -> dict[str, Any]:
     **Returns:** a JSON-ready dict: `grid` (the D, A, P axis lengths), `points`,
     `trajectories` (two per point), `tiles`, `tile_block`, `devices`,
     `file_bytes_uncompressed` (an upper bound on the file size), `memory_bytes`,
-    `estimated_run_s`, `estimated_compile_s` (seconds) and a `note`.
+    `estimated_run_s` (loading the kernels and solving) and its standard error
+    `estimated_run_error_s`, `estimated_compile_s` (the loading part; on a machine where
+    nothing is stored yet, the compilation, which a run after the dry run no longer pays), all
+    in seconds, `sampled_points` and a `note`.
     """
     devices = sweep_devices()
     engine = Engine(plan, devices)
-    per_input = []
-    for i in range(plan.grid.n_inputs):
-        tiles = plan.tiles.of_input(i)
-        pilot = tiles[len(tiles) // 2]
-        t0 = time.perf_counter()
-        engine.solve(pilot)
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        engine.solve(pilot)
-        per_input.append((len(tiles), time.perf_counter() - t0, first))
-    run_s = sum(n * t for n, t, _ in per_input)
-    compile_s = sum(max(first - t, 0.0) for _, t, first in per_input)
+    by_input: list[list[Any]] = [[] for _ in range(plan.grid.n_inputs)]
+    for window in plan.windows:
+        by_input[window[0].input].extend(engine.parts(window, window))
+    timed = estimate.estimate(
+        by_input,
+        lambda unit: sum(r.stats.fallback_points for r in engine.solve_window(unit)),
+        lambda i: _warm_up(engine, i),
+        engine.prepare_fallback,
+    )
     need = sizing.footprint(plan.job)
     return {
         "grid": list(plan.grid.shape),
@@ -94,10 +96,24 @@ def dry_run(plan: Plan) -> dict[str, Any]:
         "devices": describe(devices),
         "file_bytes_uncompressed": need.file_bytes,
         "memory_bytes": need.memory_bytes,
-        "estimated_run_s": run_s,
-        "estimated_compile_s": compile_s,
-        "note": "estimate from one tile per input, run twice; the cost varies across the grid",
+        "estimated_run_s": timed.run_s + timed.compile_s,
+        "estimated_run_error_s": timed.run_error_s,
+        "estimated_compile_s": timed.compile_s,
+        "sampled_points": timed.sampled_points,
+        "note": (
+            f"solving time measured on {timed.sampled_units} of {timed.units} "
+            f"{'windows' if engine.lockstep else 'tiles'} spread over the grid, scaled by points"
+        ),
     }
+
+
+def _warm_up(engine: Engine, input_index: int) -> None:
+    """Load the kernels of one input's primary pass: one point in the middle of the grid."""
+    grid = engine.plan.grid
+    middle = [
+        np.asarray(axis[len(axis) // 2 : len(axis) // 2 + 1]) for axis in (grid.D, grid.A, grid.P)
+    ]
+    engine.solve_points(input_index, *middle)
 
 
 def run(
