@@ -36,8 +36,8 @@ def _noop() -> int:
 
 def one_run(job_path: str, tasks: int) -> dict[str, float]:
     from cylsweep.config.job import load_job
+    from cylsweep.progress import Callbacks
     from cylsweep.run.executors.slurm import SlurmExecutor
-    from cylsweep.run.progress import Progress
     from cylsweep.run.runner import apply_overrides, run
 
     job, _ = load_job(job_path)
@@ -50,7 +50,7 @@ def one_run(job_path: str, tasks: int) -> dict[str, float]:
         result["ready_s"] = time.perf_counter() - t0
         first: list[float] = []
         t1 = time.perf_counter()
-        progress = Progress(written=lambda n: first.append(time.perf_counter() - t1))
+        progress = Callbacks(on_written=lambda n: first.append(time.perf_counter() - t1))
         run(
             apply_overrides(job, str(out_dir / "a.h5"), None),
             resume=False,
@@ -91,7 +91,7 @@ def one_run(job_path: str, tasks: int) -> dict[str, float]:
             resume=False,
             overwrite=False,
             executor=ex,
-            progress=Progress(written=cancel_once),
+            progress=Callbacks(on_written=cancel_once),
         )
         result["cancelled_sweep_s"] = time.perf_counter() - t
         deadline = time.time() + 600

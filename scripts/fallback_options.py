@@ -48,11 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     import diffrax
     import numpy as np
 
-    from cylsweep.analysis.results import load
     from cylsweep.engine import kernels as tile
     from cylsweep.engine.engine import Engine
     from cylsweep.job.plan import plan_job
     from cylsweep.solve import single as solve
+    from cylsweep.store.reader import load
 
     # Lower-order implicit methods are not among the sweep's choices; register them here.
     solve.SOLVERS.setdefault("kvaerno3", diffrax.Kvaerno3)

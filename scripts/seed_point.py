@@ -33,15 +33,15 @@ def main(argv: list[str] | None = None) -> int:
     configure_cpu_devices()
     from cylsweep.analysis import responses
     from cylsweep.analysis.cache import write_json
-    from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
     from cylsweep.analysis.figures import save
-    from cylsweep.analysis.results import load
     from cylsweep.errors import AnalysisError
     from cylsweep.model.equations import CHANNELS, MODELS
     from cylsweep.model.params import EXPERIMENT_THETA
+    from cylsweep.runtime.outputs import default_output_dir
     from cylsweep.solve.fit import fit_ratio
     from cylsweep.solve.status import Status
+    from cylsweep.store.reader import load
 
     try:
         rf = load(args.results)

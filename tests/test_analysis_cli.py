@@ -28,12 +28,12 @@ from cylsweep.analysis import responses
 from cylsweep.analysis.commands import Session
 from cylsweep.analysis.evaluate import PointEvaluator
 from cylsweep.analysis.responses import DENSE_SAMPLES
-from cylsweep.analysis.results import load
 from cylsweep.cli.main import main
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.model.params import EXPERIMENT_THETA, Theta
 from cylsweep.solve.fit import fit_ratio
 from cylsweep.solve.status import Status
+from cylsweep.store.reader import load
 from sweep_helpers import read_arrays, read_attrs
 
 #: No warning leaks from numpy (or anything else computing) into an analysis command.
@@ -364,10 +364,11 @@ def test_certify_json(sweep, capsys):
 
 def test_certify_reports_its_stages_and_every_point_it_re_solves(sweep, tmp_path):
     from cylsweep.analysis.commands import Session
-    from cylsweep.run.progress import Steps
+    from cylsweep.progress import Callbacks
 
     stages, solved = [], []
-    session = Session(sweep.h5, tmp_path, progress=Steps(stage=stages.append, solved=solved.append))
+    meter = Callbacks(on_stage=stages.append, on_solved=solved.append)
+    session = Session(sweep.h5, tmp_path, progress=meter)
     cert = session.certify(size=2)
     points = cert["sample"]["points"]
     assert stages == [

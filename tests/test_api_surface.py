@@ -204,7 +204,8 @@ def test_every_flag_in_the_messages_the_api_reaches_has_python_words():
         "run/sizing.py",
         "run/runner.py",
         "run/api.py",
-        "analysis/results.py",
+        "faces/api.py",
+        "store/reader.py",
         "analysis/show.py",
     ]
     checked = 0

@@ -25,11 +25,11 @@ import pytest
 from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis import certificate, fitmap
 from cylsweep.analysis.figures import save
-from cylsweep.analysis.results import load
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
 from cylsweep.solve.status import Status
+from cylsweep.store.reader import load
 
 
 def one_line_refusal(capsys, directory: Path, *args) -> str:

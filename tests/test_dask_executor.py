@@ -29,10 +29,10 @@ from cli_helpers import cli, cli_process
 from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
 from cylsweep.job.plan import plan_job
+from cylsweep.progress import Callbacks
 from cylsweep.run.executors.choice import with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, tls, worker_environment
 from cylsweep.run.executors.local import LocalExecutor
-from cylsweep.run.progress import Progress
 from cylsweep.run.runner import apply_overrides, run
 from sweep_helpers import (
     KILL_JOB,
@@ -206,7 +206,7 @@ def test_worker_killed_mid_sweep_the_sweep_finishes_with_local_results(
             resume=False,
             overwrite=False,
             executor=executor,
-            progress=Progress(written=kill_a_busy_worker),
+            progress=Callbacks(on_written=kill_a_busy_worker),
         )
     finally:
         executor.close()

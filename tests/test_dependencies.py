@@ -41,6 +41,7 @@ IMPORT_TO_DIST = {
     "lineax": ("lineax", None),
     "flatbuffers": ("flatbuffers", None),
     "numpy": ("numpy", None),
+    "jaxtyping": ("jaxtyping", None),
     "matplotlib": ("matplotlib", None),
     "pydantic": ("pydantic", None),
     "rich": ("rich", None),

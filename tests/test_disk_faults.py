@@ -322,7 +322,7 @@ HANG = """
 import sys, time
 from cylsweep.cli import main as cli
 from cylsweep.store import resume_check
-from cylsweep.analysis import results
+from cylsweep.store import reader as results
 results._read = resume_check.check_whole = lambda *args: time.sleep(600)  # a loop inside HDF5
 sys.exit(cli.main(sys.argv[1:]))
 """

@@ -1,12 +1,15 @@
-"""The dry run's time estimate (`cylsweep.run.estimate`): a spread sample, scaled by points.
+"""The dry run's time estimate (`cylsweep.run.estimate`): a product grid over an input's tiles
+with the box's corners, the cost per point interpolated between.
 
 The solve is a stand-in that advances a stand-in clock by a known cost per unit, so each
 expected figure follows from the costs by hand, not from the code under test."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
+import numpy as np
 import pytest
 
 from cylsweep.job.grid import Tile
@@ -21,39 +24,42 @@ class Clock:
         return self.now
 
 
-def _units(n_units: int, size: int, input_index: int = 0) -> list[list[Tile]]:
-    return [
-        [Tile(k, input_index, slice(k, k + 1), slice(0, size), slice(0, 1))] for k in range(n_units)
-    ]
+def _grid(shape: tuple[int, ...], size: int, input_index: int = 0) -> estimate.UnitGrid:
+    units = {}
+    for k, coord in enumerate(itertools.product(*(range(n) for n in shape))):
+        units[coord] = [
+            Tile(k, input_index, slice(coord[0], coord[0] + 1), slice(0, size), slice(0, 1))
+        ]
+    return estimate.UnitGrid(shape, units)
 
 
-@pytest.mark.parametrize("n_units", [1, 2, 3, 7, 40, 128, 1000])
-def test_the_sample_is_spread_over_the_whole_input(n_units):
-    positions = estimate.sample_positions(n_units)
-    k = len(positions)
-    assert k == min(n_units, max(3, min(12, math.ceil(0.05 * n_units))))
-    assert positions == sorted(set(positions)) and positions[0] >= 0 and positions[-1] < n_units
-    # one in each of k equal strata: the first in the first, the last in the last
-    for j, p in enumerate(positions):
-        assert j * n_units / k <= p < (j + 1) * n_units / k
+@pytest.mark.parametrize("shape", [(1, 1, 1), (3, 1, 1), (12, 1, 1), (32, 4, 1), (40, 40, 40)])
+def test_the_sample_holds_the_corners_of_the_box_and_stays_within_its_budget(shape):
+    axis_nodes = estimate.sample_nodes(shape)
+    for n, at in zip(shape, axis_nodes, strict=True):
+        assert at == sorted(set(at)) and all(0 <= x < n for x in at)
+        if n > 1:
+            assert at[0] == 0 and at[-1] == n - 1  # both ends
+    count = math.prod(len(at) for at in axis_nodes)
+    corners = math.prod(min(2, n) for n in shape)
+    budget = max(estimate.MIN_UNITS, min(estimate.MAX_UNITS, math.ceil(0.1 * math.prod(shape))))
+    assert count <= max(budget, corners)
+    assert count >= min(math.prod(shape), estimate.MIN_UNITS)
 
 
-def test_a_cost_that_grows_along_the_input_is_estimated_from_the_spread_sample(monkeypatch):
-    """Units cost 1, 2, ..., 128 s (stiffer toward large D*, as in the paper's grid): a
-    sample from the middle alone would give 64.5 x 128 only by luck; the spread one is exact
-    for a linear cost. The kernels' loading is counted once per input, apart, the fallback's
-    only where the sample needed it."""
+def test_a_linear_cost_is_estimated_exactly_and_loading_is_counted_apart(monkeypatch):
+    """Tiles cost 1 + d + 2a seconds over a 32 x 4 grid (more toward large D* and A*): the
+    interpolant of a multilinear cost is the cost, so the estimate is the sum by hand. The
+    kernels' loading is counted once per input, the fallback's only where the sample needed it."""
     clock = Clock()
     monkeypatch.setattr(estimate.time, "perf_counter", clock)
-    units = [_units(128, 4, 0), _units(10, 4, 1)]
-    cost = {0: lambda k: k + 1.0, 1: lambda k: 0.5}
-    solved = []
+    first, second = _grid((32, 4, 1), 4, 0), _grid((5, 1, 1), 4, 1)
+    coords = {id(u[0]): c for g in (first, second) for c, u in g.units.items()}
 
     def solve(unit):
-        tile = unit[0]
-        solved.append((tile.input, tile.index))
-        clock.now += cost[tile.input](tile.index)
-        return int(tile.input == 0 and tile.index > 100)  # the stiff end needs the fallback
+        d, a, _ = coords[id(unit[0])]
+        clock.now += 1.0 + d + 2 * a if unit[0].input == 0 else 0.5
+        return int(unit[0].input == 0 and d == 31)  # the stiff corner needs the fallback
 
     def warm_up(i):
         clock.now += 7.0
@@ -61,21 +67,36 @@ def test_a_cost_that_grows_along_the_input_is_estimated_from_the_spread_sample(m
     def warm_up_fallback(i):
         clock.now += 2.0
 
-    got = estimate.estimate(units, solve, warm_up, warm_up_fallback)
+    got = estimate.estimate([first, second], solve, warm_up, warm_up_fallback)
+    by_hand = sum(1.0 + d + 2 * a for d in range(32) for a in range(4)) + 0.5 * 5
+    assert got.run_s == pytest.approx(by_hand)
     assert got.compile_s == 7.0 + 2.0 + 7.0  # input 1 never reached for the fallback
-    positions = estimate.sample_positions(128)
-    assert [k for i, k in solved if i == 0] == positions
-    assert got.sampled_units == len(positions) + 3 and got.units == 138
-    sampled = sum(k + 1.0 for k in positions) / len(positions)
-    assert got.run_s == pytest.approx(sampled * 128 + 0.5 * 10)
-    assert got.run_s == pytest.approx(sum(range(1, 129)) + 5.0, rel=0.01)
-    assert got.sampled_points == 4 * got.sampled_units
-    assert 0 < got.run_error_s < 0.3 * got.run_s
+    assert got.units == 32 * 4 + 5 and got.sampled_points == 4 * got.sampled_units
 
 
-def test_units_of_unequal_size_are_scaled_by_points():
-    total, error = estimate.scale_up([1.0, 3.0], [10, 30], total_points=400)
-    assert total == pytest.approx(40.0)  # 0.1 s per point
-    assert error == pytest.approx(0.0)  # every unit at the same rate
-    total, error = estimate.scale_up([1.0, 6.0], [10, 30], total_points=400)
-    assert total == pytest.approx(70.0) and error > 0
+def test_a_costly_corner_is_seen_where_an_even_spread_missed_it(monkeypatch):
+    """The paper's grid: 6 of 128 tiles (smallest A*, largest D*) at 5 s, the rest at 0.3 s.
+    The old estimate (the middle of equal strata, averaged) never sampled that corner; this
+    one does, and lands within 2x of the true total."""
+    clock = Clock()
+    monkeypatch.setattr(estimate.time, "perf_counter", clock)
+    grid = _grid((32, 4, 1), 256)
+    costs = np.full((32, 4), 0.3)
+    costs[26:, 0] = 5.0
+    coords = {id(u[0]): c for c, u in grid.units.items()}
+
+    def solve(unit):
+        d, a, _ = coords[id(unit[0])]
+        clock.now += costs[d, a]
+        return 0
+
+    got = estimate.estimate([grid], solve, lambda i: None, lambda i: None)
+    assert 0.5 < got.run_s / costs.sum() < 2.0
+    assert got.run_error_s > 0  # the interpolated and the averaged estimates differ here
+
+
+def test_the_interpolation_weighs_each_unit_by_its_points():
+    points = np.array([[10.0], [30.0], [20.0]])
+    rates = np.array([[0.1], [0.3]])  # at the ends of the first axis: 0.1 and 0.3 s per point
+    total = estimate.interpolated_total((3, 1), [[0, 2], [0]], rates, points)
+    assert total == pytest.approx(0.1 * 10 + 0.2 * 30 + 0.3 * 20)

@@ -64,11 +64,11 @@ def test_validate_on_the_shipped_data(tmp_path, capsys, repo_root):
 
 
 def test_identify_on_the_richer_truth_and_cross_validate(tmp_path, capsys, repo_root, monkeypatch):
-    from cylsweep.run.progress import Steps
+    from cylsweep.progress import Callbacks
 
     stages = []
     monkeypatch.setattr(
-        "cylsweep.cli.commands.terminal_steps", lambda command: Steps(stage=stages.append)
+        "cylsweep.cli.commands.terminal_steps", lambda command: Callbacks(on_stage=stages.append)
     )
     config = repo_root / "configs" / "synth.yaml"
     data = repo_root / "results" / "experiment"

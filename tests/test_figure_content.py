@@ -22,7 +22,7 @@ from matplotlib.collections import PolyQuadMesh
 from cli_helpers import COARSE, cli
 from conftest import ROOT
 from cylsweep.analysis import compare, fitmap, mapdraw, responses
-from cylsweep.analysis.results import CHANNEL_CHOICES, load
+from cylsweep.store.reader import CHANNEL_CHOICES, load
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
 

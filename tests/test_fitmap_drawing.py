@@ -21,8 +21,9 @@ from browser import is_blank
 from cli_helpers import COARSE, cli
 from cylsweep.analysis import certificate, drawpool, fitmap, mapdraw
 from cylsweep.analysis.commands import FIGURES_FILE, Session
-from cylsweep.analysis.results import CHANNEL_CHOICES, load
-from cylsweep.run.progress import Steps, terminal_steps
+from cylsweep.cli.progress import terminal_steps
+from cylsweep.progress import Callbacks
+from cylsweep.store.reader import CHANNEL_CHOICES, load
 
 #: No warning leaks from numpy (or anything else computing) into an analysis command.
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
@@ -307,7 +308,7 @@ def test_fitmap_says_each_map_drawn_and_logs_it(coarse, tmp_path, caplog, no_sol
     said = []
     maps = [(0, c) for c in CHANNEL_CHOICES]
     with caplog.at_level(logging.INFO, logger="cylsweep.steps"):
-        Session(coarse, tmp_path / "out", progress=Steps(stage=said.append)).fitmap(
+        Session(coarse, tmp_path / "out", progress=Callbacks(on_stage=said.append)).fitmap(
             sample=1, inputs=[0]
         )
         # the command's own display logs every stage it shows (`-v`)

@@ -19,6 +19,7 @@ import pytest
 
 from cylsweep.engine import kernel_store
 from cylsweep.engine.kernel_store import StoredKernel
+from cylsweep.progress import Callbacks, reporting
 
 TRACES = {"n": 0}
 
@@ -115,7 +116,9 @@ def test_the_key_follows_the_source():
     # A kernel's body is written in solve/ and model/ as well as engine/: an edit there too
     # must key a new kernel, not run the stored one.
     package = Path(kernel_store.__file__).resolve().parent.parent
-    names = {p.relative_to(package).as_posix() for p in kernel_store.source_files()}
+    from cylsweep.runtime.source import source_files
+
+    names = {p.relative_to(package).as_posix() for p in source_files()}
     assert {"solve/group.py", "model/equations.py", "engine/kernels.py"} <= names
 
 
@@ -123,7 +126,7 @@ def test_one_kernel_runs_without_a_store_then_with_one_and_says_how_it_prepared(
     kernel = _kernel()
     args = _args(5)
     heard = []
-    with kernel_store.listening(heard.append):
+    with reporting(Callbacks(on_stage=heard.append)):
         kernel_store.set_directory(None)
         plain = kernel(*args)
         kernel(*args)  # the same signature: nothing more to say
@@ -135,7 +138,7 @@ def test_one_kernel_runs_without_a_store_then_with_one_and_says_how_it_prepared(
         "compiling the test-cube-root kernel (newton): traced now, kept for later runs on "
         "this machine",
     ]
-    with kernel_store.listening(heard.append):
+    with reporting(Callbacks(on_stage=heard.append)):
         _kernel()(*args)
     assert heard[-1] == "loading the test-cube-root kernel (newton) from the kernel store"
 

@@ -15,18 +15,20 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "cylsweep"
 LAYERS = {
     "errors": 0,
     "names": 0,
+    "progress": 0,
     "runtime": 0,
     "model": 1,
     "solve": 2,
     "config": 3,
     "job": 4,
-    "engine": 5,
-    "store": 6,
+    "store": 5,
+    "engine": 6,
     "run": 7,
     "analysis": 8,
     "experiment": 8,
     "bench": 9,
     "cli": 10,
+    "faces": 10,
     "__init__": 10,
     "__main__": 11,
 }
@@ -126,7 +128,9 @@ def _layer(module: str) -> int:
 
 
 def test_every_subpackage_has_a_layer():
-    tops = {p.stem if p.is_file() else p.name for p in ROOT.iterdir() if p.name != "__pycache__"}
+    tops = {p.stem for p in ROOT.glob("*.py")} | {
+        p.name for p in ROOT.iterdir() if p.is_dir() and p.name != "__pycache__"
+    }  # not data files such as py.typed
     assert tops - set(LAYERS) == set()
 
 
@@ -143,6 +147,54 @@ def test_a_module_imports_only_from_its_own_layer_or_below(name):
     assert upward == [], f"{name} (layer {mine}) imports upwards"
 
 
+def test_the_analysis_layer_imports_nothing_of_the_runner():
+    """Analysis reports progress through `cylsweep.progress`, never the runner's modules."""
+    into_run = sorted(
+        f"{name} -> {module}"
+        for name, path in MODULES.items()
+        if name.startswith("cylsweep.analysis")
+        for module, _ in _imports(path, top_level_only=False)
+        if module == "cylsweep.run" or module.startswith("cylsweep.run.")
+    )
+    assert into_run == []
+
+
+def _rich_progress_imports(path: Path) -> bool:
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module == "rich.progress":
+            return True
+        if isinstance(node, ast.Import) and any(a.name == "rich.progress" for a in node.names):
+            return True
+    return False
+
+
+def test_only_the_faces_draw_progress_with_rich():
+    """rich's progress displays are made at the faces (`cli`, `faces`) only; the layers below
+    tell a `cylsweep.progress.ProgressMeter`."""
+    drawing = sorted(name for name, path in MODULES.items() if _rich_progress_imports(path))
+    assert drawing, "the terminal bar is drawn with rich.progress somewhere"
+    outside = [n for n in drawing if n.split(".")[1] not in {"cli", "faces"}]
+    assert outside == []
+
+
+def test_the_progress_protocol_imports_only_the_standard_library():
+    tree = ast.parse(MODULES["cylsweep.progress"].read_text())
+    names = {
+        node.module if isinstance(node, ast.ImportFrom) else alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import | ast.ImportFrom)
+        for alias in node.names
+    }
+    names.discard("__future__")
+    assert {n.split(".")[0] for n in names} <= {
+        "contextlib",
+        "contextvars",
+        "time",
+        "collections",
+        "dataclasses",
+    }
+
+
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_no_private_name_is_imported_from_another_module(name):
     private = [
@@ -157,7 +209,7 @@ def test_no_private_name_is_imported_from_another_module(name):
 def test_a_tiles_typed_results_are_the_result_files_tile_variables_by_name():
     from dataclasses import fields
 
-    from cylsweep.engine.engine import TileData, TileStats
+    from cylsweep.job.records import TileData, TileStats
     from cylsweep.store.layout import TILE_STATS_VARIABLES, TILE_VARIABLES, stats_field
 
     assert sorted(f.name for f in fields(TileData)) == sorted(v.name for v in TILE_VARIABLES)
@@ -199,3 +251,42 @@ def test_every_status_mapping_derives_from_the_one_table():
     in_kernel = np.asarray(status_of(jnp.asarray(event), jnp.asarray(boundary)))
     assert on_host.tolist() == in_kernel.tolist()
     assert [Status(int(s)).label for s in on_host] == [f"left_domain_{b}" for b in BOUNDARIES]
+
+
+@pytest.mark.parametrize(
+    ("lower", "upper"),
+    [("store", "engine"), ("analysis", "run")],
+    ids=["the file format does not depend on the solver", "the analysis not on the runner"],
+)
+def test_the_two_arrows_that_once_pointed_up_are_gone(lower, upper):
+    """The result file's format (store) below the solver (engine); the analysis beside, not
+    above, the runner: no import of `upper` from `lower`, not even one inside a function."""
+    offending = [
+        f"{name} imports {module}"
+        for name in MODULES
+        if name.startswith(f"cylsweep.{lower}.") or name == f"cylsweep.{lower}"
+        for module, _ in _imports(MODULES[name], top_level_only=False)
+        if module == f"cylsweep.{upper}" or module.startswith(f"cylsweep.{upper}.")
+    ]
+    assert offending == []
+
+
+@pytest.mark.parametrize(
+    ("source", "under", "expected"),
+    [
+        ("quick.h5", None, "results/quick"),
+        ("runs/paper.h5.partial", None, "results/paper"),
+        ("run.v2.h5", None, "results/run.v2"),
+        ("data/trace.csv.gz", "experiment", "results/experiment/trace"),
+    ],
+)
+def test_one_default_output_directory_for_every_command(source, under, expected):
+    from cylsweep.runtime.outputs import default_output_dir
+
+    assert default_output_dir(source, under=under).as_posix() == expected
+    named = [
+        name
+        for name, path in MODULES.items()
+        if "def default_output_dir" in path.read_text() and name != "cylsweep.runtime.outputs"
+    ]
+    assert named == []

@@ -29,7 +29,7 @@ def result_file(path: Path, n: int, samples: int) -> Path:
     points (input 0, D < 4, A < 4, P < 4) are written with random data and marked done, but
     `UNDONE`; the rest is unwritten (HDF5 fills it on reading, and stores nothing)."""
     from cylsweep.config.job import job_from_mapping
-    from cylsweep.job.plan import plan_job
+    from cylsweep.job.plan import plan_job, resolved_yaml
     from cylsweep.store.disk import Room
     from cylsweep.store.layout import Layout
     from cylsweep.store.writer import ResultStore
@@ -44,7 +44,8 @@ def result_file(path: Path, n: int, samples: int) -> Path:
         "output": str(path),
     }
     plan = plan_job(job_from_mapping(job, "test"))
-    ResultStore.create(path, Layout.of(plan), {}, room=Room(reserve=0, margin=0)).close()
+    attrs = {"config_yaml": resolved_yaml(plan), "config_hash": plan.hash}  # as a run's
+    ResultStore.create(path, Layout.of(plan), attrs, room=Room(reserve=0, margin=0)).close()
     rng = np.random.default_rng(0)
     block = (0, slice(0, 4), slice(0, 4), slice(0, 4))
     with h5py.File(path, "r+") as f:

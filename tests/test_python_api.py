@@ -13,9 +13,11 @@ import cylsweep as cs
 from cli_helpers import ENV, cli
 from cylsweep.cli.main import main
 from cylsweep.config.job import load_job
+from cylsweep.engine import kernels
 from cylsweep.engine.engine import Engine
+from cylsweep.faces.notebook import NotebookLine
 from cylsweep.job.plan import plan_job
-from cylsweep.run.progress import Progress, Tracker, notebook_progress
+from cylsweep.progress import Callbacks, ProgressMeter, Tracker
 from sweep_helpers import BASE, POINT_KEYS, assert_same_results, read_arrays, write_job
 
 
@@ -86,12 +88,12 @@ def test_the_notebook_line_updates_in_place_and_ends_complete():
         shown.append(repr(obj))
         return Handle()
 
-    hooks = notebook_progress(display)
-    hooks.start(10, 0, 2, 0)
-    hooks.solved(5)
-    hooks.written(5)
-    hooks.solved(5)
-    hooks.stop()
+    meter = NotebookLine(display)
+    meter.start(10, 0, 2, 0)
+    meter.solved(5)
+    meter.written(5)
+    meter.solved(5)
+    meter.stop()
     assert shown[0].startswith("sweep: 0/10 points (0 %)")
     assert shown[-1].startswith("sweep: 10/10 points (100 %), tiles 1/2")
     assert "ETA 0:00:00" in shown[-1]
@@ -101,28 +103,52 @@ def test_the_engine_reports_points_as_batches_finish_not_per_window(tmp_path):
     job, _ = load_job(write_job(tmp_path, "progress", batch_size=2))
     plan = plan_job(job)
     calls = []
-    engine = Engine(plan, solved=calls.append)
+    engine = Engine(plan, progress=Callbacks(on_solved=calls.append))
     window = plan.windows[0]
     engine.solve_window(window)
     assert sum(calls) == sum(t.size for t in window)
     assert len(calls) >= 3  # 12 points in batches of 2: several reports in one window
 
 
-def test_a_sweep_reports_its_progress_and_compile_notes_through_the_hooks(tmp_path):
-    events = []
-    hooks = Progress(
-        start=lambda total, done, *rest: events.append(("start", total, done)),
-        note=lambda text: events.append(("note", text)),
-        solved=lambda n: events.append(("solved", n)),
-        written=lambda n: events.append(("written", n)),
-        stop=lambda: events.append(("stop",)),
-    )
-    cs.sweep({**BASE, "output": str(tmp_path / "p.h5"), "batch_size": 2}, progress=hooks)
+class _Recorder(ProgressMeter):
+    """A meter that records what it is told, from whichever thread tells it."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple] = []
+
+    def start(self, total, done, tiles_total=0, tiles_done=0):
+        self.events.append(("start", total, done, tiles_total, tiles_done))
+
+    def stage(self, text):
+        self.events.append(("stage", text))
+
+    def solved(self, points):
+        self.events.append(("solved", points))
+
+    def written(self, points):
+        self.events.append(("written", points))
+
+    def stop(self):
+        self.events.append(("stop",))
+
+
+def test_one_meter_is_told_start_stage_solved_written_and_stop_by_a_real_sweep(tmp_path):
+    # Kernels made anew for this process: the kernel store tells the sweep's meter (through
+    # the engine's calls, on the device threads) how it prepares them.
+    for cached in (kernels.pair_kernel, kernels.group_kernel, kernels.pilot_kernel):
+        cached.cache_clear()
+    meter = _Recorder()
+    cs.sweep({**BASE, "output": str(tmp_path / "p.h5"), "batch_size": 2}, progress=meter)
+    events = meter.events
     kinds = [e[0] for e in events]
-    assert kinds[0] == "start" and kinds[-1] == "stop"
+    assert events[0] == ("start", 12, 0, events[0][3], 0) and events[0][3] >= 1
+    assert kinds[-1] == "stop" and kinds.count("stop") == 1
     assert sum(e[1] for e in events if e[0] == "solved") == 12
     assert sum(e[1] for e in events if e[0] == "written") == 12
     assert kinds.index("solved") < kinds.index("written")
+    stages = [e[1] for e in events if e[0] == "stage"]
+    assert stages and all(" kernel" in text for text in stages), stages
+    assert kinds.index("start") < kinds.index("stage") < kinds.index("stop")
 
 
 def _run_python(code: str, env: dict[str, str] = ENV) -> subprocess.CompletedProcess:

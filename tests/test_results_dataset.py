@@ -220,8 +220,11 @@ def test_open_refuses_a_missing_or_foreign_file_in_one_line(tmp_path):
     other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:
         f["x"] = np.arange(3)
-    with pytest.raises(cs.CylsweepError, match="not a cylsweep result file"):
+    # the one reader's message, as every command gives it (`cylsweep.store.reader`)
+    with pytest.raises(cs.CylsweepError, match="not one written by `cylsweep run`"):
         cs.open(other)
+    with pytest.raises(cs.CylsweepError, match="not an HDF5 file"):
+        cs.open(tmp_path / "text.h5") if (tmp_path / "text.h5").write_text("x") else None
 
 
 def test_summary_prints_the_runs_summary_again(result, capsys):

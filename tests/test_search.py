@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cylsweep.analysis.results import ResultFile
 from cylsweep.analysis.search import compass_search
 from cylsweep.analysis.worst import SearchSpace, separated_minima
+from cylsweep.store.reader import ResultFile
 
 
 class Recorder:

@@ -249,10 +249,11 @@ def test_errors_of_the_other_commands(run_cylsweep, args, message):
 
 
 def test_the_modules_that_compute_use_the_same_names():
-    from cylsweep.analysis import figures, results
+    from cylsweep.analysis import figures
     from cylsweep.config import job
     from cylsweep.model import equations, params
     from cylsweep.solve import settings
+    from cylsweep.store import reader as results
 
     assert (equations.MODELS, equations.CHANNELS) == (names.MODELS, names.CHANNELS)
     assert tuple(settings.SOLVERS) == names.SOLVER_NAMES

@@ -245,8 +245,8 @@ def test_a_result_file_whose_stored_config_is_a_bomb_is_one_line(tmp_path):
     import h5py
 
     from cli_helpers import COARSE
-    from cylsweep.analysis.results import load
     from cylsweep.errors import AnalysisError
+    from cylsweep.store.reader import load
 
     path = tmp_path / "bomb.h5"
     shutil.copyfile(COARSE, path)

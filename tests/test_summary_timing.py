@@ -87,16 +87,16 @@ def test_the_dry_run_speaks_in_human_units():
         "file size at most          132.1 MB",
         "memory                     1.5 GB",
         "estimated run              9.9 s ± 1 min 14 s",
-        "  of which loading kernels 3 min 05 s",
+        "loading kernels            3 min 05 s",
     ]
 
 
 def test_a_long_note_stays_one_line_in_a_log(capfd):
-    from cylsweep.run.progress import terminal_progress
+    from cylsweep.cli.progress import TerminalBar
 
     note = "loading the pair kernel (dopri8, group) from the kernel store; " * 3
-    progress = terminal_progress()  # stderr is a pipe here, as in a log
-    progress.note(note.strip())
+    progress = TerminalBar()  # stderr is a pipe here, as in a log
+    progress.stage(note.strip())
     progress.stop()
     err = capfd.readouterr().err
     assert note.strip() in err.splitlines()

@@ -16,10 +16,10 @@ import pytest
 from cli_helpers import COARSE, cli, cli_json
 from cylsweep.analysis import certificate, fitmap
 from cylsweep.analysis.figures import save
-from cylsweep.analysis.results import load
 from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.model.equations import CHANNELS
 from cylsweep.solve.fit import FitReason
+from cylsweep.store.reader import load
 from sweep_helpers import read_arrays, write_job
 
 P_CAP = CHANNELS.index("p_cap")
@@ -159,7 +159,9 @@ def _quick_fitmap(monkeypatch):
     """`cylsweep fitmap` without the certificate's solves and with one map, of p_cap and input
     0, of the twelve (both slow, and covered by test_analysis_cli.py)."""
 
-    def one_map(rf, out_dir, uncertainty, formats=("png",), maps=None, processes=None, drawn=None):
+    def one_map(
+        rf, out_dir, uncertainty, formats=("png",), maps=None, processes=None, progress=None
+    ):
         fig = fitmap.draw(rf, 0, "p_cap", fitmap.colour_norm(rf), uncertainty)
         return save(fig, fitmap.figure_stem(out_dir, "p_cap", 0), formats)
 

@@ -24,11 +24,11 @@ from cylsweep.errors import CylsweepError, ParameterError  # noqa: E402
 
 if TYPE_CHECKING:  # the lazy names below, with their real signatures, for type checkers and IDEs
     from cylsweep.analysis.show import fit_map, show
+    from cylsweep.faces.api import sweep
     from cylsweep.model.equations import State
     from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated
     from cylsweep.model.params import EXPERIMENT_THETA, Scales, Theta, ThetaStar, scales, to_star
     from cylsweep.names import CHANNELS, MODELS
-    from cylsweep.run.api import sweep
     from cylsweep.solve.settings import SolverSettings
     from cylsweep.solve.single import Simulation, simulate
     from cylsweep.solve.status import Status
@@ -59,7 +59,7 @@ _LAZY = {
     "Status": ("cylsweep.solve.status", "Status"),
     "open": ("cylsweep.store.dataset", "open_results"),
     "to_si": ("cylsweep.store.dataset", "to_si"),
-    "sweep": ("cylsweep.run.api", "sweep"),
+    "sweep": ("cylsweep.faces.api", "sweep"),
     "show": ("cylsweep.analysis.show", "show"),
     "fit_map": ("cylsweep.analysis.show", "fit_map"),
 }

@@ -15,17 +15,17 @@ tolerance and not at the other is counted apart (`undefined_changes`), not in th
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, Tolerances, tighter
-from cylsweep.analysis.results import ResultFile
 from cylsweep.analysis.worst import grid_worst
 from cylsweep.model.equations import CHANNELS
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.solve.status import Status
+from cylsweep.store.reader import ResultFile
 
 DEFAULT_SAMPLE = 64
 DEFAULT_SEED = 0
@@ -96,10 +96,10 @@ def certify(
     evaluator: PointEvaluator,
     size: int = DEFAULT_SAMPLE,
     seed: int = DEFAULT_SEED,
-    stage: Callable[[str], None] = lambda text: None,
+    progress: ProgressMeter = NO_PROGRESS,
 ) -> dict[str, Any]:
-    """The certificate of a result file (see the module docstring); `stage` is told what is
-    being re-solved."""
+    """The certificate of a result file (see the module docstring); `progress` is told (as a
+    stage) what is being re-solved."""
     points = sample_points(rf, size, seed)
     stored = _with_min(np.array([rf.fit[p] for p in points]))
     exists = rf.exists_whole_period()
@@ -128,7 +128,7 @@ def certify(
         },
     }
     for key, tol in (("tighter", tighter(rf.job)), ("matlab", MATLAB_DEFAULTS)):
-        stage(f"certificate: {len(points)} points at {tol.label} tolerances")
+        progress.stage(f"certificate: {len(points)} points at {tol.label} tolerances")
         fit, completed = _fits_at(rf, evaluator, points, tol)
         fit = _with_min(fit)
         stats = change_statistics(stored, fit)

@@ -26,12 +26,12 @@ from cylsweep.analysis import certificate, fitmap, mapdraw, responses
 from cylsweep.analysis.cache import cached, store, stored, write_json
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
 from cylsweep.analysis.figures import FORMATS, save
-from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
-from cylsweep.run.progress import Steps
-from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
+from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 
 #: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).
 CACHE_KEYS = ("key", "value")
@@ -40,11 +40,6 @@ FITMAP_TEXT = ("FIT of the candidate against the reference model",)
 WORST_REPORT_KEYS = ("grid_worst", "refined_worst")
 #: The record of the FIT maps drawn: per map, the size and mtime of each file, under a key.
 FIGURES_FILE = "fitmap_figures.json"
-
-
-def default_output_dir(results: Path) -> Path:
-    """results/<file stem>/: where a command writes without -o."""
-    return Path("results") / results.stem
 
 
 def _stamp(path: Path) -> list[int] | None:
@@ -77,11 +72,12 @@ class Session:
 
     **Arguments:**
 
-    - `results`: the HDF5 result file of `cylsweep run` (`cylsweep.analysis.results.load`).
+    - `results`: the HDF5 result file of `cylsweep run` (`cylsweep.store.reader.load`).
     - `out_dir`: the directory to write into, created when a step writes; by default
       `results/<file stem>/`.
     - `overwrite`: let the steps replace files that are not their own earlier outputs.
-    - `progress`: `Steps` hooks told each stage and the points it re-solves (none by default).
+    - `progress`: the meter (`cylsweep.progress.ProgressMeter`) told each stage and the points
+      it re-solves (none by default).
 
     **Raises:** `AnalysisError` if the result file cannot be used (see `load`), or
     `out_dir` exists and is not a directory.
@@ -92,9 +88,9 @@ class Session:
         results: str | Path,
         out_dir: str | Path | None = None,
         overwrite: bool = False,
-        progress: Steps | None = None,
+        progress: ProgressMeter = NO_PROGRESS,
     ):
-        self.progress = progress or Steps()
+        self.progress = progress
         self.rf = load(results)
         self.out_dir = Path(out_dir) if out_dir is not None else default_output_dir(Path(results))
         if self.out_dir.exists() and not self.out_dir.is_dir():
@@ -172,7 +168,7 @@ class Session:
     def evaluator(self) -> PointEvaluator:
         """The `PointEvaluator` of the file's job, built on first use and then shared."""
         if self._evaluator is None:
-            self._evaluator = PointEvaluator(self.rf.job, solved=self.progress.solved)
+            self._evaluator = PointEvaluator(self.rf.job, progress=self.progress)
         return self._evaluator
 
     # --- certificate -------------------------------------------------------------------
@@ -204,7 +200,7 @@ class Session:
                 self.out_dir / "certificate.json",
                 _key(self.rf, size=size, seed=seed),
                 lambda: certificate.certify(
-                    self.rf, self.evaluator, size, seed, stage=self.progress.stage
+                    self.rf, self.evaluator, size, seed, progress=self.progress
                 ),
             )
         if reused:
@@ -304,7 +300,7 @@ class Session:
             formats,
             todo,
             processes,
-            drawn=lambda k, n: self.progress.stage(f"fitmap: maps drawn {k} of {n}"),
+            progress=self.progress,
         )
         for m in todo:
             name = names[m]
@@ -480,7 +476,7 @@ class Session:
                 channel,
                 i,
                 max_iterations=max_iterations,
-                stage=self.progress.stage,
+                progress=self.progress,
             )
             per_input.append({"grid_worst": g, "refined_worst": refined})
         overall = grid_worst(rf, channel)

@@ -8,7 +8,6 @@ from the file, so an analysis never solves a different problem than the sweep di
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -18,6 +17,7 @@ from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.job.plan import plan_job
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import min_over_channels
 
 
@@ -90,12 +90,12 @@ class PointEvaluator:
         self,
         job: JobConfig,
         devices: list[Any] | None = None,
-        solved: Callable[[int], None] | None = None,
+        progress: ProgressMeter = NO_PROGRESS,
     ):
         self.job = job
         self.devices = devices or sweep_devices()
-        #: Told how many points each call solved (for progress).
-        self.solved = solved
+        #: Told (`solved`) how many points each call solved.
+        self.progress = progress
         self._engines: dict[tuple, Engine] = {}
 
     def _engine(self, tol: Tolerances | None, samples: int | None) -> Engine:
@@ -127,8 +127,7 @@ class PointEvaluator:
         engine = self._engine(tolerances, samples)
         plan = engine.plan
         res = engine.solve_points(input_index, np.asarray(D), np.asarray(A), np.asarray(P))
-        if self.solved is not None:
-            self.solved(len(res.t_fit))
+        self.progress.solved(len(res.t_fit))
         order = plan.model_order
         return Evaluation(
             fit=res.fit,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import textwrap
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from contextlib import closing
 from pathlib import Path
 from typing import Any
@@ -36,7 +36,6 @@ from cylsweep.analysis.mapdraw import (  # noqa: F401  (the names of the figure'
     PanelGrid,
     cell_edges,
 )
-from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile
 from cylsweep.analysis.summary import (
     THRESHOLD,
     fit_entry,
@@ -45,8 +44,10 @@ from cylsweep.analysis.summary import (
 )
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.runtime.outputs import replacing
 from cylsweep.solve.fit import min_over_channels
+from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile
 
 MAX_PANELS = 8
 CHANNEL_TITLES = {
@@ -382,14 +383,14 @@ def write_maps(
     formats: Sequence[str] = ("png",),
     maps: Sequence[tuple[int, str]] | None = None,
     processes: int | None = None,
-    drawn: Callable[[int, int], None] = lambda done, total: None,
+    progress: ProgressMeter = NO_PROGRESS,
 ) -> list[Path]:
     """Draw and write the maps (by default all, see `all_maps`) in `formats`.
 
     The maps are drawn in parallel where there are cores (`drawpool.render_all`; `processes`
-    caps the processes, 1 draws them all here); `drawn(done, total)` is told after each map
-    is written. Returns the paths written, map by map in the order of `maps`, each map's
-    formats in the order of `formats`.
+    caps the processes, 1 draws them all here); `progress` is told (as a stage, 'fitmap: maps
+    drawn k of n') after each map is written. Returns the paths written, map by map in the
+    order of `maps`, each map's formats in the order of `formats`.
     """
     norm = colour_norm(rf)
     maps = all_maps(rf) if maps is None else maps
@@ -405,5 +406,5 @@ def write_maps(
                     tmp.write_bytes(files[fmt])
                 paths.append(path)
             written[spec.name] = paths
-            drawn(len(written), len(specs))
+            progress.stage(f"fitmap: maps drawn {len(written)} of {len(specs)}")
     return [p for spec in specs for p in written[spec.name]]

@@ -19,13 +19,13 @@ from cylsweep.analysis.certificate import verdict
 from cylsweep.analysis.commands import Session
 from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
-from cylsweep.analysis.results import AXES, CHANNEL_CHOICES
 from cylsweep.analysis.summary import undefined_text
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import Theta
-from cylsweep.run.progress import Steps
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.status import Status
+from cylsweep.store.reader import AXES, CHANNEL_CHOICES
 
 
 def _status_table(session: Session) -> tuple[list[str], list[list[Any]]]:
@@ -234,7 +234,7 @@ def write(
     theta: Theta | None = None,
     sample: int = 64,
     overwrite: bool = False,
-    progress: Steps | None = None,
+    progress: ProgressMeter = NO_PROGRESS,
 ) -> Path:
     """Write the report of `results` to `html_path`, and the steps' outputs beside it.
 

@@ -15,17 +15,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 
 from cylsweep.analysis import fitmap, responses
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
-from cylsweep.analysis.results import CHANNEL_CHOICES, ResultFile, load
 from cylsweep.errors import AnalysisError, python_terms
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
 from cylsweep.solve.status import Status
 from cylsweep.store.layout import TIME, TRAJECTORIES
+from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -104,17 +103,16 @@ def point(
         _nearest(getattr(rf, axis), x, rf.is_log(axis))
         for axis, x in zip(("D", "A", "P"), requested, strict=True)
     )
-    with h5py.File(rf.path, "r") as f:
-        if solve or TRAJECTORIES.name not in f:
-            samples = None
-        elif not rf.done[input, d, a, p]:
-            raise AnalysisError(
-                f"{rf.path}: the grid point nearest to {requested} is not done yet; resume "
-                "the sweep, or solve the point afresh (--solve)"
-            )
-        else:
-            samples = np.asarray(f[TRAJECTORIES.name][:, input, d, a, p], dtype=float)
-            times = np.asarray(f[TIME.name][input], dtype=float)
+    if solve or not rf.has(TRAJECTORIES):
+        samples = None
+    elif not rf.done[input, d, a, p]:
+        raise AnalysisError(
+            f"{rf.path}: the grid point nearest to {requested} is not done yet; resume "
+            "the sweep, or solve the point afresh (--solve)"
+        )
+    else:
+        samples = rf.read(TRAJECTORIES, (slice(None), input, d, a, p)).astype(float)
+        times = rf.read(TIME, input).astype(float)
     if samples is None:
         return _solved(rf, input, requested)
     index = (input, d, a, p)
@@ -144,9 +142,9 @@ def point(
 
 
 def _solved(rf: ResultFile, input: int, requested: tuple) -> Point:
-    from cylsweep.engine.devices import configure_cpu_devices
+    from cylsweep.engine.process import prepare
 
-    configure_cpu_devices()
+    prepare()
     D, A, P = requested
     ev = PointEvaluator(rf.job)(input, [D], [A], [P], samples=responses.DENSE_SAMPLES)
     return Point(

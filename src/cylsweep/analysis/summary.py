@@ -6,28 +6,27 @@ are counted beside it, by the reason the file stores (`fit_reason`), never dropp
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.solve.fit import FitReason, min_over_channels
 from cylsweep.solve.status import Status
-from cylsweep.store.layout import DONE, FIT, FIT_REASON, INPUT_SPEC, STATUS, STATUS_UNSET
+from cylsweep.store.layout import STATUS_UNSET
+from cylsweep.store.reader import ResultFile, load
 from cylsweep.store.resume_check import read_history
 
 
-def _location(f: h5py.File, index: tuple[int, ...]) -> dict[str, Any]:
+def _location(rf: ResultFile, index: tuple[int, ...]) -> dict[str, Any]:
     i, d, a, p = index
     return {
         "input": int(i),
-        "input_spec": json.loads(f[INPUT_SPEC.name][i]),
-        "D": float(f["D"][d]),
-        "A": float(f["A"][a]),
-        "P": float(f["P"][p]),
+        "input_spec": rf.input_specs[i],
+        "D": float(rf.D[d]),
+        "A": float(rf.A[a]),
+        "P": float(rf.P[p]),
     }
 
 
@@ -144,9 +143,9 @@ def undefined_text(entry: dict[str, Any]) -> str:
 def summarize(path: str | Path) -> dict[str, Any]:
     """The short summary of a result file, as `cylsweep run` prints it at the end.
 
-    Read straight from the file, finished or not: only the points marked done count. Unlike
-    `cylsweep.analysis.results.load`, nothing is checked, and a file with no point done
-    gives no status counts and undefined FITs.
+    Read through the one reader (`cylsweep.store.reader.load`), finished or not: only the
+    points marked done count, and a file with no point done gives no status counts and
+    undefined FITs.
 
     **Arguments:**
 
@@ -159,36 +158,36 @@ def summarize(path: str | Path) -> dict[str, Any]:
     where any FIT is defined, `where` the lowest one is (input index and spec, D*, A*, P*);
     `failed_tiles`; `wall_time_s` and `trajectories_per_s` from the file's attributes
     (NaN if absent).
+
+    **Raises:** `AnalysisError` for a file the reader refuses (missing, not a result file,
+    damaged).
     """
-    with h5py.File(path, "r") as f:
-        done = f[DONE.name][...].astype(bool)
-        status = f[STATUS.name][...]
-        fit = f[FIT.name][...]
-        reason = f[FIT_REASON.name][...]
-        out: dict[str, Any] = {
-            "file": str(path),
-            "points": int(done.size),
-            "points_done": int(done.sum()),
-            "status": {},
-            "fit": {},
-        }
-        for m, model in enumerate(MODELS):
-            counts: dict[str, int] = {}
-            for code in np.unique(status[m][done]):
-                label = "unset" if code == STATUS_UNSET else Status(int(code)).label
-                counts[label] = int(np.sum(status[m][done] == code))
-            out["status"][model] = counts
-        fit_min = min_over_channels(fit)
-        for name in (*CHANNELS, "min"):
-            entry = fit_entry(fit[done], reason[done], name)
-            if entry["defined"]:
-                values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
-                values = np.where(done & np.isfinite(values), values, np.nan)
-                index = np.unravel_index(int(np.nanargmin(values)), values.shape)
-                entry["where"] = _location(f, index)
-            out["fit"][name] = entry
-        out["failed_tiles"] = json.loads(f.attrs.get("failed_tiles", "[]"))
-        out |= _timing(f.attrs, out["points_done"])
+    rf = load(path, partial=True)
+    done, status, fit, reason = rf.done, rf.status, rf.fit, rf.fit_reason
+    out: dict[str, Any] = {
+        "file": str(path),
+        "points": int(done.size),
+        "points_done": int(done.sum()),
+        "status": {},
+        "fit": {},
+    }
+    for m, model in enumerate(MODELS):
+        counts: dict[str, int] = {}
+        for code in np.unique(status[m][done]):
+            label = "unset" if code == STATUS_UNSET else Status(int(code)).label
+            counts[label] = int(np.sum(status[m][done] == code))
+        out["status"][model] = counts
+    fit_min = min_over_channels(fit)
+    for name in (*CHANNELS, "min"):
+        entry = fit_entry(fit[done], reason[done], name)
+        if entry["defined"]:
+            values = fit_min if name == "min" else fit[..., CHANNELS.index(name)]
+            values = np.where(done & np.isfinite(values), values, np.nan)
+            index = np.unravel_index(int(np.nanargmin(values)), values.shape)
+            entry["where"] = _location(rf, index)
+        out["fit"][name] = entry
+    out["failed_tiles"] = rf.attribute("failed_tiles") or []
+    out |= _timing(rf.attrs, out["points_done"])
     return out
 
 

@@ -8,18 +8,18 @@ minimum over the five), solved by the sweep's own engine at the sweep's toleranc
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
-from cylsweep.analysis.results import AXES, ResultFile
 from cylsweep.analysis.search import SearchResult, compass_search
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.status import Status
+from cylsweep.store.reader import AXES, ResultFile
 
 #: The search stops when each step is below this fraction of the grid spacing.
 MIN_STEP_FRACTION = 1 / 64
@@ -156,10 +156,10 @@ def refine(
     input_index: int,
     starts: int = 3,
     max_iterations: int = 40,
-    stage: Callable[[str], None] = lambda text: None,
+    progress: ProgressMeter = NO_PROGRESS,
 ) -> tuple[dict[str, Any], SearchResult]:
-    """Direct search for the lowest FIT of one input, from its lowest grid points; `stage` is
-    told each iteration and the best FIT so far."""
+    """Direct search for the lowest FIT of one input, from its lowest grid points; `progress`
+    is told (as a stage) each iteration and the best FIT so far."""
     space = SearchSpace.of(rf)
     values = rf.values(channel)[input_index]
     seeds = separated_minima(values, starts)
@@ -183,7 +183,7 @@ def refine(
         step,
         min_step,
         max_iterations=max_iterations,
-        on_iteration=lambda k, best: stage(
+        on_iteration=lambda k, best: progress.stage(
             f"worst: input {input_index}, iteration {k} of at most {max_iterations}, "
             f"best FIT {best:.4g} %"
         ),

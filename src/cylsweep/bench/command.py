@@ -4,7 +4,7 @@ Everything is measured in one process, one after the other, so that ratios compa
 like on a machine that other work shares: steady kernel runs, then the baselines (the numba
 one where numba is installed), then the accuracy check, then the sweep, then the numba
 baseline on the sweep's job. Without numba the run says so in one line and skips only that
-baseline; its entries are null. Call `cylsweep.engine.devices.configure_cpu_devices()` before JAX
+baseline; its entries are null. Call `cylsweep.engine.process.prepare(cache=False)` before JAX
 starts (the command line does), or only one host device exists to split over.
 """
 

@@ -26,7 +26,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from cylsweep.analysis.summary import summarize
@@ -37,20 +36,21 @@ from cylsweep.job.plan import plan_job
 from cylsweep.run.runner import run
 from cylsweep.store.layout import (
     NUM_STEPS,
-    SOLVER_PASS,
     TILE_FALLBACK_POINTS,
     TILE_LOCKSTEP_EFFICIENCY,
 )
+from cylsweep.store.reader import load
 
 
 def file_metrics(path: Path, tiles: list[Tile]) -> dict[str, Any]:
     """Steps, lockstep efficiency and fallback counts read from a finished result file."""
-    with h5py.File(path, "r") as f:
-        steps = f[NUM_STEPS.name][...].astype(np.int64)  # (model, input, D, A, P)
-        solver_pass = f[SOLVER_PASS.name][...]
-        tile_eff = f[TILE_LOCKSTEP_EFFICIENCY.name][...]
-        fallback = f[TILE_FALLBACK_POINTS.name][...]
-        engine_wall = float(f.attrs.get("wall_time_s", np.nan))
+    rf = load(path)
+    steps = rf.read(NUM_STEPS).astype(np.int64)  # (model, input, D, A, P)
+    solver_pass = rf.solver_pass
+    tile_eff = rf.read(TILE_LOCKSTEP_EFFICIENCY)
+    fallback = rf.read(TILE_FALLBACK_POINTS)
+    wall = rf.attribute("wall_time_s")
+    engine_wall = float("nan") if wall is None else wall
     # A point's useful primary steps: the larger model's count (first segment + continuation).
     per_point = np.where(solver_pass == 0, steps.max(axis=0), 0)
     order = np.argsort([t.index for t in tiles])

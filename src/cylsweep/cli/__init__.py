@@ -2,6 +2,6 @@
 `CylsweepError` into one line and its exit code.
 
 `parser` holds the arguments (importing no JAX), `commands` the commands (cheap checks, then
-the library calls), `format` how they print; the progress displays are
-`cylsweep.run.progress`'s.
+the library calls), `format` how they print, `progress` the displays of progress (the
+terminal bar, the spinner, the log: `cylsweep.progress.ProgressMeter`s).
 """

@@ -1,9 +1,9 @@
 """The commands: each parses nothing, calls the library with its arguments, and prints.
 
 Imports are inside each command, so that `cylsweep --help` and a bad argument answer at once,
-and so that device settings are made before JAX starts (`configure_cpu_devices`). A command
-checks what it can without JAX first (its config file, its options, that its result file
-exists), then `_start_jax` turns on the compilation cache, and only then does it import what
+and so that the process is set up before JAX starts (`cylsweep.engine.process.prepare`). A
+command checks what it can without JAX first (its config file, its options, that its result
+file exists), then `_start_jax` prepares the process, and only then does it import what
 computes (docs/performance.md; tests/test_startup.py).
 """
 
@@ -19,17 +19,18 @@ from pathlib import Path
 from typing import Any
 
 from cylsweep.cli import format
+from cylsweep.cli.progress import TerminalBar, terminal_steps
 from cylsweep.errors import UsageError
-from cylsweep.run.progress import Steps, terminal_progress, terminal_steps
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 
 
 def _start_jax() -> None:
-    """The command is about to import JAX and compile: turn on the persistent compilation
-    cache first (`cylsweep.engine.compilation_cache`; `bench` does not, it measures
-    compilation)."""
-    from cylsweep.engine import compilation_cache
+    """The command is about to import JAX and compile: set the process up first
+    (`cylsweep.engine.process.prepare`: the CPU slots, the compilation cache and the kernel
+    store; `bench` prepares without the cache, it measures compilation)."""
+    from cylsweep.engine.process import prepare
 
-    compilation_cache.enable()
+    prepare()
 
 
 def _answer(args: argparse.Namespace, out: Any, text: Callable[[Any], str]) -> int:
@@ -75,12 +76,10 @@ def run(args: argparse.Namespace) -> int:
     memory = None if args.max_memory is None else parse_size(args.max_memory, "--max-memory")
     _start_jax()
     from cylsweep.analysis.summary import format_summary, summarize
-    from cylsweep.engine.devices import configure_cpu_devices
     from cylsweep.job.plan import plan_job
     from cylsweep.run.runner import Limits, dry_run, guard_size, run
 
     limits = Limits(disk=disk, memory=memory)
-    configure_cpu_devices()
     if args.dry_run:
         guard_size(job, Path(job.output), resume=False, limits=limits)
         from cylsweep.run.executors.choice import planned_workers, window_size_for, work_split
@@ -93,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(format.dry_run(estimate))
         return 0
-    progress = None if args.quiet else terminal_progress()
+    progress = NO_PROGRESS if args.quiet else TerminalBar()
     try:
         written = run(
             job,
@@ -153,7 +152,7 @@ def _report_interrupt(args: argparse.Namespace, output: Path, overwrite: bool) -
 
 
 @contextmanager
-def _steps(command: str) -> Iterator[Steps]:
+def _steps(command: str) -> Iterator[ProgressMeter]:
     """A progress display for the duration of a command's work, gone before it prints."""
     steps = terminal_steps(command)
     try:
@@ -162,15 +161,13 @@ def _steps(command: str) -> Iterator[Steps]:
         steps.stop()
 
 
-def _session(args: argparse.Namespace, steps: Steps):
-    from cylsweep.analysis.results import check_file
+def _session(args: argparse.Namespace, steps: ProgressMeter):
+    from cylsweep.store.reader import check_file
 
     check_file(args.results)  # the first checks of `Session`'s, before JAX
     _start_jax()
     from cylsweep.analysis.commands import Session
-    from cylsweep.engine.devices import configure_cpu_devices
 
-    configure_cpu_devices()
     return Session(args.results, args.output, overwrite=args.overwrite, progress=steps)
 
 
@@ -245,17 +242,15 @@ def certify(args: argparse.Namespace) -> int:
 
 
 def report(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.results import check_file
+    from cylsweep.store.reader import check_file
 
     block = _theta_arg(args.theta)
     # Before JAX. `write` checks -o first: where both are wrong, the file is named here first.
     check_file(args.results)
     _start_jax()
-    from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.report import write
-    from cylsweep.engine.devices import configure_cpu_devices
+    from cylsweep.runtime.outputs import default_output_dir
 
-    configure_cpu_devices()
     out = Path(args.output) if args.output else default_output_dir(Path(args.results))
     # -o DIR as for every command that writes several files; a .html name is the page itself
     target = out if out.suffix.lower() in {".html", ".htm"} else out / "report.html"
@@ -273,9 +268,10 @@ def report(args: argparse.Namespace) -> int:
 
 
 def bench(args: argparse.Namespace) -> int:
-    from cylsweep.engine.devices import configure_cpu_devices
 
-    configure_cpu_devices()  # before JAX starts: one host device per core
+    from cylsweep.engine.process import prepare
+
+    prepare(cache=False)  # before JAX starts: one slot per core; compilation is measured
     from pathlib import Path
 
     from cylsweep.bench.command import run_bench, stderr_log
@@ -313,7 +309,7 @@ def identify(args: argparse.Namespace) -> int:
             args.output,
             args.model,
             overwrite=args.overwrite,
-            stage=steps.stage,
+            progress=steps,
             before_jax=_start_jax,
         )
     return _answer(args, out, format.identify)
@@ -329,17 +325,16 @@ def synth(args: argparse.Namespace) -> int:
 
 
 def show(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.results import load
+    from cylsweep.store.reader import load
 
     rf = load(args.results)
     block = _theta_arg(args.theta)
     _start_jax()
-    from cylsweep.analysis.commands import default_output_dir
     from cylsweep.analysis.figures import save
     from cylsweep.analysis.fitmap import check_formats
     from cylsweep.analysis.show import draw, point, write_csv
     from cylsweep.errors import AnalysisError
-    from cylsweep.runtime.outputs import refuse_foreign, replacing, writing_into
+    from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 
     theta = _theta(block)
     out_dir = Path(args.output) if args.output else default_output_dir(Path(args.results))
@@ -375,7 +370,7 @@ def show(args: argparse.Namespace) -> int:
 
 
 def compare(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.results import load
+    from cylsweep.store.reader import load
 
     a, b = load(args.a), load(args.b)
     _start_jax()
@@ -406,7 +401,7 @@ def compare(args: argparse.Namespace) -> int:
 
 
 def summary(args: argparse.Namespace) -> int:
-    from cylsweep.analysis.results import load
+    from cylsweep.store.reader import load
 
     load(args.results)  # a missing, foreign or damaged file is refused in one line here
     _start_jax()

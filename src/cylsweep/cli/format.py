@@ -44,7 +44,7 @@ def dry_run(estimate: dict[str, Any]) -> str:
         "file_bytes_uncompressed": "file size at most",
         "memory_bytes": "memory",
         "estimated_run_s": "estimated run",
-        "estimated_compile_s": "  of which loading kernels",
+        "estimated_compile_s": "loading kernels",
     }
     rows = {key: shown(key, value) for key, value in estimate.items()}
     if "estimated_run_s" in rows and "estimated_run_error_s" in rows:

@@ -1,4 +1,5 @@
-"""Run a sweep job: plan the tiles, solve them on the local devices, write the result file.
+"""Solve a plan's tiles on the local devices; each solved tile goes to the caller (the runner
+writes it: `cylsweep.run.tile_writer`), as a `cylsweep.job.records.TileResult`.
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
 pool of points), batched as the devices say (`cylsweep.engine.batching`: on CPU devices
@@ -13,8 +14,9 @@ on accelerators):
 3. stiff points, and points that ran out of that budget, are solved from the start by the
    fallback solver (an implicit one: pressures near zero make the valve's square root stiff,
    physics.md §7), in small padded batches, with the full budget `solver.max_steps`;
-4. each tile of the window is written and flushed, then marked done. Except under `vmap`, a
-   window's tiles are solved and written one by one, since no bit of one depends on another.
+4. each tile of the window is handed to the caller's `write` (the runner writes and flushes
+   it, then marks it done). Except under `vmap`, a window's tiles are solved and handed over
+   one by one, since no bit of one depends on another.
 
 The calls of a round run on the free slots (on a CPU, one per core, sharing one host device,
 so each kernel is compiled once: `cylsweep.engine.devices`), through the kernels of
@@ -48,8 +50,10 @@ from cylsweep.engine.kernels import (
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, initial_state_of
+from cylsweep.job.records import TileData, TileResult, TileStats
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
+from cylsweep.progress import NO_PROGRESS, ProgressMeter, reporting
 from cylsweep.solve.fit import fit_from_integrals
 from cylsweep.solve.settings import EXPLICIT, Controls, SolverSettings
 from cylsweep.solve.single import initial_state
@@ -109,38 +113,6 @@ class PointResults:
         )
 
 
-@dataclass
-class TileData:
-    """A tile's results, shaped like its block, per model in `MODELS` order. Each field fills
-    the result file's variable of that name (`cylsweep.store.layout`)."""
-
-    fit: np.ndarray  # (bD, bA, bP, channel)
-    fit_reason: np.ndarray  # (bD, bA, bP, channel)
-    t_fit: np.ndarray  # (bD, bA, bP)
-    solver_pass: np.ndarray  # (bD, bA, bP)
-    t_e: np.ndarray  # (model, bD, bA, bP)
-    status: np.ndarray  # (model, bD, bA, bP)
-    num_steps: np.ndarray  # (model, bD, bA, bP)
-    trajectories: np.ndarray  # (model, bD, bA, bP, sample, channel), the job's store dtype
-
-
-@dataclass
-class TileStats:
-    """How a tile's window was solved; each field is the file's `tile_<field>` variable."""
-
-    lockstep_efficiency: float
-    wall_s: float
-    max_steps: int
-    fallback_points: int
-
-
-@dataclass
-class TileResult:
-    tile: Tile
-    data: TileData
-    stats: TileStats
-
-
 class _Lockstep:
     """Useful vs paid point-steps of the calls of a window (efficiency = useful / paid)."""
 
@@ -179,8 +151,9 @@ class Engine:
       only, else `vmap`).
     - `devices`: the slots the calls run on, one call at a time each (a device may appear
       more than once); by default `cylsweep.engine.devices.sweep_devices()`.
-    - `solved`: if given, told how many points each batch of the primary pass finished, as
-      it finishes (progress within a window).
+    - `progress`: told (`solved`) how many points each batch of the primary pass finished,
+      as it finishes (progress within a window), and (`stage`, through the kernel store) each
+      kernel it compiles or loads; by default nothing is told.
     """
 
     FALLBACK_PER_DEVICE = 4
@@ -193,13 +166,13 @@ class Engine:
         self,
         plan: Plan,
         devices: list[Any] | None = None,
-        solved: Callable[[int], None] | None = None,
+        progress: ProgressMeter = NO_PROGRESS,
     ):
         self.plan = plan
-        #: Told how many points each batch of the primary pass finished (for progress).
-        self.solved = solved
+        #: Told the points each batch of the primary pass finished, and the kernels prepared.
+        self.progress = progress
         self.devices = tuple(devices or sweep_devices())
-        self.queue = DeviceQueue(self.devices)
+        self.queue = DeviceQueue(self.devices, progress)
         self.batching = batching.resolve(plan.batching, self.devices)
         #: How the per-point kernels (the fallback's, and all of them if not grouped) batch.
         self.point_batching = "map" if self.batching == "group" else self.batching
@@ -308,7 +281,7 @@ class Engine:
         )
         tail = (np.asarray(ts, dtype=float), Controls.from_settings(settings, t_u))
         advance = self._chunk_calls(kernel, input_index, tail, size, (D, A, P), pool, lockstep)
-        report = self.solved if lockstep is not None else None  # the primary pass only
+        report = self.progress.solved if lockstep is not None else None  # the primary pass only
         rounds = run_rounds(pool, advance, size, guess[rows], finished=report)
         res = pool.result()
         fit, reason = fit_from_integrals(res["s1"], res["s2"], res["err"], shift, res["t_fit"])
@@ -364,7 +337,8 @@ class Engine:
             ),
             self.devices[0],
         )
-        jax.block_until_ready(kernel(*args[0], *args[1], *args[2]))
+        with reporting(self.progress):  # the kernel store tells it that the kernel is prepared
+            jax.block_until_ready(kernel(*args[0], *args[1], *args[2]))
 
     def grouped(self, settings: SolverSettings) -> bool:
         """Whether `settings` are solved as groups of points (`cylsweep.solve.group`)."""
@@ -421,8 +395,8 @@ class Engine:
                     if len(g):
                         lane = {key: v[k] for key, v in chunk.items()}
                         finished += pool.absorb(g, lane, t_stop - t0, reached)
-                if self.solved is not None and finished:
-                    self.solved(finished)
+                if finished:
+                    self.progress.solved(finished)
                     finished = 0
             t0 = t_stop
         res = pool.result()

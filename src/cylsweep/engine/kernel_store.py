@@ -31,6 +31,10 @@ the whole directory once more before it turns the store on.
 The arguments and results cross the serialized boundary as flat lists of arrays; the results
 are rebuilt on the host side into the kernel's own output class (an equinox module of arrays).
 Without a store directory (cache off), a `StoredKernel` is its jitted function.
+
+Each kernel a process first prepares (loaded from the store, or traced and compiled) is
+logged (INFO on `cylsweep.kernels`) and told, as a stage, to the meter of the call that
+prepares it (`cylsweep.progress.current`: the engine makes its calls under its own meter).
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ import os
 import stat
 import tempfile
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -52,29 +56,19 @@ from typing import Any
 import jax
 
 from cylsweep.model.equations import State
+from cylsweep.progress import current
+from cylsweep.runtime.source import source_hash
 
 _DIRECTORY: list[Path | None] = [None]
 
-#: Told, once per process and kernel signature, how a kernel is being prepared (for progress).
-_LISTENERS: list[Callable[[str], None]] = []
 _log = logging.getLogger("cylsweep.kernels")
 
 
-@contextlib.contextmanager
-def listening(callback: Callable[[str], None]) -> Iterator[None]:
-    """Call `callback(text)` while this context is open whenever a kernel is first prepared
-    in this process: loaded from the store, or traced and compiled."""
-    _LISTENERS.append(callback)
-    try:
-        yield
-    finally:
-        _LISTENERS.remove(callback)
-
-
 def _announce(text: str) -> None:
+    """How a kernel is being prepared, once per process and kernel signature: logged, and
+    told to the current meter (`cylsweep.progress.current`)."""
     _log.info(text)
-    for callback in list(_LISTENERS):
-        callback(text)
+    current().stage(text)
 
 
 # A kernel may return a `State` (a named tuple), which jax.export serializes only by name.
@@ -91,26 +85,6 @@ def set_directory(directory: Path | None) -> None:
 
 def directory() -> Path | None:
     return _DIRECTORY[0]
-
-
-#: The cylsweep package, whose sources key the stored kernels.
-_PACKAGE = Path(__file__).resolve().parent.parent
-
-
-def source_files() -> list[Path]:
-    """cylsweep's source files, all of the package: a kernel's body is written in `solve` and
-    `model` as much as here."""
-    return sorted(_PACKAGE.rglob("*.py"))
-
-
-@lru_cache(maxsize=1)
-def source_hash() -> str:
-    """sha256 of cylsweep's source files (`source_files`: names and contents)."""
-    digest = hashlib.sha256()
-    for path in source_files():
-        digest.update(str(path.relative_to(_PACKAGE)).encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()
 
 
 @lru_cache(maxsize=1)

@@ -34,6 +34,7 @@ from cylsweep.engine.batching import Batching, batch_kernel
 from cylsweep.engine.kernel_store import StoredKernel
 from cylsweep.model.equations import Formulation, State
 from cylsweep.model.params import ThetaStar
+from cylsweep.progress import NO_PROGRESS, ProgressMeter, reporting
 from cylsweep.solve.group import GroupChunk, GroupState, group_core
 from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
@@ -232,9 +233,13 @@ class DeviceQueue:
     one device, so a device that finishes a short call takes the next at once, and no call is
     padded beyond its own size. Results do not depend on the device or the number of devices:
     every device runs the same compiled kernel on the same lanes.
+
+    Each call runs with `progress` as the current meter of its thread
+    (`cylsweep.progress.reporting`), so that the kernel store tells it of a kernel it prepares.
     """
 
-    def __init__(self, devices: tuple[Any, ...]):
+    def __init__(self, devices: tuple[Any, ...], progress: ProgressMeter = NO_PROGRESS):
+        self.progress = progress
         self.pool = ThreadPoolExecutor(max_workers=len(devices))
         self.free: queue.SimpleQueue = queue.SimpleQueue()
         for device in devices:
@@ -252,7 +257,8 @@ class DeviceQueue:
             device = self.free.get()
             try:
                 args = jax.device_put((shared, batched, tail), device)
-                out = kernel(*args[0], *args[1], *args[2])
+                with reporting(self.progress):
+                    out = kernel(*args[0], *args[1], *args[2])
                 return jax.tree.map(np.asarray, out)
             finally:
                 self.free.put(device)

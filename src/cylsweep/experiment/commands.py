@@ -19,7 +19,14 @@ from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment.config import load_synth_config, parse_free
 from cylsweep.names import THETA_FIELDS, THETA_UNITS, VECTOR_FORMAT
-from cylsweep.runtime.outputs import refuse_existing, refuse_foreign, replacing, writing_into
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.runtime.outputs import (
+    default_output_dir,
+    refuse_existing,
+    refuse_foreign,
+    replacing,
+    writing_into,
+)
 
 if TYPE_CHECKING:
     from cylsweep.model.params import Theta
@@ -27,11 +34,6 @@ if TYPE_CHECKING:
 FIGURE_FORMATS = ("png", VECTOR_FORMAT)
 #: Top-level keys of validation.json: what tells an earlier output of `validate` apart.
 VALIDATION_KEYS = ("data", "fit", "models")
-
-
-def default_output_dir(data_path: str | Path) -> Path:
-    """results/experiment/<data file name without its suffixes>/"""
-    return Path("results") / "experiment" / Path(data_path).name.split(".")[0]
 
 
 def run_validate(
@@ -68,7 +70,9 @@ def run_validate(
     be written.
     """
     block = load_info_config(config).theta
-    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    out = (
+        Path(out_dir) if out_dir is not None else default_output_dir(data_path, under="experiment")
+    )
     _refuse_file_as_directory(out)
     targets = {out / "validation.json": VALIDATION_KEYS}
     targets |= {out / f"validation.{ext}": () for ext in FIGURE_FORMATS}
@@ -111,7 +115,7 @@ def run_identify(
     out_dir: str | Path | None,
     model: str = "proposed",
     overwrite: bool = False,
-    stage: Callable[[str], None] = lambda text: None,
+    progress: ProgressMeter = NO_PROGRESS,
     before_jax: Callable[[], None] = lambda: None,
 ) -> dict:
     """Estimate some parameters of θ from measured data: `cylsweep identify`.
@@ -133,7 +137,8 @@ def run_identify(
       `results/experiment/<data file name>/`.
     - `model`: the model fitted, "proposed" or "conventional".
     - `overwrite`: let it replace an existing `identified.yaml` or `identify.json`.
-    - `stage`: told what is being done (reading, the fit, validation), for progress.
+    - `progress`: the meter (`cylsweep.progress.ProgressMeter`) told, as stages, what is
+      being done (reading, the fit, validation).
     - `before_jax`: called once the inputs are checked, before JAX is imported (the command
       line turns on the compilation cache there).
 
@@ -146,12 +151,14 @@ def run_identify(
     """
     block = load_info_config(config).theta
     names = parse_free(free)
-    out = Path(out_dir) if out_dir is not None else default_output_dir(data_path)
+    out = (
+        Path(out_dir) if out_dir is not None else default_output_dir(data_path, under="experiment")
+    )
     _refuse_file_as_directory(out)
     identified, record = out / "identified.yaml", out / "identify.json"
     for target in (identified, record):
         refuse_existing(target, overwrite, ExperimentError, "file")
-    stage(f"reading {data_path}")
+    progress.stage(f"reading {data_path}")
     measurement = data.load(data_path)
     crossval = data.load(crossval_path) if crossval_path is not None else None
     before_jax()
@@ -159,12 +166,12 @@ def run_identify(
     from cylsweep.experiment.validate import validate
 
     theta0 = block.to_theta()
-    stage(
+    progress.stage(
         f"Levenberg–Marquardt on {len(measurement.time)} samples, free {', '.join(names)} "
         "(the first run compiles the model and its Jacobian)"
     )
     result = identify(theta0, measurement, names, model=model)
-    stage(f"validating the identified θ ({result.iterations} steps)")
+    progress.stage(f"validating the identified θ ({result.iterations} steps)")
     summary = result.summary() | {"config": str(config), "data": str(data_path)}
     summary["fit"] = validate(result.theta, measurement).fit
     if crossval is not None:

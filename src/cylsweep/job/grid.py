@@ -105,6 +105,12 @@ class Tiles(Sequence[Tile]):
     def __len__(self) -> int:
         return self._len
 
+    @property
+    def counts(self) -> tuple[int, int, int]:
+        """How many tiles one input has along D, A and P: `of_input(i)` holds them in C order
+        of these counts."""
+        return self._counts
+
     @overload
     def __getitem__(self, index: int) -> Tile: ...
 

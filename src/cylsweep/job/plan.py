@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from cylsweep.config.job import JobConfig
-from cylsweep.job.grid import Grid, Tile, block_shape, tiles, windows
+from cylsweep.job.grid import Grid, Tile, Tiles, block_shape, tiles, windows
 from cylsweep.model.equations import MODELS, Formulation, formulation
 from cylsweep.model.inputs import Signal, as_arrays
 from cylsweep.solve.settings import SolverSettings
@@ -60,7 +60,7 @@ class Plan:
     resolved: dict[str, Any]
     hash: str
     grid: Grid
-    tiles: Sequence[Tile]
+    tiles: Tiles
     block: tuple[int, int, int]
     signals: list[Signal]
     durations: list[float]

@@ -10,13 +10,12 @@ every new array shape (docs/performance.md, "Analysis").
 from __future__ import annotations
 
 from types import ModuleType
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 
-def namespace(*values: Any) -> ModuleType:
+def namespace(*values: object) -> ModuleType:
     """`jax.numpy` if any of `values` is a JAX array or a tracer, else `numpy`."""
     return jnp if any(isinstance(v, jax.Array) for v in values) else np

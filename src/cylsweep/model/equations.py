@@ -20,12 +20,13 @@ Casimir coordinates of §5, in which the fluid equations are plain flow balances
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
 
 from cylsweep.errors import ParameterError
+from cylsweep.model.arraytypes import Channels, Coordinates, Value
 from cylsweep.model.params import Theta
 from cylsweep.names import CHANNELS, MODELS
 
@@ -35,31 +36,31 @@ N_CHANNELS = len(CHANNELS)
 class State(NamedTuple):
     """Pressure state of the cylinder: displacement, velocity, cap and rod pressures."""
 
-    s: Any
-    v: Any
-    p_cap: Any
-    p_rod: Any
+    s: Value
+    v: Value
+    p_cap: Value
+    p_rod: Value
 
 
 # --- shared pieces -------------------------------------------------------------------------
 
 
-def chamber_volumes(s: Any, theta: Theta) -> tuple[Any, Any]:
+def chamber_volumes(s: Value, theta: Theta) -> tuple[Value, Value]:
     """V_cap(s) = A_cap (L/2 + s) and V_rod(s) = A_rod (L/2 - s)."""
     return theta.A_cap * (theta.L / 2 + s), theta.A_rod * (theta.L / 2 - s)
 
 
-def driving_force(p_cap: Any, p_rod: Any, theta: Theta) -> Any:
+def driving_force(p_cap: Value, p_rod: Value, theta: Theta) -> Value:
     """f = A_cap p_cap - A_rod p_rod."""
     return theta.A_cap * p_cap - theta.A_rod * p_rod
 
 
-def acceleration(v: Any, p_cap: Any, p_rod: Any, theta: Theta) -> Any:
+def acceleration(v: Value, p_cap: Value, p_rod: Value, theta: Theta) -> Value:
     """dv/dt from M dv/dt = -D v + f, the same in both models."""
     return (-theta.D * v + driving_force(p_cap, p_rod, theta)) / theta.M
 
 
-def _orifice_coefficient(r: Any, w: Any, theta: Theta) -> Any:
+def _orifice_coefficient(r: Value, w: Value, theta: Theta) -> Value:
     """B(r, w) of eq. (2): C sqrt(P - r) if w > 0, C sqrt(r) if w < 0, 0 if w = 0.
 
     The square-root argument is floored at zero. Inside the domain p in [0, P] this changes
@@ -71,7 +72,7 @@ def _orifice_coefficient(r: Any, w: Any, theta: Theta) -> Any:
     return jnp.where(w == 0, 0.0, theta.C * jnp.sqrt(jnp.maximum(head, 0.0)))
 
 
-def valve_flows(p_cap: Any, p_rod: Any, u: Any, theta: Theta) -> tuple[Any, Any]:
+def valve_flows(p_cap: Value, p_rod: Value, u: Value, theta: Theta) -> tuple[Value, Value]:
     """Eq. (2) for a zero-lapped spool: Q_cap = B(p_cap, +u) u and Q_rod = B(p_rod, -u) u.
 
     For u > 0 the supply feeds the cap side (Q_cap > 0) and the rod side drains to the tank
@@ -80,12 +81,12 @@ def valve_flows(p_cap: Any, p_rod: Any, u: Any, theta: Theta) -> tuple[Any, Any]
     return _orifice_coefficient(p_cap, u, theta) * u, _orifice_coefficient(p_rod, -u, theta) * u
 
 
-def conventional_modulus(p: Any, theta: Theta) -> Any:
+def conventional_modulus(p: Value, theta: Theta) -> Value:
     """Constant bulk modulus b of eq. (1)."""
     return theta.b * jnp.ones_like(p)
 
 
-def proposed_modulus(p: Any, theta: Theta) -> Any:
+def proposed_modulus(p: Value, theta: Theta) -> Value:
     """Pressure-dependent bulk modulus b~(p) = b sqrt(1 + 2 p / b) of eq. (8)."""
     return theta.b * jnp.sqrt(1 + 2 * p / theta.b)
 
@@ -93,11 +94,13 @@ def proposed_modulus(p: Any, theta: Theta) -> Any:
 _MODULUS = {"conventional": conventional_modulus, "proposed": proposed_modulus}
 
 
-def bulk_modulus(model: str, p: Any, theta: Theta) -> Any:
+def bulk_modulus(model: str, p: Value, theta: Theta) -> Value:
     return _MODULUS[model](p, theta)
 
 
-def pressure_rates(model: str, x: State, q_cap: Any, q_rod: Any, theta: Theta) -> tuple[Any, Any]:
+def pressure_rates(
+    model: str, x: State, q_cap: Value, q_rod: Value, theta: Theta
+) -> tuple[Value, Value]:
     """dp_cap/dt and dp_rod/dt of eq. (1) (conventional) or eq. (8) (proposed)."""
     v_cap, v_rod = chamber_volumes(x.s, theta)
     b_cap = bulk_modulus(model, x.p_cap, theta)
@@ -107,14 +110,14 @@ def pressure_rates(model: str, x: State, q_cap: Any, q_rod: Any, theta: Theta) -
     return dp_cap, dp_rod
 
 
-def state_rates(model: str, x: State, u: Any, theta: Theta) -> State:
+def state_rates(model: str, x: State, u: Value, theta: Theta) -> State:
     """dx/dt of the model in the pressure state x = (s, v, p_cap, p_rod)."""
     q_cap, q_rod = valve_flows(x.p_cap, x.p_rod, u, theta)
     dp_cap, dp_rod = pressure_rates(model, x, q_cap, q_rod, theta)
     return State(x.v, acceleration(x.v, x.p_cap, x.p_rod, theta), dp_cap, dp_rod)
 
 
-def outputs(x: State, theta: Theta) -> tuple[Any, Any, Any, Any, Any]:
+def outputs(x: State, theta: Theta) -> Channels:
     """The five compared channels (s, v, p_cap, p_rod, f)."""
     return x.s, x.v, x.p_cap, x.p_rod, driving_force(x.p_cap, x.p_rod, theta)
 
@@ -122,7 +125,7 @@ def outputs(x: State, theta: Theta) -> tuple[Any, Any, Any, Any, Any]:
 # --- energy of the proposed model (physics.md §5) --------------------------------------------
 
 
-def compressed_pressure(p: Any, theta: Theta) -> Any:
+def compressed_pressure(p: Value, theta: Theta) -> Value:
     """p~ = b~(p) - b = b (sqrt(1 + 2 p / b) - 1), the energy variable of the proposed model.
 
     Evaluated as 2 p / (sqrt(1 + 2 p / b) + 1), which is the same number without the
@@ -131,12 +134,12 @@ def compressed_pressure(p: Any, theta: Theta) -> Any:
     return 2 * p / (jnp.sqrt(1 + 2 * p / theta.b) + 1)
 
 
-def pressure_from_compressed(p_tilde: Any, theta: Theta) -> Any:
+def pressure_from_compressed(p_tilde: Value, theta: Theta) -> Value:
     """Inverse of `compressed_pressure`: p = p~ + p~^2 / (2 b)."""
     return p_tilde + p_tilde**2 / (2 * theta.b)
 
 
-def proposed_energy(x: State, theta: Theta) -> Any:
+def proposed_energy(x: State, theta: Theta) -> Value:
     """H = M v^2 / 2 + V_cap p~_cap^2 / (2 b) + V_rod p~_rod^2 / (2 b)."""
     v_cap, v_rod = chamber_volumes(x.s, theta)
     pt_cap = compressed_pressure(x.p_cap, theta)
@@ -144,7 +147,7 @@ def proposed_energy(x: State, theta: Theta) -> Any:
     return theta.M * x.v**2 / 2 + (v_cap * pt_cap**2 + v_rod * pt_rod**2) / (2 * theta.b)
 
 
-def proposed_power(x: State, u: Any, theta: Theta) -> tuple[Any, Any]:
+def proposed_power(x: State, u: Value, theta: Theta) -> tuple[Value, Value]:
     """(dissipated power D v^2, supplied power p~_cap Q_cap - p~_rod Q_rod).
 
     Energy balance of the proposed model: dH/dt = -D v^2 + p~_cap Q_cap - p~_rod Q_rod.
@@ -168,16 +171,18 @@ class Formulation(eqx.Module):
 
     model: str = eqx.field(static=True)
 
-    def encode(self, x: State, theta: Theta) -> tuple:
+    def encode(self, x: State, theta: Theta) -> Coordinates:
         raise NotImplementedError
 
-    def decode(self, y: tuple, theta: Theta) -> State:
+    def decode(self, y: Coordinates, theta: Theta) -> State:
         raise NotImplementedError
 
-    def rates(self, y: tuple, u: Any, theta: Theta) -> tuple:
+    def rates(self, y: Coordinates, u: Value, theta: Theta) -> Coordinates:
         raise NotImplementedError
 
-    def coordinate_scales(self, length: Any, velocity: Any, pressure: Any, volume: Any) -> tuple:
+    def coordinate_scales(
+        self, length: Value, velocity: Value, pressure: Value, volume: Value
+    ) -> Coordinates:
         """Characteristic size of each coordinate, used to weigh the solver's error control."""
         raise NotImplementedError
 
@@ -185,16 +190,18 @@ class Formulation(eqx.Module):
 class PressureForm(Formulation):
     """y = (s, v, p_cap, p_rod), eqs. (1) and (8) as printed."""
 
-    def encode(self, x: State, theta: Theta) -> tuple:
-        return tuple(x)
+    def encode(self, x: State, theta: Theta) -> Coordinates:
+        return (*x,)
 
-    def decode(self, y: tuple, theta: Theta) -> State:
+    def decode(self, y: Coordinates, theta: Theta) -> State:
         return State(*y)
 
-    def rates(self, y: tuple, u: Any, theta: Theta) -> tuple:
-        return tuple(state_rates(self.model, State(*y), u, theta))
+    def rates(self, y: Coordinates, u: Value, theta: Theta) -> Coordinates:
+        return (*state_rates(self.model, State(*y), u, theta),)
 
-    def coordinate_scales(self, length, velocity, pressure, volume):
+    def coordinate_scales(
+        self, length: Value, velocity: Value, pressure: Value, volume: Value
+    ) -> Coordinates:
         return (length, velocity, pressure, pressure)
 
 
@@ -205,20 +212,20 @@ class VolumeForm(Formulation):
     is recovered as p = p~ + p~^2/(2b) with p~ = b V~ / V(s), without a square root of 1 + 2p/b.
     """
 
-    def encode(self, x: State, theta: Theta) -> tuple:
+    def encode(self, x: State, theta: Theta) -> Coordinates:
         v_cap, v_rod = chamber_volumes(x.s, theta)
         vt_cap = v_cap * compressed_pressure(x.p_cap, theta) / theta.b
         vt_rod = v_rod * compressed_pressure(x.p_rod, theta) / theta.b
         return (x.s, x.v, vt_cap, vt_rod)
 
-    def decode(self, y: tuple, theta: Theta) -> State:
+    def decode(self, y: Coordinates, theta: Theta) -> State:
         s, v, vt_cap, vt_rod = y
         v_cap, v_rod = chamber_volumes(s, theta)
         p_cap = pressure_from_compressed(theta.b * vt_cap / v_cap, theta)
         p_rod = pressure_from_compressed(theta.b * vt_rod / v_rod, theta)
         return State(s, v, p_cap, p_rod)
 
-    def rates(self, y: tuple, u: Any, theta: Theta) -> tuple:
+    def rates(self, y: Coordinates, u: Value, theta: Theta) -> Coordinates:
         x = self.decode(y, theta)
         q_cap, q_rod = valve_flows(x.p_cap, x.p_rod, u, theta)
         return (
@@ -228,7 +235,9 @@ class VolumeForm(Formulation):
             theta.A_rod * x.v - q_rod,
         )
 
-    def coordinate_scales(self, length, velocity, pressure, volume):
+    def coordinate_scales(
+        self, length: Value, velocity: Value, pressure: Value, volume: Value
+    ) -> Coordinates:
         return (length, velocity, volume, volume)
 
 
@@ -239,22 +248,24 @@ class ProposedCasimirForm(Formulation):
     dC_rod/dt = Q_rod: both are constant at zero input.
     """
 
-    def encode(self, x: State, theta: Theta) -> tuple:
+    def encode(self, x: State, theta: Theta) -> Coordinates:
         s, v, vt_cap, vt_rod = VolumeForm(self.model).encode(x, theta)
         return (s, v, theta.A_cap * s + vt_cap, theta.A_rod * s - vt_rod)
 
-    def decode(self, y: tuple, theta: Theta) -> State:
+    def decode(self, y: Coordinates, theta: Theta) -> State:
         s, v, c_cap, c_rod = y
         return VolumeForm(self.model).decode(
             (s, v, c_cap - theta.A_cap * s, theta.A_rod * s - c_rod), theta
         )
 
-    def rates(self, y: tuple, u: Any, theta: Theta) -> tuple:
+    def rates(self, y: Coordinates, u: Value, theta: Theta) -> Coordinates:
         x = self.decode(y, theta)
         q_cap, q_rod = valve_flows(x.p_cap, x.p_rod, u, theta)
         return (x.v, acceleration(x.v, x.p_cap, x.p_rod, theta), q_cap, q_rod)
 
-    def coordinate_scales(self, length, velocity, pressure, volume):
+    def coordinate_scales(
+        self, length: Value, velocity: Value, pressure: Value, volume: Value
+    ) -> Coordinates:
         return (length, velocity, volume, volume)
 
 
@@ -267,21 +278,21 @@ class ConventionalCasimirForm(Formulation):
     representation.
     """
 
-    def _log_volumes(self, s: Any, theta: Theta) -> tuple[Any, Any]:
+    def _log_volumes(self, s: Value, theta: Theta) -> tuple[Value, Value]:
         v_cap, v_rod = chamber_volumes(s, theta)
         reference = theta.A_cap * theta.L
         return jnp.log(v_cap / reference), jnp.log(v_rod / reference)
 
-    def encode(self, x: State, theta: Theta) -> tuple:
+    def encode(self, x: State, theta: Theta) -> Coordinates:
         l_cap, l_rod = self._log_volumes(x.s, theta)
         return (x.s, x.v, x.p_cap + theta.b * l_cap, x.p_rod + theta.b * l_rod)
 
-    def decode(self, y: tuple, theta: Theta) -> State:
+    def decode(self, y: Coordinates, theta: Theta) -> State:
         s, v, c_cap, c_rod = y
         l_cap, l_rod = self._log_volumes(s, theta)
         return State(s, v, c_cap - theta.b * l_cap, c_rod - theta.b * l_rod)
 
-    def rates(self, y: tuple, u: Any, theta: Theta) -> tuple:
+    def rates(self, y: Coordinates, u: Value, theta: Theta) -> Coordinates:
         x = self.decode(y, theta)
         q_cap, q_rod = valve_flows(x.p_cap, x.p_rod, u, theta)
         v_cap, v_rod = chamber_volumes(x.s, theta)
@@ -292,7 +303,9 @@ class ConventionalCasimirForm(Formulation):
             -theta.b * q_rod / v_rod,
         )
 
-    def coordinate_scales(self, length, velocity, pressure, volume):
+    def coordinate_scales(
+        self, length: Value, velocity: Value, pressure: Value, volume: Value
+    ) -> Coordinates:
         return (length, velocity, pressure, pressure)
 
 

@@ -8,23 +8,24 @@ of the model being driven: metres and seconds for a dimensional θ, U_s and T_s 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.errors import ParameterError
+from cylsweep.model.arraytypes import PointArray, RealArray, Value
 from cylsweep.model.params import Scales
 
 
-def _positive(name: str, value: Any) -> None:
+def _positive(name: str, value: Value) -> None:
     array = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(array) & (array > 0)):
         raise ParameterError(f"{name} must be positive and finite, got {value!r}")
 
 
-def _finite(name: str, value: Any) -> None:
+def _finite(name: str, value: Value) -> None:
     if not np.all(np.isfinite(np.asarray(value, dtype=float))):
         raise ParameterError(f"{name} must be finite, got {value!r}")
 
@@ -34,14 +35,14 @@ class Signal(eqx.Module):
 
     field_kinds: ClassVar[dict[str, str]] = {}
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         raise NotImplementedError
 
     def default_duration(self) -> float:
         """Length of the test period when none is given."""
         raise NotImplementedError
 
-    def jump_times(self) -> Any | None:
+    def jump_times(self) -> RealArray | None:
         """Times where u jumps, for the step-size controller to step onto; None if continuous."""
         return None
 
@@ -73,14 +74,14 @@ class Sine(Signal):
 
     field_kinds: ClassVar[dict[str, str]] = {"amplitude": "input", "frequency": "frequency"}
 
-    amplitude: Any
-    frequency: Any
+    amplitude: Value
+    frequency: Value
 
     def __check_init__(self) -> None:
         _finite("sine amplitude", self.amplitude)
         _positive("sine frequency", self.frequency)
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         return self.amplitude * jnp.sin(2 * jnp.pi * self.frequency * t)
 
     def default_duration(self) -> float:
@@ -97,10 +98,10 @@ class Chirp(Signal):
         "duration": "time",
     }
 
-    amplitude: Any
-    f0: Any
-    f1: Any
-    duration: Any
+    amplitude: Value
+    f0: Value
+    f1: Value
+    duration: Value
 
     def __check_init__(self) -> None:
         _finite("chirp amplitude", self.amplitude)
@@ -108,7 +109,7 @@ class Chirp(Signal):
         _positive("chirp f1", self.f1)
         _positive("chirp duration", self.duration)
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         phase = self.f0 * t + (self.f1 - self.f0) * t**2 / (2 * self.duration)
         return self.amplitude * jnp.sin(2 * jnp.pi * phase)
 
@@ -125,22 +126,22 @@ class Step(Signal):
         "duration": "time",
     }
 
-    amplitude: Any
-    time: Any
-    duration: Any
+    amplitude: Value
+    time: Value
+    duration: Value
 
     def __check_init__(self) -> None:
         _finite("step amplitude", self.amplitude)
         _finite("step time", self.time)
         _positive("step duration", self.duration)
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         return jnp.where(t >= self.time, self.amplitude, 0.0 * self.amplitude)
 
     def default_duration(self) -> float:
         return float(self.duration)
 
-    def jump_times(self) -> Any:
+    def jump_times(self) -> RealArray:
         return jnp.reshape(jnp.asarray(self.time), (1,))
 
 
@@ -149,8 +150,8 @@ class Tabulated(Signal):
 
     field_kinds: ClassVar[dict[str, str]] = {"times": "time", "values": "input"}
 
-    times: Any
-    values: Any
+    times: PointArray
+    values: PointArray
 
     def __check_init__(self) -> None:
         times = np.asarray(self.times, dtype=float)
@@ -165,7 +166,7 @@ class Tabulated(Signal):
         if not np.all(np.diff(times) > 0):
             raise ParameterError("tabulated input times must be strictly increasing")
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         return jnp.interp(t, jnp.asarray(self.times), jnp.asarray(self.values))
 
     def default_duration(self) -> float:
@@ -182,10 +183,10 @@ class MultiSine(Signal):
         "duration": "time",
     }
 
-    amplitudes: Any
-    frequencies: Any
-    phases: Any
-    duration: Any
+    amplitudes: PointArray
+    frequencies: PointArray
+    phases: PointArray
+    duration: Value
 
     def __check_init__(self) -> None:
         shapes = {np.shape(self.amplitudes), np.shape(self.frequencies), np.shape(self.phases)}
@@ -196,7 +197,7 @@ class MultiSine(Signal):
         _finite("multi-sine phases", self.phases)
         _positive("multi-sine duration", self.duration)
 
-    def __call__(self, t: Any) -> Any:
+    def __call__(self, t: Value) -> Value:
         t = jnp.asarray(t)[..., None]
         angle = 2 * jnp.pi * jnp.asarray(self.frequencies) * t + jnp.asarray(self.phases)
         return jnp.sum(jnp.asarray(self.amplitudes) * jnp.sin(angle), axis=-1)

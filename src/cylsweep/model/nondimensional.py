@@ -25,7 +25,7 @@ def describe(theta: Theta, signal: Signal | None = None) -> dict[str, Any]:
     """
     sc = scales(theta)
     star = to_star(theta)
-    out: dict[str, Any] = {
+    out: dict[str, Any] = {  # JSON values: numbers, a name, a dict of numbers or lists
         "D_star": float(star.D),
         "A_star": float(star.A),
         "P_star": float(star.P),

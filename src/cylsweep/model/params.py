@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from types import ModuleType
-from typing import Any
 
 import equinox as eqx
 import jax
@@ -31,21 +30,22 @@ import numpy as np
 
 from cylsweep.errors import ParameterError
 from cylsweep.model.arrays import namespace
+from cylsweep.model.arraytypes import BoolLike, Channels, Coordinates, HostArray, Outputs, Value
 from cylsweep.names import THETA_FIELDS, THETA_UNITS  # noqa: F401 (offered here too)
 
 
-def _is_concrete(value: Any) -> bool:
+def _is_concrete(value: object) -> bool:
     return not isinstance(value, jax.core.Tracer)
 
 
-def _require(condition: Any, message: Callable[[], str]) -> None:
+def _require(condition: BoolLike, message: Callable[[], str]) -> None:
     """Raise `ParameterError(message())` unless `condition` holds everywhere; the message is
     built only then (formatting a large array on every check would cost more than it)."""
     if not bool(np.all(np.asarray(condition))):
         raise ParameterError(message())
 
 
-def _check_positive(name: str, value: Any) -> None:
+def _check_positive(name: str, value: Value) -> None:
     if _is_concrete(value):
         array = np.asarray(value, dtype=float)
         _require(np.isfinite(array), lambda: f"{name} must be finite, got {value!r}")
@@ -71,14 +71,14 @@ class Theta(eqx.Module):
     values are validated on construction: all positive and finite, and A_rod <= A_cap.
     """
 
-    M: Any
-    D: Any
-    L: Any
-    A_cap: Any
-    A_rod: Any
-    b: Any
-    C: Any
-    P: Any
+    M: Value
+    D: Value
+    L: Value
+    A_cap: Value
+    A_rod: Value
+    b: Value
+    C: Value
+    P: Value
 
     def __check_init__(self) -> None:
         for name in THETA_FIELDS:
@@ -93,7 +93,7 @@ class Theta(eqx.Module):
             )
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> Theta:
+    def from_mapping(cls, values: Mapping[str, float]) -> Theta:
         """Build θ from a mapping with exactly the keys M, D, L, A_cap, A_rod, b, C, P."""
         missing = [k for k in THETA_FIELDS if k not in values]
         unknown = [k for k in values if k not in THETA_FIELDS]
@@ -115,9 +115,9 @@ class ThetaStar(eqx.Module):
     D* = D sqrt(L / (M b A_cap)) > 0, A* = A_rod / A_cap in (0, 1], P* = P / b > 0.
     """
 
-    D: Any
-    A: Any
-    P: Any
+    D: Value
+    A: Value
+    P: Value
 
     def __check_init__(self) -> None:
         _check_positive("D*", self.D)
@@ -148,53 +148,53 @@ class Scales(eqx.Module):
     A dimensional quantity equals its non-dimensional value times its scale.
     """
 
-    time: Any
-    length: Any
-    velocity: Any
-    pressure: Any
-    force: Any
-    volume: Any
-    flow: Any
-    input: Any
+    time: Value
+    length: Value
+    velocity: Value
+    pressure: Value
+    force: Value
+    volume: Value
+    flow: Value
+    input: Value
 
-    def state_to_star(self, state: tuple) -> tuple:
+    def state_to_star(self, state: Coordinates) -> Coordinates:
         """(s, v, p_cap, p_rod) in SI units to non-dimensional units."""
         s, v, p_cap, p_rod = state
         return (s / self.length, v / self.velocity, p_cap / self.pressure, p_rod / self.pressure)
 
-    def state_from_star(self, state: tuple) -> tuple:
+    def state_from_star(self, state: Coordinates) -> Coordinates:
         """(s*, v*, p_cap*, p_rod*) to SI units."""
         s, v, p_cap, p_rod = state
         return (s * self.length, v * self.velocity, p_cap * self.pressure, p_rod * self.pressure)
 
-    def output_scales(self) -> tuple:
+    def output_scales(self) -> Channels:
         """Scales of the output channels (s, v, p_cap, p_rod, f)."""
         return (self.length, self.velocity, self.pressure, self.pressure, self.force)
 
-    def outputs_to_star(self, outputs: Any) -> Any:
+    def outputs_to_star(self, outputs: Outputs) -> HostArray:
         """Outputs with the channel as last axis, SI units to non-dimensional units."""
         return np.asarray(outputs) / np.asarray([float(x) for x in self.output_scales()])
 
-    def outputs_from_star(self, outputs: Any) -> Any:
+    def outputs_from_star(self, outputs: Outputs) -> HostArray:
         """Outputs with the channel as last axis, non-dimensional units to SI units."""
         return np.asarray(outputs) * np.asarray([float(x) for x in self.output_scales()])
 
-    def time_to_star(self, t: Any) -> Any:
+    def time_to_star(self, t: Value) -> Value:
         return t / self.time
 
-    def time_from_star(self, t_star: Any) -> Any:
+    def time_from_star(self, t_star: Value) -> Value:
         return t_star * self.time
 
-    def frequency_to_star(self, f: Any) -> Any:
+    def frequency_to_star(self, f: Value) -> Value:
         return f * self.time
 
-    def frequency_from_star(self, f_star: Any) -> Any:
+    def frequency_from_star(self, f_star: Value) -> Value:
         return f_star / self.time
 
-    def input_to_star(self, u: Any) -> Any:
+    def input_to_star(self, u: Value) -> Value:
         return u / self.input
 
-    def input_from_star(self, u_star: Any) -> Any:
+    def input_from_star(self, u_star: Value) -> Value:
         return u_star * self.input
 
 

@@ -13,10 +13,11 @@ proposed model are the corrected ones of physics.md §6.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from cylsweep.model.arraytypes import Coordinates, RealArray, Value
 from cylsweep.model.equations import (
     chamber_volumes,
     compressed_pressure,
@@ -29,20 +30,20 @@ from cylsweep.model.params import Theta
 class PhysicalForm(NamedTuple):
     """F (4 x 4), ∇H (4,) and g (4 x 2) at one state."""
 
-    F: Any
-    grad_H: Any
-    g: Any
+    F: RealArray  # 4 x 4
+    grad_H: RealArray  # (4,)
+    g: RealArray  # 4 x 2
 
-    def rates(self, q: Any) -> Any:
+    def rates(self, q: Value) -> RealArray:
         """dx/dt = F ∇H + g Q for the flow pair Q = (Q_cap, Q_rod)."""
         return self.F @ self.grad_H + self.g @ jnp.asarray(q)
 
-    def port_output(self) -> Any:
+    def port_output(self) -> RealArray:
         """y = g^T ∇H, the port variable conjugate to Q."""
         return self.g.T @ self.grad_H
 
 
-def _structure(theta: Theta, j23: Any, j24: Any) -> Any:
+def _structure(theta: Theta, j23: Value, j24: Value) -> RealArray:
     """F = J - R with the coupling entries J23, J24 and the damping R22 = D."""
     zero = jnp.zeros_like(j23)
     one = jnp.ones_like(j23)
@@ -56,19 +57,19 @@ def _structure(theta: Theta, j23: Any, j24: Any) -> Any:
     )
 
 
-def _flow_ports(g3: Any, g4: Any) -> Any:
+def _flow_ports(g3: Value, g4: Value) -> RealArray:
     zero = jnp.zeros_like(g3)
     return jnp.array([[zero, zero], [zero, zero], [g3, zero], [zero, g4]])
 
 
-def conventional_energy(x: Any, theta: Theta) -> Any:
+def conventional_energy(x: Coordinates, theta: Theta) -> Value:
     """H of eq. (3): p_m^2 / (2M) - V_cap (b + p_cap) - V_rod (b + p_rod)."""
     s, p_m, p_cap, p_rod = x
     v_cap, v_rod = chamber_volumes(s, theta)
     return p_m**2 / (2 * theta.M) - v_cap * (theta.b + p_cap) - v_rod * (theta.b + p_rod)
 
 
-def conventional_form(x: Any, theta: Theta) -> PhysicalForm:
+def conventional_form(x: Coordinates, theta: Theta) -> PhysicalForm:
     """Eq. (3) at x = (s, p_m, p_cap, p_rod)."""
     s, p_m, p_cap, p_rod = x
     v_cap, v_rod = chamber_volumes(s, theta)
@@ -89,7 +90,7 @@ def conventional_form(x: Any, theta: Theta) -> PhysicalForm:
     )
 
 
-def proposed_energy_momentum(x: Any, theta: Theta) -> Any:
+def proposed_energy_momentum(x: Coordinates, theta: Theta) -> Value:
     """H of eq. (9) in x = (s, p_m, p_cap, p_rod): p_m^2/(2M) + sum V (b~ - b)^2 / (2b)."""
     s, p_m, p_cap, p_rod = x
     v_cap, v_rod = chamber_volumes(s, theta)
@@ -98,7 +99,7 @@ def proposed_energy_momentum(x: Any, theta: Theta) -> Any:
     return p_m**2 / (2 * theta.M) + (v_cap * pt_cap**2 + v_rod * pt_rod**2) / (2 * theta.b)
 
 
-def proposed_form(x: Any, theta: Theta) -> PhysicalForm:
+def proposed_form(x: Coordinates, theta: Theta) -> PhysicalForm:
     """Eq. (9)/(12) at x = (s, p_m, p_cap, p_rod).
 
     J23 and J24 are the corrected ones of physics.md §6.
@@ -126,14 +127,14 @@ def proposed_form(x: Any, theta: Theta) -> PhysicalForm:
     )
 
 
-def volume_energy(x: Any, theta: Theta) -> Any:
+def volume_energy(x: Coordinates, theta: Theta) -> Value:
     """H of eq. (10) in x = (s, p_m, V~_cap, V~_rod): p_m^2/(2M) + b V~^2 / (2 V(s)) per side."""
     s, p_m, vt_cap, vt_rod = x
     v_cap, v_rod = chamber_volumes(s, theta)
     return p_m**2 / (2 * theta.M) + theta.b * (vt_cap**2 / v_cap + vt_rod**2 / v_rod) / 2
 
 
-def volume_form(x: Any, theta: Theta) -> PhysicalForm:
+def volume_form(x: Coordinates, theta: Theta) -> PhysicalForm:
     """Eq. (10) of Proposition 6: constant F_A, and g_A = the identity on the flow ports.
 
     The rod-side port enters with a minus sign (dV~_rod/dt = +A_rod v - Q_rod, physics.md §5).
@@ -158,7 +159,7 @@ def volume_form(x: Any, theta: Theta) -> PhysicalForm:
     )
 
 
-def flows(x: Any, u: Any, theta: Theta) -> Any:
+def flows(x: Coordinates, u: Value, theta: Theta) -> RealArray:
     """The flow pair Q = (Q_cap, Q_rod) of eq. (2) at x = (s, p_m, p_cap, p_rod)."""
     _, _, p_cap, p_rod = x
     return jnp.array(valve_flows(p_cap, p_rod, u, theta))

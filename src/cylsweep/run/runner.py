@@ -15,14 +15,15 @@ from cylsweep.config.job import JobConfig
 from cylsweep.config.overrides import apply_overrides  # noqa: F401 (offered here too)
 from cylsweep.engine import kernel_store
 from cylsweep.engine.devices import describe, sweep_devices
-from cylsweep.engine.engine import Engine, TileResult
+from cylsweep.engine.engine import Engine
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import FIT_METHOD, Plan, plan_job
 from cylsweep.job.plan import resolved_yaml as _resolved_yaml
+from cylsweep.job.records import TileResult
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.run import estimate, sizing
 from cylsweep.run.executors.base import Executor, TileFailure
 from cylsweep.run.executors.choice import executor_workers, start, window_size_for
-from cylsweep.run.progress import Progress
 from cylsweep.run.tile_writer import TileWriter
 from cylsweep.store import provenance
 from cylsweep.store.choose import check_writable, open_store
@@ -57,10 +58,11 @@ def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
 def dry_run(plan: Plan) -> dict[str, Any]:
     """What a sweep would need, and how long it would take here, without writing anything.
 
-    The time is measured, not modelled: a spread sample of each input's tiles (about 5 %,
-    3 to 12 per input) is solved on the sweep's devices and scaled by points
-    (`cylsweep.run.estimate`); loading the kernels is timed apart, and added. Measured against
-    the runs themselves: within 0.75x to 1.5x (docs/performance.md). Sizes come from
+    The time is measured, not modelled: a product grid of each input's tiles that includes the
+    corners of the box (about 10 %, 4 to 16 per input) is solved on the sweep's devices, and
+    the cost per point interpolated over the rest (`cylsweep.run.estimate`); loading the
+    kernels is timed apart, and added. Its accuracy against the runs themselves is in
+    docs/performance.md. Sizes come from
     `cylsweep.run.sizing.footprint`.
 
     **Arguments:**
@@ -71,20 +73,29 @@ def dry_run(plan: Plan) -> dict[str, Any]:
     `trajectories` (two per point), `tiles`, `tile_block`, `devices`,
     `file_bytes_uncompressed` (an upper bound on the file size), `memory_bytes`,
     `estimated_run_s` (loading the kernels and solving) and its standard error
-    `estimated_run_error_s`, `estimated_compile_s` (the loading part; on a machine where
-    nothing is stored yet, the compilation, which a run after the dry run no longer pays), all
-    in seconds, `sampled_points` and a `note`.
+    `estimated_run_error_s`, `estimated_compile_s` (the loading part; where this dry run had
+    to compile them, the compilation, which the run no longer pays and the estimate leaves
+    out), all in seconds, `kernels` (which of the two), `sampled_points` and a `note`.
     """
     devices = sweep_devices()
     engine = Engine(plan, devices)
-    by_input: list[list[Any]] = [[] for _ in range(plan.grid.n_inputs)]
-    for window in plan.windows:
-        by_input[window[0].input].extend(engine.parts(window, window))
+    inputs = [_unit_grid(plan, engine, i) for i in range(plan.grid.n_inputs)]
+    store = kernel_store.directory()
+    stored_before = set(store.glob("*.jaxexport")) if store is not None else set()
     timed = estimate.estimate(
-        by_input,
+        inputs,
         lambda unit: sum(r.stats.fallback_points for r in engine.solve_window(unit)),
         lambda i: _warm_up(engine, i),
         engine.prepare_fallback,
+    )
+    # Kernels this dry run compiled are stored: the run loads them, it does not compile them.
+    compiled_now = store is not None and bool(set(store.glob("*.jaxexport")) - stored_before)
+    loading = (
+        "compiled now and stored, so the run only loads them (not in the estimate)"
+        if compiled_now
+        else "loaded from the kernel store"
+        if store is not None
+        else "compiled, as every run without a kernel store does"
     )
     need = sizing.footprint(plan.job)
     return {
@@ -96,15 +107,32 @@ def dry_run(plan: Plan) -> dict[str, Any]:
         "devices": describe(devices),
         "file_bytes_uncompressed": need.file_bytes,
         "memory_bytes": need.memory_bytes,
-        "estimated_run_s": timed.run_s + timed.compile_s,
+        "estimated_run_s": timed.run_s + (0.0 if compiled_now else timed.compile_s),
         "estimated_run_error_s": timed.run_error_s,
         "estimated_compile_s": timed.compile_s,
+        "kernels": loading,
         "sampled_points": timed.sampled_points,
         "note": (
             f"solving time measured on {timed.sampled_units} of {timed.units} "
-            f"{'windows' if engine.lockstep else 'tiles'} spread over the grid, scaled by points"
+            f"{'windows' if engine.lockstep else 'tiles'} (the box's corners and between), "
+            "interpolated over the rest"
         ),
     }
+
+
+def _unit_grid(plan: Plan, engine: Engine, input_index: int) -> estimate.UnitGrid:
+    """The units a run solves for one input, on their grid: the tiles on the grid of their
+    blocks (D, A, P), or, where a window is solved whole (`Engine.parts`), the windows in
+    run order."""
+    if engine.lockstep:
+        windows = [w for w in plan.windows if w[0].input == input_index]
+        return estimate.UnitGrid((len(windows),), {(j,): w for j, w in enumerate(windows)})
+    counts = plan.tiles.counts
+    tiles = plan.tiles.of_input(input_index)
+    units = {
+        tuple(int(c) for c in np.unravel_index(k, counts)): [tile] for k, tile in enumerate(tiles)
+    }
+    return estimate.UnitGrid(counts, units)
 
 
 def _warm_up(engine: Engine, input_index: int) -> None:
@@ -121,7 +149,7 @@ def run(
     *,
     resume: bool,
     overwrite: bool,
-    progress: Progress | None = None,
+    progress: ProgressMeter = NO_PROGRESS,
     executor: Executor | None = None,
     limits: Limits | None = None,
     allow_other_version: bool = False,
@@ -142,7 +170,8 @@ def run(
       replacement, `NAME.partial`), solving only the tiles not done; a missing file is
       created.
     - `overwrite`: replace an existing file once the new run completes.
-    - `progress`: callbacks for a progress bar; by default none.
+    - `progress`: the meter told the run's progress (`cylsweep.progress.ProgressMeter`:
+      start, stage, solved, written, stop); by default none.
     - `executor`: a started executor to run on, left open; by default the one
       `job.executor` asks for, started here and closed at the end.
     - `limits`: `--max-disk` and `--max-memory`; by default what the machine has free.
@@ -158,7 +187,6 @@ def run(
     a file to resume was made by another job (or is in use by another run);
     `ExecutorError` if the executor cannot start.
     """
-    progress = progress or Progress()
     output = Path(job.output)
     need = guard_size(job, output, resume=resume, limits=limits)
     owned = executor is None
@@ -244,7 +272,7 @@ def _run_tiles(
     where: dict[str, str],
     *,
     resume: bool,
-    progress: Progress,
+    progress: ProgressMeter,
 ) -> list[TileFailure]:
     todo = pending_tiles(plan, store)
     done_points = plan.grid.n_points - sum(t.size for t in todo)
@@ -267,8 +295,7 @@ def _run_tiles(
             where["devices"],
         )
     try:
-        with kernel_store.listening(progress.note):
-            failures = executor.run(plan, todo, writer.submit, progress.solved)
+        failures = executor.run(plan, todo, writer.submit, progress)
     finally:
         writer.finish()  # every tile handed over is written, also on an error or Ctrl-C
     wall = time.perf_counter() - t0

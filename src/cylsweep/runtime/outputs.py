@@ -126,3 +126,17 @@ def writing_into(directory: Path, error: type[Exception]) -> Iterator[None]:
             where = exc.filename or directory
             raise error(f"{where}: cannot write ({exc.strerror or exc})") from None
         raise
+
+
+#: The suffixes a default output directory's name drops: result files, partial ones, data.
+_DATA_SUFFIXES = {".h5", ".hdf5", ".nc", ".partial", ".csv", ".txt", ".mat", ".npz", ".gz"}
+
+
+def default_output_dir(source: str | Path, *, under: str | None = None) -> Path:
+    """Where a command writes without -o: results/[under/]<the source's name without its data
+    suffixes>/ (results/quick/ for quick.h5, results/experiment/run1/ for run1.csv.gz)."""
+    name = Path(source).name
+    while Path(name).suffix.lower() in _DATA_SUFFIXES:
+        name = name[: -len(Path(name).suffix)]
+    folder = Path("results") if under is None else Path("results") / under
+    return folder / (name or Path(source).name)

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import warnings
 from enum import IntEnum
-from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
+
+from cylsweep.model.arraytypes import BoolLike, HostArray, IntArray, Outputs, RealArray, Value
 
 #: A reference whose spread is below this fraction of its magnitude counts as constant.
 CONSTANT_TOLERANCE = 1e-12
@@ -36,7 +37,9 @@ class FitReason(IntEnum):
     UNRESOLVED_INTEGRAL = 3
 
 
-def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, Any]:
+def fit_ratio(
+    reference: Outputs, candidate: Outputs, mask: BoolLike | None = None
+) -> tuple[RealArray, IntArray]:
     """FIT per channel of `candidate` against `reference`, over the samples where `mask` holds.
 
     **Arguments:**
@@ -71,7 +74,9 @@ def fit_ratio(reference: Any, candidate: Any, mask: Any = None) -> tuple[Any, An
     return jnp.where(reason == int(FitReason.OK), fit, jnp.nan), reason.astype(jnp.uint8)
 
 
-def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -> tuple[Any, Any]:
+def fit_from_integrals(
+    s1: Value, s2: Value, err: Value, offset: Value, duration: Value
+) -> tuple[HostArray, np.ndarray]:
     """FIT in continuous time over [0, T_e] from time integrals (see `cylsweep.solve.pair`).
 
     **Arguments:**
@@ -114,7 +119,7 @@ def fit_from_integrals(s1: Any, s2: Any, err: Any, offset: Any, duration: Any) -
     return np.where(ok, fit, np.nan), reason.astype(np.uint8)
 
 
-def min_over_channels(fit: Any) -> np.ndarray:
+def min_over_channels(fit: Outputs) -> HostArray:
     """The lowest FIT over the channels: the "min" channel of every map, summary and search.
 
     **Arguments:**

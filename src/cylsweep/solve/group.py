@@ -38,7 +38,6 @@ T_e, which costs `nodes` output evaluations per step instead of 15 extra states 
 from __future__ import annotations
 
 from dataclasses import fields
-from typing import Any
 
 import diffrax
 import equinox as eqx
@@ -47,6 +46,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.model.arrays import namespace
+from cylsweep.model.arraytypes import (
+    ArrayTree,
+    BoolArray,
+    Bools,
+    IntArray,
+    IntLike,
+    Ints,
+    RealArray,
+    Reals,
+    Scalar,
+    Times,
+)
 from cylsweep.model.domain import domain_margins
 from cylsweep.model.equations import N_CHANNELS, Formulation, State, outputs
 from cylsweep.model.inputs import Signal
@@ -78,22 +89,22 @@ class GroupState(eqx.Module):
     """Where each point of a group stands between chunks (leading axis G), per model
     (reference, candidate) where there are two columns. A chunk takes it and returns it."""
 
-    x: Any  # (G, M, 4) pressure states; a model that ended keeps its final state
-    alive: Any  # (G, M) bool: the model still moves
-    fit_on: Any  # (G,) bool: the FIT integrals still accumulate (no model has ended)
-    t_end: Any  # (G, M) where an ended model ended
-    ending: Any  # (G, M) its `Ending` code
-    boundary: Any  # (G, M) index into `BOUNDARIES` of its smallest margin at t_end
-    steps_at_end: Any  # (G, M) the point's effort when the model ended
-    effort: Any  # (G,) steps the point would have taken on its own, estimated (above)
-    dt_next: Any  # (G,) the step the point last asked for
-    t_fit: Any  # (G,) T_e of the FIT, once it has ended
-    s1: Any  # (G, 5) the FIT integrals (`cylsweep.solve.pair`)
-    s2: Any
-    err: Any
+    x: Reals  # (G, M, 4) pressure states; a model that ended keeps its final state
+    alive: Bools  # (G, M) bool: the model still moves
+    fit_on: Bools  # (G,) bool: the FIT integrals still accumulate (no model has ended)
+    t_end: Reals  # (G, M) where an ended model ended
+    ending: Ints  # (G, M) its `Ending` code
+    boundary: Ints  # (G, M) index into `BOUNDARIES` of its smallest margin at t_end
+    steps_at_end: Reals  # (G, M) the point's effort when the model ended
+    effort: Reals  # (G,) steps the point would have taken on its own, estimated (above)
+    dt_next: Reals  # (G,) the step the point last asked for
+    t_fit: Reals  # (G,) T_e of the FIT, once it has ended
+    s1: Reals  # (G, 5) the FIT integrals (`cylsweep.solve.pair`)
+    s2: Reals
+    err: Reals
 
     @classmethod
-    def start(cls, x0: Any, live: Any, dt0: Any) -> GroupState:
+    def start(cls, x0: Reals, live: Reals, dt0: Scalar) -> GroupState:
         """The state at t = 0 of points starting from `x0` (G, M, 4), M models per point;
         lanes where `live` is 0 are padding: ended before they start."""
         G, M = x0.shape[:2]
@@ -122,9 +133,9 @@ class GroupChunk(GroupState):
     """What one chunk of a group returns: the `GroupState` at its end (flat, so that a
     serialized kernel returns plain arrays), the samples it reached and the group's steps."""
 
-    samples: Any  # (G, M, S, 5) outputs at the sample times the chunk reached, else NaN
-    group_steps: Any  # () accepted steps of the group
-    group_rejected: Any  # () rejected steps of the group
+    samples: Reals  # (G, M, S, 5) outputs at the sample times the chunk reached, else NaN
+    group_steps: IntLike  # () accepted steps of the group
+    group_rejected: IntLike  # () rejected steps of the group
 
     @property
     def state(self) -> GroupState:
@@ -132,27 +143,27 @@ class GroupChunk(GroupState):
 
 
 class _Carry(eqx.Module):
-    t: Any
-    dt: Any
-    y: Any
-    solver_state: Any
-    made_jump: Any
-    alive: Any  # (G, M) bool
-    fit_on: Any  # (G,) bool
-    t_end: Any  # (G, M)
-    ending: Any  # (G, M) int32
-    boundary: Any  # (G, M) int32
-    steps_at_end: Any  # (G, M) the point's effort when the model ended
-    effort: Any  # (G,) steps the point would have taken on its own, estimated (below)
-    dt_next: Any
-    t_fit: Any
-    s1: Any
-    s2: Any
-    err: Any
-    samples: Any  # (S, M, 5, G)
-    next_sample: Any
-    steps: Any
-    rejected: Any
+    t: RealArray
+    dt: RealArray
+    y: ArrayTree
+    solver_state: ArrayTree
+    made_jump: BoolArray
+    alive: Bools  # (G, M) bool
+    fit_on: Bools  # (G,) bool
+    t_end: Reals  # (G, M)
+    ending: Ints  # (G, M) int32
+    boundary: Ints  # (G, M) int32
+    steps_at_end: Reals  # (G, M) the point's effort when the model ended
+    effort: Reals  # (G,) steps the point would have taken on its own, estimated (below)
+    dt_next: Reals
+    t_fit: Reals
+    s1: Reals
+    s2: Reals
+    err: Reals
+    samples: RealArray  # (S, M, 5, G)
+    next_sample: IntArray
+    steps: IntArray
+    rejected: IntArray
 
 
 def group_core(
@@ -161,12 +172,12 @@ def group_core(
     signal: Signal,
     theta: Theta,
     state: GroupState,
-    shift: Any,
-    ts: Any,
-    t0: Any,
-    t_stop: Any,
-    t1: Any,
-    budget: Any,
+    shift: RealArray,
+    ts: Times,
+    t0: Scalar,
+    t_stop: Scalar,
+    t1: Scalar,
+    budget: Scalar,
     controls: Controls,
 ) -> GroupChunk:
     """Advance M models of G points as one system from `t0` to `t_stop`, or until every
@@ -199,7 +210,9 @@ def group_core(
     S = ts.shape[0]
     dtype = state.x.dtype
     t1 = jnp.asarray(t1, dtype)
-    nodes, weights = quadrature_nodes(solver.order(None))
+    order = solver.order(None)
+    assert order is not None  # the offered solvers all have an order
+    nodes, weights = quadrature_nodes(order)
     checks = jnp.asarray(CHECKS, dtype)
     jumps = signal.jump_times()
 
@@ -365,6 +378,7 @@ def group_core(
         moving = c.alive.any(axis=1)
         r = jnp.where(moving, point_error(c.y, y1, y_error), 0.0)
         q = solver.error_order(terms)
+        assert q is not None  # the offered solvers all have an error estimate
 
         def proposals(accept):
             lo = jnp.where(accept, 1.0, FACTOR_MIN)
@@ -501,7 +515,7 @@ def group_core(
         # A stalling point stops at the last accepted time: the model nearer its boundary
         # (both, if the other has already ended); the other goes on alone.
         near = jnp.argmin(jnp.min(margins(c.y), -1), 1)
-        both = c.alive.all(axis=1)
+        both = jnp.all(c.alive, axis=1)
         first = jnp.stack([near == m for m in range(M)], 1)
         stall = stalling[:, None] & c.alive & jnp.where(both[:, None], first, True)
         c = end_models(c, stall, jnp.broadcast_to(c.t, (G, M)), c.y, int(Ending.STALLED))

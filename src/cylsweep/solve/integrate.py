@@ -7,6 +7,7 @@ point: under `vmap` each lane carries its own result.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import diffrax
@@ -15,6 +16,15 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from cylsweep.model.arraytypes import (
+    ArrayTree,
+    BoolArray,
+    IntArray,
+    IntLike,
+    RealArray,
+    Scalar,
+    Times,
+)
 from cylsweep.model.inputs import Signal
 from cylsweep.solve.settings import Controls
 
@@ -22,17 +32,19 @@ from cylsweep.solve.settings import Controls
 class Integration(eqx.Module):
     """The raw result of `integrate`."""
 
-    sample_ts: Any
-    saved: Any  # True where a sample time lies in [t0, t_end]
-    samples: Any
-    t_end: Any
-    end: Any
-    result: Any
-    stats: Any
-    last_dt: Any = None  # the last accepted step's size (`track_last_step`)
+    sample_ts: RealArray
+    saved: BoolArray  # True where a sample time lies in [t0, t_end]
+    samples: ArrayTree
+    t_end: RealArray
+    end: ArrayTree
+    result: diffrax.RESULTS
+    stats: dict[str, IntLike]
+    last_dt: RealArray | None = None  # the last accepted step's size (`track_last_step`)
 
 
-def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> tuple[Any, Any]:
+def _sample_times(
+    ts: Times, t0: Scalar, t1: Scalar, controls: Controls
+) -> tuple[RealArray, IntArray]:
     """(seen, order): `ts` as diffrax may see them, increasing and inside [t0, t1]; `seen[i]`
     stands for `ts[order[i]]`.
 
@@ -54,7 +66,9 @@ def _sample_times(ts: Any, t0: Any, t1: Any, controls: Controls) -> tuple[Any, A
     return key[order], order
 
 
-def _end_of_stopped_solve(sol: Any, t0: Any, t_end: Any, end: Any) -> tuple[Any, Any, Any]:
+def _end_of_stopped_solve(
+    sol: diffrax.Solution, t0: Scalar, t_end: Scalar, end: ArrayTree
+) -> tuple[RealArray, ArrayTree, RealArray]:
     """(t_end, end, last_dt) from the record of every accepted step (`sol.ys[2]`).
 
     A solve stopped by its step limit ends at its last accepted step. diffrax's own end value
@@ -63,6 +77,7 @@ def _end_of_stopped_solve(sol: Any, t0: Any, t_end: Any, end: Any) -> tuple[Any,
     if that step was rejected, which can put it past the domain's boundary where no event
     will ever fire again. `last_dt` is the size of the last accepted step.
     """
+    assert sol.ts is not None and sol.ys is not None  # `integrate` saves both
     step_ts, step_end = sol.ts[2], sol.ys[2]
     accepted = sol.stats["num_accepted_steps"]
     last = jnp.maximum(accepted - 1, 0)
@@ -75,21 +90,21 @@ def _end_of_stopped_solve(sol: Any, t0: Any, t_end: Any, end: Any) -> tuple[Any,
 
 
 def integrate(
-    rhs: Any,
-    y0: Any,
-    margin: Any,
-    sample: Any,
-    final: Any,
+    rhs: Callable[[Scalar, ArrayTree], ArrayTree],
+    y0: ArrayTree,
+    margin: Callable[[ArrayTree], Scalar],
+    sample: Callable[[ArrayTree], ArrayTree],
+    final: Callable[[ArrayTree], ArrayTree],
     *,
     signal: Signal,
     solver: diffrax.AbstractSolver,
     controls: Controls,
     max_steps: int,
-    t0: Any,
-    t1: Any,
-    ts: Any,
-    norm: Any = None,
-    dt0: Any = None,
+    t0: Scalar,
+    t1: Scalar,
+    ts: Times,
+    norm: Callable[[ArrayTree], Scalar] | None = None,
+    dt0: Scalar | None = None,
     track_last_step: bool = False,
 ) -> Integration:
     """The one diffrax call behind every solve in cylsweep.
@@ -103,7 +118,8 @@ def integrate(
     `max_steps`): a solve stopped by its step limit then ends exactly at its last accepted
     step, and `last_dt`, that step's size, can start its continuation.
     """
-    controller_kwargs = {} if norm is None else {"norm": norm}
+    # Keyword arguments of PIDController (`Any`: mypy cannot match a dict to one keyword).
+    controller_kwargs: dict[str, Any] = {} if norm is None else {"norm": norm}
     controller = diffrax.PIDController(
         rtol=controls.rtol,
         atol=controls.atol,
@@ -132,7 +148,8 @@ def integrate(
         # Newton left the bracket and failed at some crossings of p_cap = 0. The margin falls
         # through zero, so the direction is known (flip=True); "detect" would raise, not
         # report, when interpolation puts both ends of the step on one side.
-        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12, flip=True),
+        # (`norm` is a class variable of Bisection, which mypy takes for a field.)
+        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12, flip=True),  # type: ignore[call-arg]
     )
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(lambda t, y, args: rhs(t, y)),

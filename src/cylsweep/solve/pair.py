@@ -20,13 +20,12 @@ side, which strings chunks and segments together, is `cylsweep.engine.pools`.
 
 from __future__ import annotations
 
-from typing import Any
-
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import optimistix as optx
 
+from cylsweep.model.arraytypes import IntArray, IntLike, RealArray, Scalar, Times
 from cylsweep.model.domain import domain_margins
 from cylsweep.model.equations import N_CHANNELS, Formulation, State, outputs
 from cylsweep.model.inputs import Signal
@@ -40,17 +39,17 @@ from cylsweep.solve.status import ending_of
 class PairSolution(eqx.Module):
     """Result of one segment for one point (batched under vmap)."""
 
-    t_end: Any  # where the segment ended
-    ending: Any  # `Ending` code
-    margin: Any  # (2,) each model's smallest domain margin at t_end
-    boundary: Any  # (2,) index into `BOUNDARIES` of that margin
-    final: Any  # (2, 4) pressure states at t_end
-    samples: Any  # (2, S, 5) outputs at ts (clipped to [t0, t1]; NaN past t_end)
-    s1: Any  # (5,)
-    s2: Any  # (5,)
-    err: Any  # (5,)
-    num_steps: Any
-    last_dt: Any  # size of the last accepted step: the first step of a continuation
+    t_end: RealArray  # where the segment ended
+    ending: IntArray  # `Ending` code
+    margin: RealArray  # (2,) each model's smallest domain margin at t_end
+    boundary: IntArray  # (2,) index into `BOUNDARIES` of that margin
+    final: RealArray  # (2, 4) pressure states at t_end
+    samples: RealArray  # (2, S, 5) outputs at ts (clipped to [t0, t1]; NaN past t_end)
+    s1: RealArray  # (5,)
+    s2: RealArray  # (5,)
+    err: RealArray  # (5,)
+    num_steps: IntLike
+    last_dt: RealArray  # size of the last accepted step: the first step of a continuation
 
 
 def pair_core(
@@ -59,14 +58,14 @@ def pair_core(
     max_steps: int,
     signal: Signal,
     theta: Theta,
-    x0: Any,
-    alive: Any,
-    fit_weight: Any,
-    shift: Any,
-    t0: Any,
-    dt0: Any,
-    t1: Any,
-    ts: Any,
+    x0: RealArray,  # (2, 4)
+    alive: RealArray,  # (2,)
+    fit_weight: Scalar,
+    shift: RealArray,  # (5,)
+    t0: Scalar,
+    dt0: Scalar,
+    t1: Scalar,
+    ts: Times,
     controls: Controls,
     track_last_step: bool = True,
 ) -> PairSolution:
@@ -151,6 +150,8 @@ def pair_core(
     )
     states, margins, (s1, s2, err) = run.end
     samples = jnp.where(run.saved[None, :, None], jnp.moveaxis(run.samples, 0, 1), jnp.nan)
+    last_dt = run.last_dt if track_last_step else jnp.full((), jnp.nan)
+    assert last_dt is not None  # `integrate` records it with `track_last_step`
     return PairSolution(
         t_end=run.t_end,
         ending=ending_of(run.result),
@@ -162,5 +163,5 @@ def pair_core(
         s2=s2,
         err=err,
         num_steps=run.stats["num_steps"],
-        last_dt=run.last_dt if track_last_step else jnp.full((), jnp.nan),
+        last_dt=last_dt,
     )

@@ -21,17 +21,24 @@ The blocks are factorised without pivoting. Their diagonal is −1 minus non-neg
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NoReturn
 
 import diffrax
 import jax
 import jax.numpy as jnp
 import lineax as lx
 
+from cylsweep.model.arraytypes import RealArray, Value
 from cylsweep.solve.settings import SOLVERS
 
+#: The pair's state (or a vector on it): the two models' four components, then the integrals.
+PairTree = tuple[tuple[Value, ...], tuple[Value, ...], tuple[Value, ...]]
+#: `PairBlockSolver.init`: each model's LU blocks, the integrals' coupling columns (one per
+#: model state component), and the integrals' diagonal.
+_BlockState = tuple[tuple[list[list[Value]], ...], tuple[tuple[Value, ...], ...], Value]
 
-def _lu_in_place(m: list[list[Any]]) -> list[list[Any]]:
+
+def _lu_in_place(m: list[list[Value]]) -> list[list[Value]]:
     """Doolittle LU without pivoting: L (unit, below the diagonal) and U in one matrix."""
     n = len(m)
     a = [list(row) for row in m]
@@ -43,13 +50,13 @@ def _lu_in_place(m: list[list[Any]]) -> list[list[Any]]:
     return a
 
 
-def _lu_solve(a: list[list[Any]], b: list[Any]) -> list[Any]:
+def _lu_solve(a: list[list[Value]], b: list[Value]) -> list[Value]:
     n = len(a)
     y = list(b)
     for i in range(n):
         for j in range(i):
             y[i] = y[i] - a[i][j] * y[j]
-    x: list[Any] = [None] * n
+    x: list[Value] = [0.0] * n  # every entry is set before it is read
     for i in reversed(range(n)):
         s = y[i]
         for j in range(i + 1, n):
@@ -58,12 +65,12 @@ def _lu_solve(a: list[list[Any]], b: list[Any]) -> list[Any]:
     return x
 
 
-def _tangents(zero_state: Any) -> Any:
+def _tangents(zero_state: PairTree) -> PairTree:
     """The 9 directions the blocks are built from, stacked along a leading axis of each leaf:
     the 8 unit vectors of the models' states, then all integrals at 1 and the models at 0."""
     count = 9
 
-    def model_leaf(m: int, i: int, leaf: Any) -> Any:
+    def model_leaf(m: int, i: int, leaf: Value) -> RealArray:
         return jnp.zeros((count, *jnp.shape(leaf))).at[4 * m + i].set(1.0)
 
     models = tuple(
@@ -72,13 +79,15 @@ def _tangents(zero_state: Any) -> Any:
     integrals = tuple(
         jnp.zeros((count, *jnp.shape(leaf))).at[count - 1].set(1.0) for leaf in zero_state[2]
     )
-    return (*models, integrals)
+    return (models[0], models[1], integrals)
 
 
 class PairBlockSolver(lx.AbstractLinearSolver):
     """A lineax solver for operators on the pair state with the block structure above."""
 
-    def init(self, operator: lx.AbstractLinearOperator, options: dict[str, Any]) -> Any:
+    # `options` is lineax's dict of solver options, whatever a caller passes; none is used.
+
+    def init(self, operator: lx.AbstractLinearOperator, options: dict[str, Any]) -> _BlockState:
         del options
         zero = jax.tree.map(jnp.zeros_like, operator.in_structure())
         # One batched product over the 9 directions, not 9 products: the same arithmetic, but
@@ -93,8 +102,8 @@ class PairBlockSolver(lx.AbstractLinearSolver):
         return blocks, coupling, diagonal
 
     def compute(
-        self, state: Any, vector: Any, options: dict[str, Any]
-    ) -> tuple[Any, lx.RESULTS, dict[str, Any]]:
+        self, state: _BlockState, vector: PairTree, options: dict[str, Any]
+    ) -> tuple[PairTree, lx.RESULTS, dict[str, Any]]:
         del options
         blocks, coupling, diagonal = state
         b_ref, b_cand, b_integrals = vector
@@ -108,10 +117,10 @@ class PairBlockSolver(lx.AbstractLinearSolver):
         solution = (tuple(x_models[:4]), tuple(x_models[4:]), tuple(x_integrals))
         return solution, lx.RESULTS.successful, {}
 
-    def transpose(self, state: Any, options: dict[str, Any]) -> Any:
+    def transpose(self, state: _BlockState, options: dict[str, Any]) -> NoReturn:
         raise NotImplementedError("PairBlockSolver solves forward only; the pair has no adjoint")
 
-    def conj(self, state: Any, options: dict[str, Any]) -> Any:
+    def conj(self, state: _BlockState, options: dict[str, Any]) -> NoReturn:
         raise NotImplementedError("PairBlockSolver is for real operators")
 
     def assume_full_rank(self) -> bool:

@@ -7,7 +7,6 @@ image, so that one compiled solve serves every tolerance.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import diffrax
 import equinox as eqx
@@ -15,6 +14,7 @@ import numpy as np
 
 from cylsweep.errors import ParameterError
 from cylsweep.model.arrays import namespace
+from cylsweep.model.arraytypes import Scalar
 from cylsweep.names import SOLVER_NAMES
 
 #: The solvers a job or `simulate` may name.
@@ -64,12 +64,12 @@ class SolverSettings:
 class Controls(eqx.Module):
     """Traced numerical controls of a solve: tolerances and the step-size floor."""
 
-    rtol: Any
-    atol: Any
-    dtmin: Any
+    rtol: Scalar
+    atol: Scalar
+    dtmin: Scalar
 
     @classmethod
-    def from_settings(cls, settings: SolverSettings, t_u: Any) -> Controls:
+    def from_settings(cls, settings: SolverSettings, t_u: Scalar) -> Controls:
         xp = namespace(t_u)  # numpy on the host: an eager JAX product compiles (arrays.py)
         return cls(
             rtol=xp.asarray(settings.rtol, dtype=float),

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.errors import ParameterError
+from cylsweep.model.arraytypes import Coordinates, IntLike, Scalar, Times, Value
 from cylsweep.model.domain import BOUNDARIES, domain_margins
 from cylsweep.model.equations import (
     CHANNELS,
@@ -40,14 +41,14 @@ from cylsweep.solve.status import Status, ending_of, status_of
 class Solution(eqx.Module):
     """What one solve returns, as arrays (batched under vmap)."""
 
-    outputs: Any  # tuple of 5 arrays over the samples: s, v, p_cap, p_rod, f
-    t_e: Any
-    status: Any
-    num_steps: Any
-    num_accepted: Any
-    num_rejected: Any
-    final: Any  # pressure state at t_e
-    last_dt: Any = None  # size of the last accepted step, with `track_last_step`
+    outputs: tuple[Value, ...]  # 5 arrays over the samples: s, v, p_cap, p_rod, f
+    t_e: Value
+    status: IntLike
+    num_steps: IntLike
+    num_accepted: IntLike
+    num_rejected: IntLike
+    final: State  # pressure state at t_e
+    last_dt: Value | None = None  # size of the last accepted step, with `track_last_step`
 
 
 #: How often the core was traced, per (model, coordinates, solver). Each trace is a compile.
@@ -61,12 +62,12 @@ def solve_core(
     signal: Signal,
     theta: Theta,
     x0: State,
-    t0: Any,
-    t1: Any,
-    ts: Any,
+    t0: Scalar,
+    t1: Scalar,
+    ts: Times,
     controls: Controls,
-    coordinate_scales: tuple,
-    dt0: Any = None,
+    coordinate_scales: Coordinates,
+    dt0: Scalar | None = None,
     track_last_step: bool = False,
 ) -> Solution:
     """Solve one model from the pressure state x0 at t0 to t1, sampling outputs at ts.
@@ -252,8 +253,7 @@ def simulate(
     _check_arguments(model, theta, signal, samples, settings, coordinates)
     settings = settings or SolverSettings()
     form = formulation(model, coordinates)
-    dimensional = isinstance(theta, Theta)
-    params = theta if dimensional else theta.as_theta()
+    params = theta if isinstance(theta, Theta) else theta.as_theta()
     params = jax.tree.map(lambda a: jnp.asarray(a, dtype=float), params)
     try:
         t_u = float(signal.default_duration() if duration is None else duration)
@@ -293,7 +293,13 @@ def simulate(
 
 
 def _check_arguments(
-    model: Any, theta: Any, signal: Any, samples: Any, settings: Any, coordinates: Any
+    # `Any`: whatever a caller passed; this is where its kind is checked.
+    model: Any,
+    theta: Any,
+    signal: Any,
+    samples: Any,
+    settings: Any,
+    coordinates: Any,
 ) -> None:
     """`simulate`'s arguments of the wrong kind or out of range, each as one `ParameterError`
     that names the argument and its valid choices."""

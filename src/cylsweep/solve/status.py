@@ -24,12 +24,12 @@ endings to statuses the same way.
 from __future__ import annotations
 
 from enum import IntEnum
-from typing import Any
 
 import diffrax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.model.arraytypes import IntArray, IntLike
 from cylsweep.model.domain import BOUNDARIES
 
 
@@ -96,7 +96,7 @@ _STATUS_OF_ENDING = {
 }
 
 
-def ending_of(result: Any) -> Any:
+def ending_of(result: diffrax.RESULTS) -> IntArray:
     """The `Ending` code (traced int) of a diffrax result."""
     code = jnp.full((), int(Ending.FAILURE))  # one solve's result (a lane under vmap)
     for ending, diffrax_result in _DIFFRAX_RESULT.items():
@@ -104,7 +104,7 @@ def ending_of(result: Any) -> Any:
     return code
 
 
-def status_of(ending: Any, boundary: Any) -> Any:
+def status_of(ending: IntLike, boundary: IntLike) -> IntLike:
     """`Status` codes from `Ending` codes and the index into `BOUNDARIES` of the nearest
     boundary at the end; NumPy arrays give a uint8 NumPy array, JAX arrays an int32 one."""
     xp = np if isinstance(ending, np.ndarray | np.generic | int) else jnp
@@ -115,7 +115,7 @@ def status_of(ending: Any, boundary: Any) -> Any:
     return status.astype(np.uint8 if xp is np else "int32")
 
 
-def flag_attributes(enum: type[IntEnum]) -> dict[str, Any]:
+def flag_attributes(enum: type[IntEnum]) -> dict[str, np.ndarray | str]:
     """CF flag attributes (`flag_values`, `flag_meanings`) of a code table: one word per code,
     in the order of the values."""
     members = list(enum)

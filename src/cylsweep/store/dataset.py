@@ -118,9 +118,16 @@ def open_results(
     """
     import xarray as xr
 
+    from cylsweep.errors import AnalysisError
+    from cylsweep.store.reader import check_header
+
     path = Path(path)
     if not path.is_file():
         raise StoreError(f"{path}: no such result file; write one with `cylsweep run CONFIG`")
+    try:  # the one reader's checks: a file the commands refuse, this refuses alike
+        check_header(path)
+    except AnalysisError as exc:
+        raise StoreError(str(exc)) from None
     if chunks is not None:
         _require_dask()
     drop = [] if trajectories else [TRAJECTORIES.name]

@@ -16,11 +16,12 @@ from typing import Any
 import h5py
 import numpy as np
 
-from cylsweep.engine.engine import TileData, TileStats
 from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.job.grid import Tile
+from cylsweep.job.records import TileData, TileStats
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.runtime.hang_guard import deadline
+from cylsweep.store import attributes
 from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
 from cylsweep.store.layout import (
     AXIS_LONG_NAMES,
@@ -186,9 +187,8 @@ class ResultStore:
         f[INPUT_SPEC.name][...] = [json.dumps(s, sort_keys=True) for s in layout.input_specs]
         f[T_U.name][...] = layout.times[:, -1]
         f[UNITS.name][...] = [CHANNEL_UNITS[c] for c in CHANNELS]
-        for key, value in attrs.items():
+        for key, value in attributes.checked({**attrs, "format_version": FORMAT_VERSION}).items():
             f.attrs[key] = value
-        f.attrs["format_version"] = FORMAT_VERSION
 
     # --- resume -------------------------------------------------------------------------
 
@@ -314,6 +314,8 @@ class ResultStore:
         ) from None
 
     def set_attrs(self, attrs: dict[str, Any]) -> None:
+        """Write file attributes, each of the attribute table (`cylsweep.store.attributes`)."""
+        attrs = attributes.checked(attrs)
         self._check_room(sum(len(str(v)) for v in attrs.values()))
         try:
             for key, value in attrs.items():

@@ -12,9 +12,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from cylsweep.engine.engine import TileResult
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
+from cylsweep.job.records import TileResult
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 
 
 @dataclass(frozen=True)
@@ -37,9 +38,6 @@ class TileFailure:
 
 Write = Callable[[TileResult], None]
 
-#: Told how many points finished solving, as they finish (executors that can tell).
-Solved = Callable[[int], None]
-
 
 class Executor(Protocol):
     """What the runner needs from an executor."""
@@ -51,10 +49,12 @@ class Executor(Protocol):
         ...
 
     def run(
-        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+        self, plan: Plan, todo: list[Tile], write: Write, progress: ProgressMeter = NO_PROGRESS
     ) -> list[TileFailure]:
-        """Solve `todo`, calling `write` in this thread as each tile finishes, and `solved`
-        (if the executor can tell, and it is given) as points finish inside a window."""
+        """Solve `todo`, calling `write` in this thread as each tile finishes, and telling
+        `progress` what the executor can tell: points as they finish inside a window
+        (`solved`) and kernels as they are prepared (`stage`), where that happens in this
+        process. The runner tells it of the tiles written."""
         ...
 
     def close(self) -> None: ...

@@ -47,15 +47,22 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from cylsweep.config.job import ExecutorSpec, JobConfig, SecuritySpec, local_cluster_workers
-from cylsweep.config.loading import parse, read_yaml_text
-from cylsweep.engine import compilation_cache
-from cylsweep.engine.devices import backend_started, configure_cpu_devices, describe, sweep_devices
-from cylsweep.engine.engine import Engine, TileResult
+from cylsweep.config.job import (
+    ExecutorSpec,
+    SecuritySpec,
+    job_from_mapping,
+    local_cluster_workers,
+)
+from cylsweep.config.loading import read_yaml_text
+from cylsweep.engine.devices import backend_started, describe, sweep_devices
+from cylsweep.engine.engine import Engine
+from cylsweep.engine.process import prepare
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan, plan_job, resolved_yaml
-from cylsweep.run.executors.base import Solved, TileFailure, Write, default_workers
+from cylsweep.job.records import TileResult
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.run.executors.base import TileFailure, Write, default_workers
 
 try:
     from distributed import Client, LocalCluster, Security, as_completed
@@ -99,8 +106,8 @@ def prepare_worker() -> None:
     """Configure JAX in this process, if its backend has not started yet; idempotent."""
     if not backend_started():
         os.environ.update(worker_environment())
-        configure_cpu_devices(int(os.environ.get(WORKER_DEVICES_ENV, "1")))
-        compilation_cache.enable()  # as in the CLI: on unless CYLSWEEP_COMPILATION_CACHE=off
+        # as in the CLI; the cache is on unless CYLSWEEP_COMPILATION_CACHE=off
+        prepare(cpu_slots=int(os.environ.get(WORKER_DEVICES_ENV, "1")))
 
 
 def prepare_driver() -> None:
@@ -134,7 +141,7 @@ def _engine(config_yaml: str) -> tuple[Plan, Engine]:
     """The plan of a job and this worker's one `Engine` for it (compiled once per process)."""
     if config_yaml not in _PLANS:
         source = "the job sent by the driver"
-        job = parse(JobConfig, read_yaml_text(config_yaml, source), source)
+        job = job_from_mapping(read_yaml_text(config_yaml, source), source)
         _PLANS[config_yaml] = plan_job(job)
     plan = _PLANS[config_yaml]
     if plan.hash not in _ENGINES:
@@ -308,7 +315,7 @@ class DaskExecutor:
         return {"executor": "dask", "cluster": cluster, "devices": devices}
 
     def run(
-        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+        self, plan: Plan, todo: list[Tile], write: Write, progress: ProgressMeter = NO_PROGRESS
     ) -> list[TileFailure]:
         assert self.client is not None
         text = resolved_yaml(plan)

@@ -11,7 +11,8 @@ from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-from cylsweep.run.executors.base import Solved, TileFailure, Write
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.run.executors.base import TileFailure, Write
 
 
 class LocalExecutor:
@@ -26,9 +27,9 @@ class LocalExecutor:
         return {"executor": "local", "cluster": "", "devices": describe(self.devices)}
 
     def run(
-        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+        self, plan: Plan, todo: list[Tile], write: Write, progress: ProgressMeter = NO_PROGRESS
     ) -> list[TileFailure]:
-        Engine(plan, self.devices, solved=solved).run(todo, write)
+        Engine(plan, self.devices, progress=progress).run(todo, write)
         return []
 
     def close(self) -> None:

@@ -45,7 +45,8 @@ from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.errors import ExecutorError
 from cylsweep.job.grid import Tile
 from cylsweep.job.plan import Plan
-from cylsweep.run.executors.base import Solved, TileFailure, Write
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.run.executors.base import TileFailure, Write
 from cylsweep.run.executors.dask import (
     DaskExecutor,
     Security,
@@ -335,9 +336,9 @@ class SlurmExecutor(DaskExecutor):
         return where
 
     def run(
-        self, plan: Plan, todo: list[Tile], write: Write, solved: Solved | None = None
+        self, plan: Plan, todo: list[Tile], write: Write, progress: ProgressMeter = NO_PROGRESS
     ) -> list[TileFailure]:
-        failures = super().run(plan, todo, write, solved)
+        failures = super().run(plan, todo, write, progress)
         if self.gave_up is not None:
             failures = [
                 TileFailure(f.tile, f.input, f.attempts, f"{self.gave_up}; {f.error}")

@@ -1,10 +1,14 @@
-"""A sweep result file opened for analysis: checked, loaded into memory, with its job.
+"""The one reader of a sweep's result file: checked, its per-point arrays in memory, its job.
 
-Every analysis command starts here. `load` refuses, with a one-line `AnalysisError`, a path
-that does not exist, a file that is not HDF5, an HDF5 file that `cylsweep run` did not write,
-a damaged file (one that h5py cannot read, or whose arrays do not fit together), and a file
-with no FIT computed yet. Trajectories are not loaded (they can be large); the
-analysis re-solves the few points it draws.
+Every command, the Python API and the benchmark read a result file here (the xarray view,
+`cylsweep.store.dataset`, runs the same first checks). `load` refuses, with a one-line
+`AnalysisError`, a path that does not exist, a file that is not HDF5, an HDF5 file that
+`cylsweep run` did not write, a damaged file (one that h5py cannot read, or whose arrays do
+not fit together), and a file with no FIT computed yet (unless a partial one is asked for).
+The file's attributes are read through their table (`cylsweep.store.attributes`), the stored
+config through the same strict loader as a job file (`cylsweep.config.job.job_from_mapping`).
+Trajectories and the other large or rarely used variables are not loaded: `ResultFile.read`
+reads one, or a part of one, checked against the variable table (`cylsweep.store.layout`).
 
 Importing this module imports neither JAX nor h5py, and `check_file`, the first of `load`'s
 checks, imports no JAX: a missing file is refused at once (docs/performance.md).
@@ -27,28 +31,9 @@ if TYPE_CHECKING:
     import h5py
 
     from cylsweep.config.job import JobConfig
+    from cylsweep.store.layout import Variable
 
 AXES = ("D", "A", "P")
-
-#: The file attributes an analysis reads (`ResultFile.attrs`).
-ATTRIBUTES = (
-    "config_yaml",
-    "format_version",
-    "config_hash",
-    "created",
-    "fit_candidate",
-    "fit_reference",
-    "fit_method",
-    "run_history",
-    "versions",
-    "wall_time_s",
-    "trajectories_per_s",
-    "git_commit",
-    "cpu",
-    "devices",
-    "executor",
-    "cluster",
-)
 
 
 def _required() -> tuple[str, ...]:
@@ -96,6 +81,7 @@ class ResultFile:
     t_fit: np.ndarray  # (input, D, A, P)
     done: np.ndarray  # (input, D, A, P) bool
     solver_pass: np.ndarray
+    tiles: int  # the length of the tile dimension
 
     @property
     def n_inputs(self) -> int:
@@ -136,6 +122,57 @@ class ResultFile:
             return False
         return bool(np.allclose(np.diff(np.log(v)), np.log(v[1] / v[0]), rtol=1e-6))
 
+    def read(self, variable: Variable, index: Any = ()) -> np.ndarray:
+        """A variable not loaded by `load` (trajectories, num_steps, time, the tile stats), or
+        the part `index` of it, read from the file now.
+
+        **Raises:** `AnalysisError` if the file no longer holds it with the shape the grid
+        gives it, or it cannot be read.
+        """
+        import h5py
+
+        expected = self._shape_of(variable)
+        with deadline(self.path), h5py.File(self.path, "r") as f:
+            if variable.name not in f:
+                raise AnalysisError(f"{self.path}: holds no {variable.name}")
+            ds = f[variable.name]
+            if ds.shape != expected:
+                raise AnalysisError(
+                    damaged(self.path, f"{variable.name} has shape {ds.shape}, expected {expected}")
+                )
+            try:
+                return np.asarray(ds[index])
+            except (OSError, RuntimeError, ValueError) as exc:
+                raise AnalysisError(damaged(self.path, " ".join(str(exc).split()))) from None
+
+    def has(self, variable: Variable) -> bool:
+        """Whether the file holds `variable` (trajectories are optional)."""
+        import h5py
+
+        with h5py.File(self.path, "r") as f:
+            return variable.name in f
+
+    def _shape_of(self, variable: Variable) -> tuple[int, ...]:
+        sizes = {
+            "model": len(MODELS),
+            "input": self.n_inputs,
+            "D": len(self.D),
+            "A": len(self.A),
+            "P": len(self.P),
+            "channel": len(CHANNELS),
+            "sample": self.job.samples,
+            "tile": self.tiles,
+        }
+        return tuple(sizes[d] for d in variable.dims)
+
+    def attribute(self, name: str) -> Any:
+        """The attribute `name` of the table (`cylsweep.store.attributes`), parsed by its kind
+        (JSON decoded, numbers as float), or None if the file has none."""
+        from cylsweep.store import attributes
+
+        value = self.attrs.get(name)
+        return None if value is None else attributes.parse(name, value)
+
     def input_label(self, i: int) -> str:
         """A short label of input i, such as 'sine f* = 0.002'."""
         from cylsweep.store.dataset import input_label
@@ -152,7 +189,7 @@ def _require(f: h5py.File, path: Path, names: tuple[str, ...]) -> None:
         )
 
 
-def load(path: str | Path) -> ResultFile:
+def load(path: str | Path, *, partial: bool = False) -> ResultFile:
     """Read the per-point arrays of a result file of `cylsweep run`, checked.
 
     Trajectories are not read. The stored job config is parsed back, and the arrays are
@@ -162,6 +199,7 @@ def load(path: str | Path) -> ResultFile:
     **Arguments:**
 
     - `path`: the HDF5 file that `cylsweep run` wrote.
+    - `partial`: accept a file with no point done yet (the summary of a run just started).
 
     **Returns:** a `ResultFile`, arrays laid out (input, D, A, P[, channel]), per-model
     arrays with the model axis first in `MODELS` order.
@@ -172,7 +210,7 @@ def load(path: str | Path) -> ResultFile:
     """
     path = check_file(path)
     with deadline(path):
-        return _load(path)
+        return _load(path, partial)
 
 
 def check_file(path: str | Path) -> Path:
@@ -195,7 +233,7 @@ def check_file(path: str | Path) -> Path:
     return path
 
 
-def _load(path: Path) -> ResultFile:
+def _load(path: Path, partial: bool) -> ResultFile:
     import h5py
 
     try:
@@ -204,7 +242,7 @@ def _load(path: Path) -> ResultFile:
         raise AnalysisError(f"{path}: cannot be opened ({exc})") from None
     try:
         with f:
-            rf = _read(f, path)
+            rf = _read(f, path, partial)
     except AnalysisError:
         raise
     except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
@@ -219,30 +257,54 @@ def damaged(path: Path, detail: str) -> str:
     return f"{path} is damaged or not a cylsweep result: {detail}; rerun the sweep"
 
 
-def _read(f: h5py.File, path: Path) -> ResultFile:
+def check_header(path: str | Path) -> tuple[dict[str, Any], JobConfig]:
+    """`check_file`, then what marks a result file of `cylsweep run` without reading its
+    arrays: its attributes (each of its kind), its stored job and the variables the reader
+    needs. The xarray view (`cylsweep.store.dataset`) opens a file after these checks.
+
+    **Returns:** `(attributes, job)`.
+
+    **Raises:** `AnalysisError`, as `load` does.
+    """
+    import h5py
+
+    path = check_file(path)
+    with deadline(path):
+        try:
+            with h5py.File(path, "r") as f:
+                return _header(f, path)
+        except AnalysisError:
+            raise
+        except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+            detail = exc.args[0] if exc.args else type(exc).__name__
+            raise AnalysisError(damaged(path, " ".join(str(detail).split()))) from None
+
+
+def _header(f: h5py.File, path: Path) -> tuple[dict[str, Any], JobConfig]:
     if "config_yaml" not in f.attrs or "format_version" not in f.attrs:
         raise AnalysisError(
             f"{path}: an HDF5 file, but not one written by `cylsweep run` "
             "(no config_yaml/format_version attributes)"
         )
-    from cylsweep.config.job import JobConfig
-    from cylsweep.config.loading import parse, read_yaml_text
-    from cylsweep.store import layout as lay
+    from cylsweep.store import attributes
 
     _require(f, path, _required())
-    # Only the attributes an analysis uses: HDF5 can hang on a damaged attribute it reads.
-    attrs = {k: f.attrs[k] for k in ATTRIBUTES if k in f.attrs}
-    attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in attrs.items()}
     try:
-        source = f"{path} (stored config)"
-        job = parse(JobConfig, read_yaml_text(attrs["config_yaml"], source), source)
-    except ConfigError as exc:
-        raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
+        attrs = attributes.read(f.attrs)
+    except ValueError as exc:
+        raise AnalysisError(damaged(path, str(exc))) from None
+    return attrs, stored_job(attrs["config_yaml"], path)
+
+
+def _read(f: h5py.File, path: Path, partial: bool = False) -> ResultFile:
+    from cylsweep.store import layout as lay
+
+    attrs, job = _header(f, path)
     done = f[lay.DONE.name][...]
     if not np.isin(done, (0, 1)).all():
         raise AnalysisError(damaged(path, "done holds values other than 0 and 1"))
     done = done.astype(bool)
-    if not done.any():
+    if not done.any() and not partial:
         raise AnalysisError(
             f"{path}: holds no finished point yet, so no FIT; run or resume the sweep first "
             f"(cylsweep run CONFIG --resume -o {path})"
@@ -265,7 +327,24 @@ def _read(f: h5py.File, path: Path) -> ResultFile:
         t_fit=f[lay.T_FIT.name][...],
         done=done,
         solver_pass=f[lay.SOLVER_PASS.name][...],
+        tiles=len(f["tile"]) if "tile" in f else 0,
     )
+
+
+def stored_job(config_yaml: str, path: str | Path) -> JobConfig:
+    """The job a result file stores, parsed and cross-checked as a job file is
+    (`cylsweep.config.job.job_from_mapping`).
+
+    **Raises:** `AnalysisError` if it does not read back as a valid job.
+    """
+    from cylsweep.config.job import job_from_mapping
+    from cylsweep.config.loading import read_yaml_text
+
+    source = f"{path} (stored config)"
+    try:
+        return job_from_mapping(read_yaml_text(config_yaml, source), source)
+    except ConfigError as exc:
+        raise AnalysisError(f"{path}: its stored config cannot be read ({exc})") from None
 
 
 def _check_consistent(rf: ResultFile) -> None:
