@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from cylsweep.config.job import ExecutorSpec, load_job
-    from cylsweep.job.plan import plan_job
+    from cylsweep.plan.resolve import plan_job
     from cylsweep.run.executors.dask import DaskExecutor
     from cylsweep.run.executors.local import LocalExecutor
     from cylsweep.run.runner import apply_overrides, run

@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from cylsweep.engine import kernels as tile
     from cylsweep.engine.engine import Engine
-    from cylsweep.job.plan import plan_job
+    from cylsweep.plan.resolve import plan_job
     from cylsweep.solve import single as solve
     from cylsweep.store.reader import load
 

@@ -5,7 +5,8 @@
 Every dataset is compared byte for byte (so NaN equals NaN of the same bits), but the
 tiles' wall times, which are measurements; every file attribute is compared but those that
 record when, how fast, and by which code (created, run_history, wall_time_s,
-trajectories_per_s, code_id, git_commit). Exit status 0 when the files agree, 1 with one line
+trajectories_per_s, code_id, git_commit), and the stored config is compared without its
+`output` (the same job written to two files). Exit status 0 when the files agree, 1 with one line
 per difference when they do not. Used to check that a change of the code's structure leaves
 every result as it was (docs/performance.md).
 """
@@ -16,6 +17,7 @@ import sys
 
 import h5py
 import numpy as np
+import yaml
 
 MEASURED = {"tile_wall_s"}
 PROVENANCE = {
@@ -28,6 +30,19 @@ PROVENANCE = {
 }
 
 
+def _same(x: np.ndarray, y: np.ndarray) -> bool:
+    """Byte for byte; strings (object arrays hold pointers) by value."""
+    if x.dtype.kind == "O":
+        return x.tolist() == y.tolist()
+    return np.ascontiguousarray(x).tobytes() == np.ascontiguousarray(y).tobytes()
+
+
+def _job_without_output(text: object) -> str:
+    job = yaml.safe_load(text.decode() if isinstance(text, bytes) else str(text))
+    job.pop("output", None)
+    return yaml.safe_dump(job, sort_keys=True)
+
+
 def differences(a: str, b: str) -> list[str]:
     out = []
     with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
@@ -38,13 +53,15 @@ def differences(a: str, b: str) -> list[str]:
             x, y = fa[name][...], fb[name][...]
             if x.dtype != y.dtype or x.shape != y.shape:
                 out.append(f"dataset {name}: {x.dtype}{x.shape} vs {y.dtype}{y.shape}")
-            elif np.ascontiguousarray(x).tobytes() != np.ascontiguousarray(y).tobytes():
+            elif not _same(x, y):
                 out.append(f"dataset {name}: values differ")
             elif dict(fa[name].attrs.items()).keys() != dict(fb[name].attrs.items()).keys():
                 out.append(f"dataset {name}: attributes differ")
         keys = (set(fa.attrs) | set(fb.attrs)) - PROVENANCE
         for key in sorted(keys):
             va, vb = fa.attrs.get(key), fb.attrs.get(key)
+            if key == "config_yaml":  # the same job, whatever file each was written to
+                va, vb = (_job_without_output(v) for v in (va, vb))
             if not np.array_equal(np.asarray(va), np.asarray(vb)):
                 out.append(f"attribute {key}: {va!r:.60} vs {vb!r:.60}")
     return out

@@ -32,12 +32,12 @@ def main(argv: list[str] | None = None) -> int:
 
     configure_cpu_devices()
     from cylsweep.analysis import responses
-    from cylsweep.analysis.cache import write_json
     from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, tighter
-    from cylsweep.analysis.figures import save
     from cylsweep.errors import AnalysisError
     from cylsweep.model.equations import CHANNELS, MODELS
     from cylsweep.model.params import EXPERIMENT_THETA
+    from cylsweep.runtime.figures import save
+    from cylsweep.runtime.json_cache import write_json
     from cylsweep.runtime.outputs import default_output_dir
     from cylsweep.solve.fit import fit_ratio
     from cylsweep.solve.status import Status

@@ -24,10 +24,10 @@ import pytest
 
 from cli_helpers import COARSE, CROSSVAL, SYNTH, cli
 from cylsweep.analysis import certificate, fitmap
-from cylsweep.analysis.figures import save
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
+from cylsweep.runtime.figures import save
 from cylsweep.solve.status import Status
 from cylsweep.store.reader import load
 

@@ -28,7 +28,7 @@ import worker_faults
 from cli_helpers import cli, cli_process
 from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.config.job import ExecutorSpec, SecuritySpec, load_job
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import Callbacks
 from cylsweep.run.executors.choice import with_command_line
 from cylsweep.run.executors.dask import DaskExecutor, tls, worker_environment

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from cylsweep.job.grid import Tile
+from cylsweep.plan.grid import Tile
 from cylsweep.run import estimate
 
 
@@ -71,6 +71,7 @@ def test_a_linear_cost_is_estimated_exactly_and_loading_is_counted_apart(monkeyp
     by_hand = sum(1.0 + d + 2 * a for d in range(32) for a in range(4)) + 0.5 * 5
     assert got.run_s == pytest.approx(by_hand)
     assert got.compile_s == 7.0 + 2.0 + 7.0  # input 1 never reached for the fallback
+    assert got.fallback_used
     assert got.units == 32 * 4 + 5 and got.sampled_points == 4 * got.sampled_units
 
 
@@ -93,6 +94,7 @@ def test_a_costly_corner_is_seen_where_an_even_spread_missed_it(monkeypatch):
     got = estimate.estimate([grid], solve, lambda i: None, lambda i: None)
     assert 0.5 < got.run_s / costs.sum() < 2.0
     assert got.run_error_s > 0  # the interpolated and the averaged estimates differ here
+    assert not got.fallback_used
 
 
 def test_the_interpolation_weighs_each_unit_by_its_points():

@@ -231,7 +231,7 @@ def test_a_worker_loads_neither_jax_nor_the_package_init(coarse, tmp_path):
         "cylsweep",
         "cylsweep.analysis",
         "cylsweep.analysis.drawpool",
-        "cylsweep.analysis.figures",
+        "cylsweep.runtime.figures",
         "cylsweep.analysis.mapdraw",
         "cylsweep.names",  # the formats: the one JAX-free home of the names
         "cylsweep.runtime",

@@ -15,7 +15,7 @@ import pytest
 
 from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.resolve import plan_job
 from cylsweep.solve.status import Status
 from scipy_reference import reference_solve
 

@@ -20,7 +20,7 @@ LAYERS = {
     "model": 1,
     "solve": 2,
     "config": 3,
-    "job": 4,
+    "plan": 4,
     "store": 5,
     "engine": 6,
     "run": 7,
@@ -209,7 +209,7 @@ def test_no_private_name_is_imported_from_another_module(name):
 def test_a_tiles_typed_results_are_the_result_files_tile_variables_by_name():
     from dataclasses import fields
 
-    from cylsweep.job.records import TileData, TileStats
+    from cylsweep.plan.records import TileData, TileStats
     from cylsweep.store.layout import TILE_STATS_VARIABLES, TILE_VARIABLES, stats_field
 
     assert sorted(f.name for f in fields(TileData)) == sorted(v.name for v in TILE_VARIABLES)

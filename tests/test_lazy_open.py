@@ -29,7 +29,7 @@ def result_file(path: Path, n: int, samples: int) -> Path:
     points (input 0, D < 4, A < 4, P < 4) are written with random data and marked done, but
     `UNDONE`; the rest is unwritten (HDF5 fills it on reading, and stores nothing)."""
     from cylsweep.config.job import job_from_mapping
-    from cylsweep.job.plan import plan_job, resolved_yaml
+    from cylsweep.plan.resolve import plan_job, resolved_yaml
     from cylsweep.store.disk import Room
     from cylsweep.store.layout import Layout
     from cylsweep.store.writer import ResultStore

@@ -13,7 +13,7 @@ import pytest
 
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.engine import Engine
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.resolve import plan_job
 
 JOB = {
     "name": "invariance",

@@ -14,8 +14,8 @@ from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine
 from cylsweep.engine.kernels import DeviceQueue
 from cylsweep.engine.pools import PairPool, PilotPool, run_rounds
-from cylsweep.job.plan import plan_job
 from cylsweep.model.equations import N_CHANNELS
+from cylsweep.plan.resolve import plan_job
 from cylsweep.solve.integrate import _end_of_stopped_solve, _sample_times
 from cylsweep.solve.settings import Controls, SolverSettings
 from cylsweep.solve.status import Ending, Status

@@ -16,7 +16,7 @@ from cylsweep.config.job import load_job
 from cylsweep.engine import kernels
 from cylsweep.engine.engine import Engine
 from cylsweep.faces.notebook import NotebookLine
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import Callbacks, ProgressMeter, Tracker
 from sweep_helpers import BASE, POINT_KEYS, assert_same_results, read_arrays, write_job
 

@@ -57,7 +57,7 @@ def test_reference_file_is_complete_and_from_this_config():
         assert f["done"][...].all()
         assert "trajectories" not in f
         stored = f.attrs["config_hash"]
-    from cylsweep.job.plan import plan_job
+    from cylsweep.plan.resolve import plan_job
 
     job, _ = load_job(CONFIG)
     assert stored == plan_job(job).hash, "coarse.yaml changed; rerun scripts/make_reference.py"

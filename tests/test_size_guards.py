@@ -11,7 +11,7 @@ import yaml
 
 from cylsweep.cli import main as cli
 from cylsweep.config.job import load_job
-from cylsweep.job.grid import Grid, Tiles, block_shape
+from cylsweep.plan.grid import Grid, Tiles, block_shape
 from cylsweep.run import sizing
 from sweep_helpers import write_job
 

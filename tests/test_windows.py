@@ -8,8 +8,8 @@ import pytest
 from cylsweep.config.job import load_job
 from cylsweep.engine.batching import cost_batches, padded
 from cylsweep.engine.engine import Engine
-from cylsweep.job.grid import Grid, tiles, windows
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.grid import Grid, tiles, windows
+from cylsweep.plan.resolve import plan_job
 from cylsweep.solve.status import Status
 from sweep_helpers import write_job
 

@@ -23,13 +23,13 @@ from typing import Any
 import matplotlib
 
 from cylsweep.analysis import certificate, fitmap, mapdraw, responses
-from cylsweep.analysis.cache import cached, store, stored, write_json
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
-from cylsweep.analysis.figures import FORMATS, save
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.runtime.figures import FORMATS, save
+from cylsweep.runtime.json_cache import cached, store, stored, write_json
 from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 

@@ -16,7 +16,7 @@ import numpy as np
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.engine import Engine
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import min_over_channels
 

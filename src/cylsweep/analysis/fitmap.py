@@ -24,7 +24,6 @@ from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
 
 from cylsweep.analysis import drawpool, mapdraw
-from cylsweep.analysis.figures import FORMATS
 from cylsweep.analysis.mapdraw import (  # noqa: F401  (the names of the figure's parts)
     OUTSIDE_MARK,
     PARTLY_GID,
@@ -45,6 +44,7 @@ from cylsweep.analysis.summary import (
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.runtime.figures import FORMATS
 from cylsweep.runtime.outputs import replacing
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile

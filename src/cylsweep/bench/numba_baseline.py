@@ -45,9 +45,9 @@ import numpy as np
 from cylsweep.bench.measure import median_rate, status_counts
 from cylsweep.bench.workloads import STEADY, Steady
 from cylsweep.config.job import JobConfig, load_job
-from cylsweep.job.plan import plan_job
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import ThetaStar
+from cylsweep.plan.resolve import plan_job
 from cylsweep.solve.single import initial_state
 
 #: Trajectories per chunk of the parallel loop's dynamic schedule.

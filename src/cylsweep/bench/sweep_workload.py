@@ -31,8 +31,8 @@ import numpy as np
 from cylsweep.analysis.summary import summarize
 from cylsweep.bench.measure import peak_rss_mb
 from cylsweep.config.job import load_job
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import plan_job
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.resolve import plan_job
 from cylsweep.run.runner import run
 from cylsweep.store.layout import (
     NUM_STEPS,

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     memory = None if args.max_memory is None else parse_size(args.max_memory, "--max-memory")
     _start_jax()
     from cylsweep.analysis.summary import format_summary, summarize
-    from cylsweep.job.plan import plan_job
+    from cylsweep.plan.resolve import plan_job
     from cylsweep.run.runner import Limits, dry_run, guard_size, run
 
     limits = Limits(disk=disk, memory=memory)
@@ -330,10 +330,10 @@ def show(args: argparse.Namespace) -> int:
     rf = load(args.results)
     block = _theta_arg(args.theta)
     _start_jax()
-    from cylsweep.analysis.figures import save
     from cylsweep.analysis.fitmap import check_formats
     from cylsweep.analysis.show import draw, point, write_csv
     from cylsweep.errors import AnalysisError
+    from cylsweep.runtime.figures import save
     from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 
     theta = _theta(block)
@@ -376,8 +376,8 @@ def compare(args: argparse.Namespace) -> int:
     _start_jax()
     from cylsweep.analysis.compare import compare as compare_files
     from cylsweep.analysis.compare import delta_map, format_comparison
-    from cylsweep.analysis.figures import save
     from cylsweep.errors import AnalysisError
+    from cylsweep.runtime.figures import save
     from cylsweep.runtime.outputs import refuse_foreign, writing_into
 
     out = compare_files(a, b)

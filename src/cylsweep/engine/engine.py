@@ -1,5 +1,5 @@
 """Solve a plan's tiles on the local devices; each solved tile goes to the caller (the runner
-writes it: `cylsweep.run.tile_writer`), as a `cylsweep.job.records.TileResult`.
+writes it: `cylsweep.run.tile_writer`), as a `cylsweep.plan.records.TileResult`.
 
 One pass per window (consecutive tiles of one input, up to `window_size` points, solved as one
 pool of points), batched as the devices say (`cylsweep.engine.batching`: on CPU devices
@@ -48,11 +48,11 @@ from cylsweep.engine.kernels import (
     pilot_kernel,
 )
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import Plan, initial_state_of
-from cylsweep.job.records import TileData, TileResult, TileStats
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.records import TileData, TileResult, TileStats
+from cylsweep.plan.resolve import Plan, initial_state_of
 from cylsweep.progress import NO_PROGRESS, ProgressMeter, reporting
 from cylsweep.solve.fit import fit_from_integrals
 from cylsweep.solve.settings import EXPLICIT, Controls, SolverSettings
@@ -145,7 +145,7 @@ class Engine:
 
     **Arguments:**
 
-    - `plan`: the resolved job (`cylsweep.job.plan.plan_job`); its `batch_size` is the
+    - `plan`: the resolved job (`cylsweep.plan.resolve.plan_job`); its `batch_size` is the
       number of lanes per call, its `batching` ("auto", "group", "map" or "vmap") is
       resolved for `devices` (`cylsweep.engine.batching.resolve`: "auto" is `group` on CPUs
       only, else `vmap`).

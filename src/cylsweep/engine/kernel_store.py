@@ -48,6 +48,7 @@ import os
 import stat
 import tempfile
 import threading
+import weakref
 from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
@@ -98,6 +99,20 @@ def _versions() -> str:
     return ",".join(out)
 
 
+#: Every kernel of this process (`forget_prepared`).
+_KERNELS: weakref.WeakSet[StoredKernel] = weakref.WeakSet()
+
+
+def forget_prepared() -> None:
+    """Forget every kernel this process has loaded or compiled, so that the next call of each
+    prepares it again, as a new process would: from the store where it is there. The dry run
+    times that load after it had to compile (`cylsweep.run.runner.dry_run`)."""
+    for kernel in list(_KERNELS):
+        with kernel._lock:
+            kernel._calls.clear()
+            kernel._jitted_seen.clear()
+
+
 class StoredKernel:
     """`kernel(*args)`: `jitted(*args)`, traced at most once per machine for each argument
     signature, with its result rebuilt as `output(**fields)`.
@@ -114,6 +129,7 @@ class StoredKernel:
         self._calls: dict[tuple, Callable[..., Any]] = {}  # stored: the exported module's call
         self._jitted_seen: set[tuple] = set()  # signatures run without a store
         self._lock = threading.Lock()
+        _KERNELS.add(self)
 
     def __call__(self, *args: Any) -> Any:
         store = directory()

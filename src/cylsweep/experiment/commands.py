@@ -13,13 +13,13 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from cylsweep.analysis.cache import write_json
 from cylsweep.config.info import load_info_config
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment.config import load_synth_config, parse_free
 from cylsweep.names import THETA_FIELDS, THETA_UNITS, VECTOR_FORMAT
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.runtime.json_cache import write_json
 from cylsweep.runtime.outputs import (
     default_output_dir,
     refuse_existing,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cylsweep.analysis.figures import PLAIN, new_figure, save
 from cylsweep.experiment.validate import Validation
 from cylsweep.model.equations import CHANNELS
+from cylsweep.runtime.figures import PLAIN, new_figure, save
 
 #: (label, unit, factor from SI) of each channel in the figure.
 DISPLAY = {

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cylsweep.job.grid import Tile
+from cylsweep.plan.grid import Tile
 
 #: What share of an input's units the estimate solves, and between which counts (a product
 #: grid with both ends of each axis may need more than the lower count).
@@ -54,6 +54,7 @@ class Estimate:
     sampled_points: int
     sampled_units: int
     units: int
+    fallback_used: bool = False
 
 
 def axis_counts(shape: Sequence[int], budget: int) -> list[int]:
@@ -127,6 +128,7 @@ def estimate(
     """
     run_s = error = compile_s = 0.0
     sampled_points = sampled_units = units = 0
+    fallback_used = False
     for i, grid in enumerate(inputs):
         t0 = time.perf_counter()
         warm_up(i)
@@ -149,6 +151,7 @@ def estimate(
             rates[where] = walls[-1] / points[coord]
         if fallback:
             compile_s += fallback_load_s
+            fallback_used = True
         total = interpolated_total(grid.shape, axis_nodes, rates, points)
         averaged = sum(walls) / sum(sizes) * points.sum()
         run_s += total
@@ -156,4 +159,4 @@ def estimate(
         sampled_points += int(sum(sizes))
         sampled_units += len(walls)
         units += len(grid.units)
-    return Estimate(run_s, error, compile_s, sampled_points, sampled_units, units)
+    return Estimate(run_s, error, compile_s, sampled_points, sampled_units, units, fallback_used)

@@ -16,10 +16,10 @@ from cylsweep.config.overrides import apply_overrides  # noqa: F401 (offered her
 from cylsweep.engine import kernel_store
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import FIT_METHOD, Plan, plan_job
-from cylsweep.job.plan import resolved_yaml as _resolved_yaml
-from cylsweep.job.records import TileResult
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.records import TileResult
+from cylsweep.plan.resolve import FIT_METHOD, Plan, plan_job
+from cylsweep.plan.resolve import resolved_yaml as _resolved_yaml
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.run import estimate, sizing
 from cylsweep.run.executors.base import Executor, TileFailure
@@ -67,15 +67,15 @@ def dry_run(plan: Plan) -> dict[str, Any]:
 
     **Arguments:**
 
-    - `plan`: the resolved job (`cylsweep.job.plan.plan_job`).
+    - `plan`: the resolved job (`cylsweep.plan.resolve.plan_job`).
 
     **Returns:** a JSON-ready dict: `grid` (the D, A, P axis lengths), `points`,
     `trajectories` (two per point), `tiles`, `tile_block`, `devices`,
     `file_bytes_uncompressed` (an upper bound on the file size), `memory_bytes`,
-    `estimated_run_s` (loading the kernels and solving) and its standard error
-    `estimated_run_error_s`, `estimated_compile_s` (the loading part; where this dry run had
-    to compile them, the compilation, which the run no longer pays and the estimate leaves
-    out), all in seconds, `kernels` (which of the two), `sampled_points` and a `note`.
+    `estimated_run_s` (loading the kernels and solving) and `estimated_run_error_s` (how far
+    two estimates from the same sample differ), `estimated_compile_s` (the loading part: where
+    this dry run had to compile the kernels, their load from the store, timed after), all in
+    seconds, `kernels` (how they were prepared), `sampled_points` and a `note`.
     """
     devices = sweep_devices()
     engine = Engine(plan, devices)
@@ -88,10 +88,20 @@ def dry_run(plan: Plan) -> dict[str, Any]:
         lambda i: _warm_up(engine, i),
         engine.prepare_fallback,
     )
-    # Kernels this dry run compiled are stored: the run loads them, it does not compile them.
+    # Kernels this dry run compiled are stored: the run loads them, it does not compile them,
+    # so what the run pays is timed again, from the store, as a new process would load them.
     compiled_now = store is not None and bool(set(store.glob("*.jaxexport")) - stored_before)
+    load_s = timed.compile_s
+    if compiled_now:
+        kernel_store.forget_prepared()
+        t0 = time.perf_counter()
+        for i in range(plan.grid.n_inputs):
+            _warm_up(engine, i)
+        if timed.fallback_used:
+            engine.prepare_fallback(0)
+        load_s = time.perf_counter() - t0
     loading = (
-        "compiled now and stored, so the run only loads them (not in the estimate)"
+        f"compiled now in {timed.compile_s:.1f} s and stored; the run loads them"
         if compiled_now
         else "loaded from the kernel store"
         if store is not None
@@ -107,9 +117,9 @@ def dry_run(plan: Plan) -> dict[str, Any]:
         "devices": describe(devices),
         "file_bytes_uncompressed": need.file_bytes,
         "memory_bytes": need.memory_bytes,
-        "estimated_run_s": timed.run_s + (0.0 if compiled_now else timed.compile_s),
+        "estimated_run_s": timed.run_s + load_s,
         "estimated_run_error_s": timed.run_error_s,
-        "estimated_compile_s": timed.compile_s,
+        "estimated_compile_s": load_s,
         "kernels": loading,
         "sampled_points": timed.sampled_points,
         "note": (

@@ -18,8 +18,8 @@ from pathlib import Path
 
 from cylsweep.config.job import JobConfig
 from cylsweep.errors import StoreError
-from cylsweep.job.grid import tile_count
 from cylsweep.names import CHANNELS
+from cylsweep.plan.grid import tile_count
 from cylsweep.store.disk import Room, free_bytes, human
 
 #: JAX, XLA and the compiled kernels, with room to spare (docs/performance.md, version 10).

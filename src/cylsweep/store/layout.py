@@ -22,9 +22,9 @@ from typing import Any, Literal
 import h5py
 import numpy as np
 
-from cylsweep.job.grid import Grid, Tile
-from cylsweep.job.plan import Plan
 from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.plan.grid import Grid, Tile
+from cylsweep.plan.resolve import Plan
 from cylsweep.solve.fit import FitReason
 from cylsweep.solve.status import Status, flag_attributes
 

@@ -17,9 +17,9 @@ import h5py
 import numpy as np
 
 from cylsweep.errors import DiskFullError, StoreError
-from cylsweep.job.grid import Tile
-from cylsweep.job.records import TileData, TileStats
 from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.records import TileData, TileStats
 from cylsweep.runtime.hang_guard import deadline
 from cylsweep.store import attributes
 from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
@@ -211,7 +211,7 @@ class ResultStore:
         **Arguments:**
 
         - `path`: the file to resume.
-        - `expected_hash`: the resuming plan's `Plan.hash` (`cylsweep.job.plan.config_hash`).
+        - `expected_hash`: the resuming plan's `Plan.hash` (`cylsweep.plan.resolve.config_hash`).
         - `layout`: the resuming plan's layout (`cylsweep.store.layout.Layout.of`); the file
           must have its datasets.
         - `code`: the resuming code's `provenance.code_id()`; the file's own (`code_id`)

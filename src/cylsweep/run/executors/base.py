@@ -12,9 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import Plan
-from cylsweep.job.records import TileResult
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.records import TileResult
+from cylsweep.plan.resolve import Plan
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from cylsweep.config.job import ExecutorSpec, JobConfig, local_cluster_workers
 from cylsweep.config.overrides import FLAGS, with_command_line  # noqa: F401 (offered here too)
-from cylsweep.job.plan import Plan
+from cylsweep.plan.resolve import Plan
 from cylsweep.run.executors.base import Executor, default_workers
 from cylsweep.run.executors.local import LocalExecutor
 

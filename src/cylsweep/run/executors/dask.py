@@ -58,9 +58,9 @@ from cylsweep.engine.devices import backend_started, describe, sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.engine.process import prepare
 from cylsweep.errors import ExecutorError
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import Plan, plan_job, resolved_yaml
-from cylsweep.job.records import TileResult
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.records import TileResult
+from cylsweep.plan.resolve import Plan, plan_job, resolved_yaml
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.run.executors.base import TileFailure, Write, default_workers
 

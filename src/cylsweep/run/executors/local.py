@@ -9,8 +9,8 @@ from typing import Any
 
 from cylsweep.engine.devices import describe, sweep_devices
 from cylsweep.engine.engine import Engine
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import Plan
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.resolve import Plan
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.run.executors.base import TileFailure, Write
 

@@ -43,8 +43,8 @@ from typing import Any
 
 from cylsweep.config.job import ExecutorSpec, SlurmSpec
 from cylsweep.errors import ExecutorError
-from cylsweep.job.grid import Tile
-from cylsweep.job.plan import Plan
+from cylsweep.plan.grid import Tile
+from cylsweep.plan.resolve import Plan
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.run.executors.base import TileFailure, Write
 from cylsweep.run.executors.dask import (

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cylsweep.job.grid import Tile
+from cylsweep.plan.grid import Tile
 
 
 @dataclass

@@ -17,9 +17,9 @@ import numpy as np
 import yaml
 
 from cylsweep.config.job import JobConfig
-from cylsweep.job.grid import Grid, Tile, Tiles, block_shape, tiles, windows
 from cylsweep.model.equations import MODELS, Formulation, formulation
 from cylsweep.model.inputs import Signal, as_arrays
+from cylsweep.plan.grid import Grid, Tile, Tiles, block_shape, tiles, windows
 from cylsweep.solve.settings import SolverSettings
 
 FIT_METHOD = (
