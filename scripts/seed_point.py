@@ -36,9 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     from cylsweep.errors import AnalysisError
     from cylsweep.model.equations import CHANNELS, MODELS
     from cylsweep.model.params import EXPERIMENT_THETA
-    from cylsweep.runtime.figures import save
-    from cylsweep.runtime.json_cache import write_json
-    from cylsweep.runtime.outputs import default_output_dir
+    from cylsweep.plumbing.figures import save
+    from cylsweep.plumbing.json_cache import write_json
+    from cylsweep.plumbing.outputs import default_output_dir
     from cylsweep.solve.fit import fit_ratio
     from cylsweep.solve.status import Status
     from cylsweep.store.reader import load

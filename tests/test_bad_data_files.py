@@ -27,7 +27,7 @@ from cylsweep.analysis import certificate, fitmap
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment import validate as validation
-from cylsweep.runtime.figures import save
+from cylsweep.plumbing.figures import save
 from cylsweep.solve.status import Status
 from cylsweep.store.reader import load
 

@@ -3,7 +3,7 @@
 `map` (one trajectory per loop) and `vmap` (lanes) run the same point function, so a point
 solved alone gives the same result either way up to floating-point rounding; under `map` the
 whole diffrax loop is compiled as one function, which needs the XLA option and equinox setting
-of `cylsweep.runtime.xla_setup`.
+of `cylsweep.plumbing.xla_setup`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 from cylsweep.bench.workloads import STEADY, draw_points, steady_kernel, steady_tail
 from cylsweep.engine import batching
-from cylsweep.runtime import xla_setup
+from cylsweep.plumbing import xla_setup
 
 BOTH = ("map", "vmap")
 

@@ -14,7 +14,7 @@ import jax
 import pytest
 
 from cylsweep.engine import compilation_cache, kernel_store
-from cylsweep.runtime import stderr_filter
+from cylsweep.plumbing import stderr_filter
 
 
 @pytest.fixture
@@ -207,7 +207,7 @@ def test_filter_passes_progress_at_once_and_holds_a_possible_log_line():
 def test_filter_in_a_process_keeps_other_output_and_order():
     code = (
         "import os, sys\n"
-        "from cylsweep.runtime import stderr_filter\n"
+        "from cylsweep.plumbing import stderr_filter\n"
         "stderr_filter.install()\n"
         f"os.write(2, {FALSE_LINE!r})\n"
         "print('kept 1', file=sys.stderr, flush=True)\n"

@@ -231,11 +231,11 @@ def test_a_worker_loads_neither_jax_nor_the_package_init(coarse, tmp_path):
         "cylsweep",
         "cylsweep.analysis",
         "cylsweep.analysis.drawpool",
-        "cylsweep.runtime.figures",
+        "cylsweep.plumbing.figures",
         "cylsweep.analysis.mapdraw",
         "cylsweep.names",  # the formats: the one JAX-free home of the names
-        "cylsweep.runtime",
-        "cylsweep.runtime.outputs",
+        "cylsweep.plumbing",
+        "cylsweep.plumbing.outputs",
     }
 
 

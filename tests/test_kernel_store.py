@@ -116,7 +116,7 @@ def test_the_key_follows_the_source():
     # A kernel's body is written in solve/ and model/ as well as engine/: an edit there too
     # must key a new kernel, not run the stored one.
     package = Path(kernel_store.__file__).resolve().parent.parent
-    from cylsweep.runtime.source import source_files
+    from cylsweep.plumbing.source import source_files
 
     names = {p.relative_to(package).as_posix() for p in source_files()}
     assert {"solve/group.py", "model/equations.py", "engine/kernels.py"} <= names

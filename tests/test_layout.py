@@ -16,7 +16,7 @@ LAYERS = {
     "errors": 0,
     "names": 0,
     "progress": 0,
-    "runtime": 0,
+    "plumbing": 0,
     "model": 1,
     "solve": 2,
     "config": 3,
@@ -281,12 +281,12 @@ def test_the_two_arrows_that_once_pointed_up_are_gone(lower, upper):
     ],
 )
 def test_one_default_output_directory_for_every_command(source, under, expected):
-    from cylsweep.runtime.outputs import default_output_dir
+    from cylsweep.plumbing.outputs import default_output_dir
 
     assert default_output_dir(source, under=under).as_posix() == expected
     named = [
         name
         for name, path in MODULES.items()
-        if "def default_output_dir" in path.read_text() and name != "cylsweep.runtime.outputs"
+        if "def default_output_dir" in path.read_text() and name != "cylsweep.plumbing.outputs"
     ]
     assert named == []

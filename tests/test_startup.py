@@ -251,7 +251,7 @@ def test_errors_of_the_other_commands(run_cylsweep, args, message):
 def test_the_modules_that_compute_use_the_same_names():
     from cylsweep.config import job
     from cylsweep.model import equations, params
-    from cylsweep.runtime import figures
+    from cylsweep.plumbing import figures
     from cylsweep.solve import settings
     from cylsweep.store import reader as results
 

@@ -17,7 +17,7 @@ from cli_helpers import COARSE, cli, cli_json
 from cylsweep.analysis import certificate, fitmap
 from cylsweep.analysis.summary import format_summary, summarize
 from cylsweep.model.equations import CHANNELS
-from cylsweep.runtime.figures import save
+from cylsweep.plumbing.figures import save
 from cylsweep.solve.fit import FitReason
 from cylsweep.store.reader import load
 from sweep_helpers import read_arrays, write_job

@@ -26,7 +26,7 @@ from cylsweep.analysis.html import Page
 from cylsweep.analysis.report import REPORT_MARKERS
 from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data, synth
-from cylsweep.runtime.outputs import foreign_reason, replacing, writing_into
+from cylsweep.plumbing.outputs import foreign_reason, replacing, writing_into
 
 
 def snapshot(directory: Path) -> dict[str, bytes | None]:

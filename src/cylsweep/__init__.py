@@ -2,7 +2,7 @@
 
 Importing cylsweep switches JAX to float64: the two models differ by terms of relative size P*,
 which single precision cannot resolve. It first sets the XLA and equinox options its kernels
-need (`cylsweep.runtime.xla_setup`): equinox's runtime checks return NaN instead of raising
+need (`cylsweep.plumbing.xla_setup`): equinox's runtime checks return NaN instead of raising
 through a host callback, and XLA:CPU hoists a solver's whole loop into one function.
 """
 
@@ -10,7 +10,7 @@ import os
 import sys
 from typing import TYPE_CHECKING
 
-from cylsweep.runtime import xla_setup
+from cylsweep.plumbing import xla_setup
 
 xla_setup.configure()  # before JAX starts and equinox is first imported
 

@@ -38,7 +38,7 @@ THETA_UNITS = {
     "P": "Pa",
 }
 
-#: The vector format written beside every PNG (`cylsweep.runtime.figures`).
+#: The vector format written beside every PNG (`cylsweep.plumbing.figures`).
 VECTOR_FORMAT = "svg"
 #: The formats a figure can be saved in (`--format`).
 FIGURE_FORMATS = ("png", VECTOR_FORMAT)

@@ -27,10 +27,10 @@ from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluat
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
+from cylsweep.plumbing.figures import FORMATS, save
+from cylsweep.plumbing.json_cache import cached, store, stored, write_json
+from cylsweep.plumbing.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.runtime.figures import FORMATS, save
-from cylsweep.runtime.json_cache import cached, store, stored, write_json
-from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 
 #: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).

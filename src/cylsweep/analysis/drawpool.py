@@ -7,7 +7,7 @@ or one map, everything is drawn here.
 
 A worker imports neither JAX nor the `cylsweep` package's `__init__` (which imports JAX:
 about 2 s a process): it starts with a bare `cylsweep` package module whose path is the
-package's directory, so that only `drawpool`, `mapdraw`, `figures` and `runtime.outputs`
+package's directory, so that only `drawpool`, `mapdraw`, `figures` and `plumbing.outputs`
 are loaded, with numpy and matplotlib. A worker that cannot start, fails or hangs has its
 share drawn here instead (logged), so the maps come out either way.
 """

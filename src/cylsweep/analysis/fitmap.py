@@ -43,9 +43,9 @@ from cylsweep.analysis.summary import (
 )
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS
+from cylsweep.plumbing.figures import FORMATS
+from cylsweep.plumbing.outputs import replacing
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.runtime.figures import FORMATS
-from cylsweep.runtime.outputs import replacing
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile
 

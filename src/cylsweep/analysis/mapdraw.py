@@ -31,7 +31,7 @@ from matplotlib.colors import ListedColormap, TwoSlopeNorm
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogLocator, NullFormatter, NullLocator
 
-from cylsweep.runtime.figures import PLAIN, figure_bytes, new_figure
+from cylsweep.plumbing.figures import PLAIN, figure_bytes, new_figure
 
 #: The version of the maps' look: part of the key under which drawn maps are reused, so
 #: raise it with any change to what a map shows.

@@ -17,7 +17,7 @@ import numpy as np
 from cylsweep.analysis.evaluate import Evaluation
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.model.params import Theta, scales
-from cylsweep.runtime.figures import PLAIN, new_figure
+from cylsweep.plumbing.figures import PLAIN, new_figure
 
 #: Samples per trajectory for the figure and the displacement error (over the test period).
 DENSE_SAMPLES = 6000

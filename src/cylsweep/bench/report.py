@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cylsweep.runtime.figures import new_figure, save
-from cylsweep.runtime.json_cache import write_json
+from cylsweep.plumbing.figures import new_figure, save
+from cylsweep.plumbing.json_cache import write_json
 
 BASELINE_LABELS = {
     "scipy_lsoda": "scipy LSODA",

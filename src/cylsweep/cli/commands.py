@@ -249,7 +249,7 @@ def report(args: argparse.Namespace) -> int:
     check_file(args.results)
     _start_jax()
     from cylsweep.analysis.report import write
-    from cylsweep.runtime.outputs import default_output_dir
+    from cylsweep.plumbing.outputs import default_output_dir
 
     out = Path(args.output) if args.output else default_output_dir(Path(args.results))
     # -o DIR as for every command that writes several files; a .html name is the page itself
@@ -333,8 +333,13 @@ def show(args: argparse.Namespace) -> int:
     from cylsweep.analysis.fitmap import check_formats
     from cylsweep.analysis.show import draw, point, write_csv
     from cylsweep.errors import AnalysisError
-    from cylsweep.runtime.figures import save
-    from cylsweep.runtime.outputs import default_output_dir, refuse_foreign, replacing, writing_into
+    from cylsweep.plumbing.figures import save
+    from cylsweep.plumbing.outputs import (
+        default_output_dir,
+        refuse_foreign,
+        replacing,
+        writing_into,
+    )
 
     theta = _theta(block)
     out_dir = Path(args.output) if args.output else default_output_dir(Path(args.results))
@@ -377,8 +382,8 @@ def compare(args: argparse.Namespace) -> int:
     from cylsweep.analysis.compare import compare as compare_files
     from cylsweep.analysis.compare import delta_map, format_comparison
     from cylsweep.errors import AnalysisError
-    from cylsweep.runtime.figures import save
-    from cylsweep.runtime.outputs import refuse_foreign, writing_into
+    from cylsweep.plumbing.figures import save
+    from cylsweep.plumbing.outputs import refuse_foreign, writing_into
 
     out = compare_files(a, b)
     default = Path("results") / f"compare_{Path(args.a).stem}_{Path(args.b).stem}"

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from cylsweep import store
 from cylsweep.cli.parser import build_parser
 from cylsweep.errors import CylsweepError
-from cylsweep.runtime import hang_guard, stderr_filter
+from cylsweep.plumbing import hang_guard, stderr_filter
 
 
 def _logging(verbosity: int) -> None:

@@ -8,12 +8,12 @@ compilation), in `$XDG_CACHE_HOME/cylsweep/jax`, else `~/.cache/cylsweep/jax` (`
 JAX's cache, `kernels/` for the traced kernels). `CYLSWEEP_COMPILATION_CACHE` overrides that:
 `off` turns it off, `default` is the default directory, anything else is the directory to use.
 
-- The kernels hold no host callback, which JAX refuses to cache: `cylsweep.runtime.xla_setup` sets
+- The kernels hold no host callback, which JAX refuses to cache: `cylsweep.plumbing.xla_setup` sets
   `EQX_ON_ERROR=nan` before equinox is imported.
 - jaxlib 0.10 prints an error-level line on every cache hit ("Target machine feature
   +prefer-no-gather is not supported on the host machine ... SIGILL"), a false positive on
   LLVM tuning flags, not instruction sets (openxla/xla#44565, jax-ml/jax#38445); the loader
-  then uses the entry. The command drops exactly those lines (`cylsweep.runtime.stderr_filter`).
+  then uses the entry. The command drops exactly those lines (`cylsweep.plumbing.stderr_filter`).
 - The cache is trusted code: whoever can write to it can run code in your process. Its
   directories are created private to the user (0700), and its files are written 0600. Before
   the cache is turned on, the directory and everything in it (`xla/`, `kernels/` and each of
@@ -134,7 +134,7 @@ def enable(
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     _repair_damaged_entries()
     if filter_stderr and _false_sigill_warning():
-        from cylsweep.runtime import stderr_filter
+        from cylsweep.plumbing import stderr_filter
 
         stderr_filter.install()
     return directory

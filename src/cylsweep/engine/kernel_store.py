@@ -57,8 +57,8 @@ from typing import Any
 import jax
 
 from cylsweep.model.equations import State
+from cylsweep.plumbing.source import source_hash
 from cylsweep.progress import current
-from cylsweep.runtime.source import source_hash
 
 _DIRECTORY: list[Path | None] = [None]
 

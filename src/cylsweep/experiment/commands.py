@@ -18,15 +18,15 @@ from cylsweep.errors import ExperimentError
 from cylsweep.experiment import data
 from cylsweep.experiment.config import load_synth_config, parse_free
 from cylsweep.names import THETA_FIELDS, THETA_UNITS, VECTOR_FORMAT
-from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.runtime.json_cache import write_json
-from cylsweep.runtime.outputs import (
+from cylsweep.plumbing.json_cache import write_json
+from cylsweep.plumbing.outputs import (
     default_output_dir,
     refuse_existing,
     refuse_foreign,
     replacing,
     writing_into,
 )
+from cylsweep.progress import NO_PROGRESS, ProgressMeter
 
 if TYPE_CHECKING:
     from cylsweep.model.params import Theta

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from cylsweep.errors import ExperimentError
-from cylsweep.runtime.outputs import replacing
+from cylsweep.plumbing.outputs import replacing
 from cylsweep.store.disk import human
 
 REQUIRED = ("time", "u", "s", "p_cap", "p_rod")

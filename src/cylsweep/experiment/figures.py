@@ -6,7 +6,7 @@ from pathlib import Path
 
 from cylsweep.experiment.validate import Validation
 from cylsweep.model.equations import CHANNELS
-from cylsweep.runtime.figures import PLAIN, new_figure, save
+from cylsweep.plumbing.figures import PLAIN, new_figure, save
 
 #: (label, unit, factor from SI) of each channel in the figure.
 DISPLAY = {

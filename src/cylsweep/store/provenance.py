@@ -26,7 +26,7 @@ def versions() -> dict[str, str]:
 def code_id() -> str:
     """'VERSION+SOURCE': cylsweep's version and the start of the hash of its source files, so
     that an edited engine is another code even under the same version number."""
-    from cylsweep.runtime.source import source_hash
+    from cylsweep.plumbing.source import source_hash
 
     return f"{versions()['cylsweep']}+{source_hash()[:12]}"
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from cylsweep.errors import AnalysisError, ConfigError
 from cylsweep.names import CHANNEL_CHOICES, CHANNELS, MODELS
-from cylsweep.runtime.hang_guard import deadline
+from cylsweep.plumbing.hang_guard import deadline
 
 if TYPE_CHECKING:
     import h5py

@@ -20,7 +20,7 @@ from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.plan.grid import Tile
 from cylsweep.plan.records import TileData, TileStats
-from cylsweep.runtime.hang_guard import deadline
+from cylsweep.plumbing.hang_guard import deadline
 from cylsweep.store import attributes
 from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
 from cylsweep.store.layout import (

@@ -14,7 +14,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from cylsweep.runtime import stderr_filter
+from cylsweep.plumbing import stderr_filter
 
 #: Seconds a file's metadata and per-point arrays may take to read (`CYLSWEEP_OPEN_TIMEOUT`).
 DEFAULT_SECONDS = 120.0

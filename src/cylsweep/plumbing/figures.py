@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
 from cylsweep.names import FIGURE_FORMATS, VECTOR_FORMAT  # noqa: F401 (offered here too)
-from cylsweep.runtime.outputs import replacing
+from cylsweep.plumbing.outputs import replacing
 
 STYLE = {
     "font.size": 9,

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from cylsweep.runtime.outputs import replacing
+from cylsweep.plumbing.outputs import replacing
 
 
 def _jsonable(value: Any) -> Any:
