@@ -203,7 +203,7 @@ def test_every_flag_in_the_messages_the_api_reaches_has_python_words():
         "store/writer.py",
         "run/sizing.py",
         "run/runner.py",
-        "run/api.py",
+        "run/arguments.py",
         "faces/api.py",
         "store/reader.py",
         "analysis/show.py",

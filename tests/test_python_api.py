@@ -169,7 +169,7 @@ def test_a_sweep_after_jax_started_still_runs_one_solve_per_core():
         import jax
         jax.devices()  # JAX's backend starts here, with one CPU device
         import cylsweep
-        from cylsweep.run.api import prepare_devices
+        from cylsweep.run.arguments import prepare_devices
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             n = prepare_devices()

@@ -17,7 +17,7 @@ from cylsweep.config.job import JobConfig
 from cylsweep.errors import ParameterError, python_terms
 from cylsweep.faces.notebook import auto_meter, in_notebook
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.run.api import job_of, prepare_devices, size_of
+from cylsweep.run.arguments import job_of, prepare_devices, size_of
 from cylsweep.run.runner import Limits, run
 from cylsweep.store.dataset import open_results
 

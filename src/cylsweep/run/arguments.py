@@ -1,5 +1,5 @@
-"""The work behind `cylsweep.sweep` (`cylsweep.faces.api`): the job from what a caller gives,
-sizes in a caller's terms, and the devices a sweep runs on."""
+"""A sweep's arguments in a caller's terms, behind `cylsweep.sweep` (`cylsweep.faces.api`):
+the job from what a caller gives, sizes such as '20G', and the devices a sweep runs on."""
 
 from __future__ import annotations
 
