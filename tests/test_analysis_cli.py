@@ -388,11 +388,13 @@ def test_report_is_one_self_contained_escaped_page(sweep, capsys, tmp_path):
     html = sweep.out / "report.html"
     # the maps that fitmap drew (in an earlier test) are embedded as they are, not redrawn
     maps = {p: p.stat().st_mtime_ns for p in sweep.out.glob("fitmap_*_input0.*")}
-    rc, out, err = cli(capsys, "report", sweep.h5, "-o", html, "--sample", 4)
+    rc, out, err = cli(capsys, "report", sweep.h5, "-o", html, "--sample", 4, "--sobol-base", 8)
     assert rc == 0, err
     assert {p: p.stat().st_mtime_ns for p in maps} == maps
     assert str(html) in out
     text = html.read_text(encoding="utf-8")
+    assert "Which parameter drives the loss" in text and "first order S1" in text
+    assert (sweep.out / "sobol_min.json").is_file()
     assert text.lstrip().startswith("<!DOCTYPE html>")
     assert not re.search(r"https?://", text)
     assert NAME not in text

@@ -33,6 +33,7 @@ EXTRAS = PROJECT["optional-dependencies"]
 IMPORT_TO_DIST = {
     "yaml": ("pyyaml", None),
     "h5py": ("h5py", None),
+    "SALib": ("salib", None),
     "jax": ("jax", None),
     "jaxlib": ("jax", None),  # installed with jax
     "diffrax": ("diffrax", None),

@@ -22,7 +22,7 @@ from typing import Any
 
 import matplotlib
 
-from cylsweep.analysis import certificate, fitmap, mapdraw, responses
+from cylsweep.analysis import certificate, fitmap, mapdraw, responses, sobol
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
 from cylsweep.analysis.worst import channel_value, grid_worst, refine
 from cylsweep.errors import AnalysisError
@@ -205,6 +205,40 @@ class Session:
             )
         if reused:
             self.progress.stage("certificate: reused from certificate.json")
+        return value
+
+    # --- global sensitivity ------------------------------------------------------------
+
+    def sobol_targets(self, channel: str) -> dict[Path, tuple[str, ...]]:
+        """The file `sobol` writes for `channel`, with the JSON keys that mark it as its own."""
+        return {self.out_dir / f"sobol_{channel}.json": CACHE_KEYS}
+
+    def sobol(self, channel: str = "min", base: int = sobol.DEFAULT_BASE, seed: int = 0) -> dict:
+        """Sobol indices of the FIT of `channel` over the box, per input: `cylsweep sobol`
+        (`cylsweep.analysis.sobol`). Written to (and reused from) `sobol_<channel>.json` in
+        `out_dir`.
+
+        **Returns:** the indices, a JSON-ready dict (`sobol.fit_sensitivity`).
+
+        **Raises:** `AnalysisError` for a bad channel or base, a foreign target, or a file
+        that cannot be written.
+        """
+        if channel not in CHANNEL_CHOICES:
+            raise AnalysisError(
+                f"unknown channel {channel!r}; choose one of {', '.join(CHANNEL_CHOICES)}"
+            )
+        if base < 8 or base & (base - 1):
+            raise AnalysisError(f"--base must be a power of two, at least 8; got {base}")
+        self.refuse_foreign(self.sobol_targets(channel), "sobol")
+        self.progress.stage(f"Sobol indices: {base * 5} solves per input")
+        with self.writing():
+            value, reused = cached(
+                self.out_dir / f"sobol_{channel}.json",
+                _key(self.rf, channel=channel, base=base, seed=seed),
+                lambda: sobol.fit_sensitivity(self.rf, self.evaluator, channel, base, seed),
+            )
+        if reused:
+            self.progress.stage(f"Sobol indices: reused from sobol_{channel}.json")
         return value
 
     # --- fitmap -----------------------------------------------------------------------

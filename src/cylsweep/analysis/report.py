@@ -19,6 +19,7 @@ from cylsweep.analysis.certificate import verdict
 from cylsweep.analysis.commands import Session
 from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
+from cylsweep.analysis.sobol import DEFAULT_BASE
 from cylsweep.analysis.summary import undefined_text
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
@@ -65,11 +66,14 @@ def _worst_rows(worst: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
-def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Page:
+def build(
+    session: Session, theta: Theta | None = None, sample: int = 64, sobol_base: int = DEFAULT_BASE
+) -> Page:
     rf = session.rf
     stats = session.fitmap(sample=sample, reuse=True)  # the maps fitmap drew, if up to date
     worst = session.worst(theta=theta, sample=sample, reuse=True)  # likewise
     cert = session.certify(sample)
+    sensitivity = session.sobol(base=sobol_base)
     page = Page(f"cylsweep report: {rf.job.name}")
     page.paragraph(
         f"Result file {rf.path.name}: {int(rf.done.sum())} of {rf.done.size} points done "
@@ -138,6 +142,31 @@ def build(session: Session, theta: Theta | None = None, sample: int = 64) -> Pag
         f"units: {worst['max_displacement_error_mm']:.3g} mm."
     )
     _image(page, Path(worst["figures"][0]), "time responses at the worst case")
+
+    page.heading("Which parameter drives the loss")
+    names = sensitivity["coordinates"]
+    page.table(
+        ["input", "coordinate", "first order S1", "total ST"],
+        [
+            [
+                entry["input_label"],
+                name,
+                f"{entry['indices'][name]['S1']:.3f} ± {entry['indices'][name]['S1_conf']:.3f}",
+                f"{entry['indices'][name]['ST']:.3f} ± {entry['indices'][name]['ST_conf']:.3f}",
+            ]
+            for entry in sensitivity["inputs"]
+            for name in sorted(names, key=lambda n, e=entry: -e["indices"][n]["ST"])
+        ],
+        caption=(
+            f"Sobol indices of the FIT ({sensitivity['channel']}) over the box, with 95 % "
+            "intervals (Saltelli sample on a Sobol sequence, "
+            f"{sensitivity['inputs'][0]['indices']['points']} solves per input; blocks with "
+            "an undefined FIT left out: "
+            + ", ".join(str(e["indices"]["blocks_undefined"]) for e in sensitivity["inputs"])
+            + "). S1: the share of the FIT's variance a coordinate explains alone; ST: the "
+            "share it takes part in, interactions included"
+        ),
+    )
 
     page.heading("Numerical certificate")
     page.paragraph(verdict(cert))
@@ -235,8 +264,10 @@ def write(
     sample: int = 64,
     overwrite: bool = False,
     progress: ProgressMeter = NO_PROGRESS,
+    sobol_base: int = DEFAULT_BASE,
 ) -> Path:
-    """Write the report of `results` to `html_path`, and the steps' outputs beside it.
+    """Write the report of `results` to `html_path`, and the steps' outputs beside it
+    (`sobol_base`: the Sobol indices' base samples per input, `cylsweep.analysis.sobol`).
 
     An existing file there is replaced if it is an output of the report or of its steps, any
     other file only if `overwrite`; checked before any work. `progress` is told the stages.
@@ -249,9 +280,14 @@ def write(
     session = Session(
         results, html_path.parent if str(html_path.parent) else Path("."), overwrite, progress
     )
-    targets = {html_path: REPORT_MARKERS} | session.fitmap_targets() | session.worst_targets("min")
+    targets = (
+        {html_path: REPORT_MARKERS}
+        | session.fitmap_targets()
+        | session.worst_targets("min")
+        | session.sobol_targets("min")
+    )
     session.refuse_foreign(targets, "report")
     with session.writing():
-        page = build(session, theta=theta, sample=sample)
+        page = build(session, theta=theta, sample=sample, sobol_base=sobol_base)
         session.progress.stage("report: writing the page")
         return page.write(html_path)

@@ -241,6 +241,18 @@ def certify(args: argparse.Namespace) -> int:
     return 0
 
 
+def sobol(args: argparse.Namespace) -> int:
+    with _steps("sobol") as steps:
+        s = _session(args, steps)
+        out = s.sobol(channel=args.channel, base=args.base, seed=args.seed)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(format.sobol(s.rf.path, out))
+    print(f"  written to {s.out_dir / f'sobol_{args.channel}.json'}")
+    return 0
+
+
 def report(args: argparse.Namespace) -> int:
     from cylsweep.store.reader import check_file
 
@@ -260,6 +272,7 @@ def report(args: argparse.Namespace) -> int:
             target,
             theta=_theta(block),
             sample=args.sample,
+            sobol_base=args.sobol_base,
             overwrite=args.overwrite,
             progress=steps,
         )

@@ -66,6 +66,26 @@ def duration(seconds: float) -> str:
     return f"{hours} h {minutes:02d} min"
 
 
+def sobol(path: Any, out: dict[str, Any]) -> str:
+    """The Sobol indices (`cylsweep sobol`): per input, S1 and ST of each coordinate ± the
+    half-width of its 95 % interval, the dominant coordinate first."""
+    names = out["coordinates"]
+    lines = [f"{path}: Sobol indices of the FIT ({out['channel']}) over the box"]
+    for entry in out["inputs"]:
+        ind = entry["indices"]
+        lines.append(
+            f"  {entry['input_label']}: {ind['blocks_used']} of {ind['base']} blocks "
+            f"({ind['points']} solves; {ind['blocks_undefined']} with an undefined FIT left out)"
+        )
+        for name in sorted(names, key=lambda n: -ind[n]["ST"]):
+            v = ind[name]
+            lines.append(
+                f"    {name:10s} first order {v['S1']:6.3f} ± {v['S1_conf']:.3f}   "
+                f"total {v['ST']:6.3f} ± {v['ST_conf']:.3f}"
+            )
+    return "\n".join(lines)
+
+
 def worst(path: Any, channel: str, out: dict[str, Any]) -> str:
     """The worst case (`cylsweep worst`)."""
     lines = [f"{path}: worst FIT ({channel}), {out['numerical_uncertainty_statement']}"]

@@ -186,6 +186,26 @@ def build_parser() -> CommandLine:
     )
     certify.add_argument("--seed", type=int, default=0, help="seed of the random sample")
 
+    sobol = _analysis_parser(
+        add,
+        "sobol",
+        "Sobol indices: which of D*, A*, P* drives the FIT over the box",
+        commands.sobol,
+    )
+    sobol.add_argument(
+        "--channel",
+        default="min",
+        choices=CHANNEL_CHOICES,
+        help="channel whose FIT is analysed (default: the minimum over the channels)",
+    )
+    sobol.add_argument(
+        "--base",
+        type=int,
+        default=512,
+        help="base samples per input, a power of two; 5 solves each (default 512)",
+    )
+    sobol.add_argument("--seed", type=int, default=0, help="seed of the sample and bootstrap")
+
     report = add("report", help="one self-contained HTML page of a sweep")
     report.add_argument("results", help="HDF5 result file of `cylsweep run`")
     report.add_argument(
@@ -196,6 +216,12 @@ def build_parser() -> CommandLine:
         "a name ending in .html names the page itself)",
     )
     report.add_argument("--sample", type=int, default=64, help="certificate sample (default 64)")
+    report.add_argument(
+        "--sobol-base",
+        type=int,
+        default=512,
+        help="Sobol indices' base samples per input, a power of two (default 512)",
+    )
     report.add_argument("--theta", help="YAML file with a theta: block for the figure's units")
     report.add_argument("--overwrite", action="store_true", help=OWN_OUTPUTS_HELP)
     report.set_defaults(func=commands.report)
