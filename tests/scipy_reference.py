@@ -84,3 +84,33 @@ def reference_solve(
     s, v, pc, pr = sol.y[:, -1]
     final = np.array([s, v, pc, pr, pc - A * pr])
     return t_e, np.column_stack([states, force]), final, sol.message
+
+
+def reference_fit(D, A, P, x0, amplitude, frequency, t_end, nodes=20001, rtol=1e-11, atol=1e-13):
+    """FIT (%) of the proposed model against the conventional one per channel, in continuous
+    time over [0, T_e] (T_e the earlier t_e), by Simpson's rule on the dense outputs: the
+    definition of physics.md §4, FIT = 100 (1 - ||ŷ - y|| / ||y - mean(y)||), with 2-norms
+    as time integrals. Returns (fit (5,), T_e)."""
+    from scipy.integrate import simpson
+
+    ends, sols = [], []
+    for model in ("conventional", "proposed"):
+        sol = solve_ivp(
+            rhs(model, D, A, P, amplitude, frequency),
+            (0.0, t_end),
+            np.asarray(x0, dtype=float),
+            method="DOP853",
+            rtol=rtol,
+            atol=atol,
+            dense_output=True,
+            events=_events(P),
+        )
+        ends.append(float(sol.t[-1]))
+        sols.append(sol.sol)
+    t_e = min(ends)
+    t = np.linspace(0.0, t_e, nodes)
+    y, y_hat = (np.column_stack([x := s(t).T, x[:, 2] - A * x[:, 3]]) for s in sols)
+    mean = simpson(y, x=t, axis=0) / t_e
+    spread = simpson((y - mean) ** 2, x=t, axis=0)
+    error = simpson((y_hat - y) ** 2, x=t, axis=0)
+    return 100.0 * (1.0 - np.sqrt(error / spread)), t_e

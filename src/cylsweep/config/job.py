@@ -331,6 +331,10 @@ class JobConfig(Block):
     solver: SolverSpec = SolverSpec()
     reference: ModelName = "conventional"
     store: StoreSpec = StoreSpec()
+    # Store ∂FIT/∂(log10 D*, A*, log10 P*) per point, input and channel, and ∂t_e where a
+    # model leaves the domain, by forward-mode differentiation of the pair solve
+    # (cylsweep.engine.tangents).
+    sensitivities: bool = False
     tile_size: Integer = Field(default=256, ge=1)
     batch_size: Integer = Field(default=32, ge=1)
     window_size: Integer = Field(default=2048, ge=1)

@@ -48,6 +48,7 @@ from cylsweep.engine.kernels import (
     pilot_kernel,
 )
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
+from cylsweep.engine.tangents import Sensitivities, solve_tangents
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.plan.grid import Tile
@@ -508,6 +509,11 @@ class Engine:
         sizes = np.cumsum([0] + [t.size for t in window])
         units = [np.arange(a, b) for a, b in itertools.pairwise(sizes)]
         res = self.solve_points(window[0].input, D, A, P, units=units)
+        sens = (
+            solve_tangents(self, window[0].input, (D, A, P), res)
+            if self.plan.job.sensitivities
+            else None
+        )
         wall = time.perf_counter() - started
         total = sum(t.size for t in window)
         out, start = [], 0
@@ -521,10 +527,11 @@ class Engine:
                 max_steps=int(mine.num_steps.max()),
                 fallback_points=int(mine.solver_pass.sum()),
             )
-            out.append(TileResult(tile, self._shape(tile, mine), stats))
+            data = self._shape(tile, mine, None if sens is None else sens.rows(rows))
+            out.append(TileResult(tile, data, stats))
         return out
 
-    def _shape(self, tile: Tile, res: PointResults) -> TileData:
+    def _shape(self, tile: Tile, res: PointResults, sens: Sensitivities | None) -> TileData:
         """Reshape flat (n, ...) arrays to the tile block, models in `MODELS` order."""
         plan = self.plan
         shape = tile.shape
@@ -544,6 +551,15 @@ class Engine:
             status=per_model(res.status).astype(np.uint8),
             num_steps=per_model(res.num_steps).astype(np.int64),
             trajectories=per_model(res.samples).astype(dtype),
+            **(
+                {}
+                if sens is None
+                else {
+                    "fit_gradient": sens.fit_gradient.reshape((*shape, N_CHANNELS, -1)),
+                    "t_e_gradient": per_model(sens.t_e_gradient),
+                    "gradient_reason": sens.gradient_reason.reshape(shape),
+                }
+            ),
         )
 
     def run(self, todo: list[Tile], write: Callable[[TileResult], None]) -> None:

@@ -16,6 +16,8 @@ the root-finder of diffrax's event uses, rejects the arguments it sees inside sh
 - `pair_kernel`: one chunk of a segment of the pair solve (see `cylsweep.solve.pair`).
 - `pilot_kernel`: a chunk of the pilot, a cheap, capped solve of the reference model that
   predicts each point's cost.
+- `tangent_kernel`: the pair solve of a point from t = 0 with its derivatives along
+  (log10 D*, A*, log10 P*) (`cylsweep.solve.tangent`), for `sensitivities: true`.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
 from cylsweep.solve.settings import SOLVERS
 from cylsweep.solve.single import Solution, solve_core
+from cylsweep.solve.tangent import TangentSolution, pair_tangents
 
 
 class PairLanes(eqx.Module):
@@ -178,6 +181,27 @@ def pilot_kernel(form: Formulation, max_steps: int, batching: Batching = "vmap")
 
     batched = batch_kernel(one, (*_BATCHED, None), batching)
     return StoredKernel("pilot", (form, max_steps, batching), batched, Solution)
+
+
+@lru_cache(maxsize=32)
+def tangent_kernel(
+    forms: tuple[Formulation, Formulation],
+    method: str,
+    max_steps: int,
+    initial: str | tuple[float, ...],
+    batching: Batching = "map",
+) -> Any:
+    """`kernel(signal, u, t_u, dt0, controls) -> TangentSolution`: each lane's whole pair
+    solve and its derivatives, for u (N, 3) = (log10 D*, A*, log10 P*) and (N,) test periods
+    (0 for a padding lane) and first steps; `signal` and `controls` are shared."""
+    solver = pair_solver(method)
+
+    def one(signal: Any, u: Any, t_u: Any, dt0: Any, controls: Any) -> Any:
+        return pair_tangents(forms, solver, max_steps, signal, u, initial, t_u, dt0, controls)
+
+    batched = batch_kernel(one, (None, 0, 0, 0, None), batching)
+    key = (forms, method, max_steps, initial, batching)
+    return StoredKernel("tangent", key, batched, TangentSolution)
 
 
 def lane_steps(

@@ -27,6 +27,10 @@ class TileData:
     status: np.ndarray  # (model, bD, bA, bP)
     num_steps: np.ndarray  # (model, bD, bA, bP)
     trajectories: np.ndarray  # (model, bD, bA, bP, sample, channel), the job's store dtype
+    # The derivatives of `sensitivities: true` (None without), along (log10 D*, A*, log10 P*).
+    fit_gradient: np.ndarray | None = None  # (bD, bA, bP, channel, 3)
+    t_e_gradient: np.ndarray | None = None  # (model, bD, bA, bP, 3)
+    gradient_reason: np.ndarray | None = None  # (bD, bA, bP)
 
 
 @dataclass

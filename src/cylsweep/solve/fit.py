@@ -134,3 +134,40 @@ def min_over_channels(fit: Outputs) -> HostArray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all channels undefined
         return np.nanmin(np.where(np.isfinite(fit), fit, np.nan), axis=-1)
+
+
+def fit_tangent(
+    s1: Value,
+    s2: Value,
+    err: Value,
+    duration: Value,
+    d_s1: Value,
+    d_s2: Value,
+    d_err: Value,
+    d_duration: Value,
+) -> HostArray:
+    """The derivative of `fit_from_integrals`'s FIT along tangents of its integrals.
+
+    FIT = 100 (1 - sqrt(E / V)) with V = S2 - S1^2 / T_e, so
+
+        dFIT = -50 sqrt(E / V) (dE / E - dV / V),  dV = dS2 - 2 S1 dS1 / T_e + S1^2 dT_e / T_e^2.
+
+    **Arguments:** the integrals and T_e as `fit_from_integrals` takes them, shapes
+    (..., channels) and (...); their tangents with one more axis last (..., channels, k) and
+    (..., k).
+
+    **Returns:** (..., channels, k) in percent per unit of each tangent's coordinate; NaN where
+    the FIT is undefined or E = 0 (a perfect match: sqrt has no derivative at 0).
+    """
+    s1, s2, err, d_s1, d_s2, d_err = (
+        np.asarray(x, dtype=float) for x in (s1, s2, err, d_s1, d_s2, d_err)
+    )
+    t = np.asarray(duration, dtype=float)[..., None]
+    dt = np.asarray(d_duration, dtype=float)[..., None, :]
+    spread2 = s2 - s1**2 / t
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        d_spread2 = d_s2 - 2 * (s1 / t)[..., None] * d_s1 + (s1**2 / t**2)[..., None] * dt
+        ratio = np.sqrt(err / spread2)
+        d_fit = -50.0 * ratio[..., None] * (d_err / err[..., None] - d_spread2 / spread2[..., None])
+    defined = (err > 0) & (spread2 > 0) & np.isfinite(ratio)
+    return np.where(defined[..., None] & np.isfinite(d_fit), d_fit, np.nan)

@@ -39,6 +39,7 @@ from cylsweep.store.layout import (
     COORDINATES,
     DONE,
     FIT,
+    FIT_GRADIENT,
     INPUT_SPEC,
     POINT,
     STATUS,
@@ -171,10 +172,12 @@ def _view(src: xr.Dataset, chunks: Any) -> xr.Dataset:
             var = _masked(var, done)
         elif var.nbytes < _SMALL:
             var = var.load()
-        if "channel" in var.dims and name != "channel":
+        if name == FIT_GRADIENT.name:
+            var = _gradient_with_min(var, src[FIT.name].variable, done)
+        elif "channel" in var.dims and name != "channel":
             var = _with_min(var, name)
         variables[name] = var
-    for name in (STATUS.name, "fit_reason"):
+    for name in (STATUS.name, "fit_reason", "gradient_reason"):
         if name in variables:
             variables[f"{name}_label"] = _labels(variables[name])
     specs = [json.loads(s) for s in np.asarray(src[INPUT_SPEC.name].values, dtype=str)]
@@ -245,6 +248,40 @@ def _with_min(var: xr.Variable, name: Hashable) -> xr.Variable:
         }
     shape = (*var.shape[:-1], n + 1)
     return derived(var.dims, shape, var.dtype, read, attrs, encoding)
+
+
+def _gradient_with_min(grad: xr.Variable, fit: xr.Variable, done: np.ndarray) -> xr.Variable:
+    """`fit_gradient` (masked) with the channel "min": the gradient of the channel whose FIT
+    is the lowest at the point (the derivative of the minimum where that channel is the
+    only lowest one), NaN where every FIT is undefined."""
+    from cylsweep.store.lazy import derived, take
+
+    assert grad.dims[-2:] == ("channel", "parameter"), grad.dims
+    n = len(CHANNELS)
+
+    def read(key: tuple) -> np.ndarray:
+        picked = np.arange(n + 1)[key[-2]]
+        if not (picked == n).any():
+            return take(grad, (*key[:-2], picked, key[-1]))
+        values = take(grad, (*key[:-2], slice(None), key[-1]))  # (..., channel, parameter)
+        fits = np.asarray(take(fit, (*key[:-2], slice(None))), dtype=float)
+        defined = np.isfinite(fits).any(axis=-1)
+        lowest = np.argmin(np.where(np.isfinite(fits), fits, np.inf), axis=-1)
+        extra = np.take_along_axis(values, lowest[..., None, None], axis=-2)
+        extra = np.where(defined[..., None, None], extra, np.nan)
+        return np.concatenate([values, extra], axis=-2)[..., picked, :]
+
+    attrs = dict(grad.attrs)
+    attrs["comment"] = (
+        'channel "min": the gradient of the channel with the lowest FIT; ' + attrs["comment"]
+    )
+    encoding = dict(grad.encoding)
+    if "preferred_chunks" in encoding:
+        encoding["preferred_chunks"] = {
+            d: c for d, c in encoding["preferred_chunks"].items() if d != "channel"
+        }
+    shape = (*grad.shape[:-2], n + 1, grad.shape[-1])
+    return derived(grad.dims, shape, grad.dtype, read, attrs, encoding)
 
 
 def _labels(codes: xr.Variable) -> xr.Variable:

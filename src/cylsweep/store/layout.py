@@ -5,7 +5,8 @@ analysis, the summary, the benchmark) name variables through it, so a name, a di
 fill value is written down once. The file follows netCDF-4 conventions through HDF5 dimension
 scales, so that `xarray.open_dataset(path, engine="h5netcdf")` shows named dimensions:
 
-    model (2), input, D, A, P, channel (5), sample, tile
+    model (2), input, D, A, P, channel (5), sample, tile, and parameter (3) in a file of a job
+    with `sensitivities: true`
 
 A variable's `source` says where its values come from: `tile` variables are the fields of an
 engine's `TileData` (one block of the grid at a time), `tile_stats` those of its `TileStats`
@@ -27,6 +28,7 @@ from cylsweep.plan.grid import Grid, Tile
 from cylsweep.plan.resolve import Plan
 from cylsweep.solve.fit import FitReason
 from cylsweep.solve.status import Status, flag_attributes
+from cylsweep.solve.tangent import PARAMETERS, GradientReason
 
 FORMAT_VERSION = "1"
 STRING = h5py.string_dtype(encoding="utf-8")
@@ -44,7 +46,11 @@ COORDINATES: dict[str, Any] = {
     "channel": STRING,
     "sample": np.int32,
     "tile": np.int32,
+    "parameter": STRING,
 }
+
+#: The dimensions only a job with `sensitivities: true` has.
+SENSITIVITY_DIMENSIONS = ("parameter",)
 
 POINT = ("input", "D", "A", "P")
 PER_MODEL = ("model", *POINT)
@@ -184,6 +190,37 @@ TRAJECTORIES = Variable(
     "1",
     attrs={"coordinates": "time"},
 )
+FIT_GRADIENT = Variable(
+    "fit_gradient",
+    (*POINT, "channel", "parameter"),
+    np.float64,
+    np.nan,
+    "derivative of the FIT along each parameter (forward-mode, through the pair solve)",
+    "tile",
+    "percent",
+    attrs={"comment": "NaN where gradient_reason is not ok or the FIT is undefined"},
+)
+T_E_GRADIENT = Variable(
+    "t_e_gradient",
+    (*PER_MODEL, "parameter"),
+    np.float64,
+    np.nan,
+    "derivative of t_e along each parameter (in units of T_s), where the model left the domain",
+    "tile",
+    "1",
+    attrs={"comment": "NaN where the model did not leave the domain or gradient_reason is not ok"},
+)
+GRADIENT_REASON = Variable(
+    "gradient_reason",
+    POINT,
+    np.uint8,
+    255,
+    "why the derivatives are what they are",
+    "tile",
+    attrs=flag_attributes(GradientReason),
+)
+#: The variables of `sensitivities: true`, and the dimension they add.
+SENSITIVITY_VARIABLES = (FIT_GRADIENT, T_E_GRADIENT, GRADIENT_REASON)
 DONE = Variable("done", POINT, np.uint8, 0, "point written completely (set after its data)", "done")
 TILE_LOCKSTEP_EFFICIENCY = Variable(
     "tile_lockstep_efficiency",
@@ -227,6 +264,7 @@ VARIABLES: tuple[Variable, ...] = (
     NUM_STEPS,
     SOLVER_PASS,
     TRAJECTORIES,
+    *SENSITIVITY_VARIABLES,
     DONE,
     TILE_LOCKSTEP_EFFICIENCY,
     TILE_WALL_S,
@@ -258,6 +296,7 @@ class Layout:
     trajectories: bool
     dtype: str
     compression: str | None
+    sensitivities: bool = False
 
     @classmethod
     def of(cls, plan: Plan) -> Layout:
@@ -273,11 +312,24 @@ class Layout:
             trajectories=job.store.trajectories,
             dtype=job.store.dtype,
             compression=None if job.store.compression == "none" else job.store.compression,
+            sensitivities=job.sensitivities,
         )
 
     def variables(self) -> tuple[Variable, ...]:
-        """The variables of this file: `trajectories` only if the job keeps them."""
-        return tuple(v for v in VARIABLES if v is not TRAJECTORIES or self.trajectories)
+        """The variables of this file: `trajectories` only if the job keeps them, the
+        derivatives only if it asks for them."""
+        return tuple(
+            v
+            for v in VARIABLES
+            if (v is not TRAJECTORIES or self.trajectories)
+            and (v not in SENSITIVITY_VARIABLES or self.sensitivities)
+        )
+
+    def coordinates(self) -> tuple[str, ...]:
+        """The dimensions of this file, each a coordinate variable."""
+        return tuple(
+            d for d in COORDINATES if self.sensitivities or d not in SENSITIVITY_DIMENSIONS
+        )
 
     def sizes(self) -> dict[str, int]:
         """The length of each dimension."""
@@ -291,12 +343,13 @@ class Layout:
             "channel": len(CHANNELS),
             "sample": self.samples,
             "tile": len(self.tiles),
+            "parameter": len(PARAMETERS),
         }
 
     def datasets(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
         """Every dataset of this file, coordinates first: its shape and dtype."""
         sizes = self.sizes()
-        out = {name: ((sizes[name],), np.dtype(dtype)) for name, dtype in COORDINATES.items()}
+        out = {name: ((sizes[name],), np.dtype(COORDINATES[name])) for name in self.coordinates()}
         for v in self.variables():
             dtype = self.dtype if v is TRAJECTORIES else v.dtype
             out[v.name] = (tuple(sizes[d] for d in v.dims), np.dtype(dtype))

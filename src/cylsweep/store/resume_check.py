@@ -145,7 +145,8 @@ def check_whole(f: h5py.File, path: Path) -> None:
     """
     try:
         for name in _RESUMED:
-            f[name][...]
+            if name in f:  # the derivatives are there only if the job asks for them
+                f[name][...]
         if TRAJECTORIES.name in f:
             size = path.stat().st_size
             outside = []

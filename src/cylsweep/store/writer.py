@@ -21,6 +21,7 @@ from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.plan.grid import Tile
 from cylsweep.plan.records import TileData, TileStats
 from cylsweep.plumbing.hang_guard import deadline
+from cylsweep.solve.tangent import PARAMETER_LONG_NAMES, PARAMETERS
 from cylsweep.store import attributes
 from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
 from cylsweep.store.layout import (
@@ -162,6 +163,13 @@ class ResultStore:
             "sample": coord("sample", np.arange(layout.samples), long_name="output sample index"),
             "tile": coord("tile", np.arange(len(layout.tiles)), long_name="tile index"),
         }
+        if layout.sensitivities:
+            scales["parameter"] = coord(
+                "parameter",
+                list(PARAMETERS),
+                long_name="coordinate a derivative is taken along",
+                labels=", ".join(PARAMETER_LONG_NAMES),
+            )
         # A chunk is one tile's block: one model, one input, the block, every channel/sample.
         chunk_of = {
             "model": 1,
@@ -171,6 +179,7 @@ class ResultStore:
             "P": b_p,
             "channel": len(CHANNELS),
             "sample": layout.samples,
+            "parameter": len(PARAMETERS),
         }
         datasets = layout.datasets()
         for v in layout.variables():
@@ -259,12 +268,16 @@ class ResultStore:
         the tile's uncompressed bytes plus a margin (`cylsweep.store.disk`), checked before
         writing, or if a write fails; the points done before it stay safe.
         """
-        arrays = {v.name: np.asarray(getattr(data, v.name)) for v in TILE_VARIABLES}
+        arrays = {
+            v.name: np.asarray(getattr(data, v.name))
+            for v in TILE_VARIABLES
+            if getattr(data, v.name) is not None and v.name in self._datasets
+        }
         self._check_room(sum(a.nbytes for a in arrays.values()))
         f = self._datasets
         try:
             for v in TILE_VARIABLES:
-                if v.name in f:
+                if v.name in arrays:
                     f[v.name][v.region(tile)] = arrays[v.name]
             for v in TILE_STATS_VARIABLES:
                 f[v.name][tile.index] = getattr(stats, stats_field(v))

@@ -1,0 +1,113 @@
+"""The sweep's sensitivities: a pass of the differentiated pair solve over solved points.
+
+With `sensitivities: true` a window's points are solved once more after the sweep's own
+solve, each on its own (`map` on CPUs, `vmap` lanes on accelerators) by
+`cylsweep.engine.kernels.tangent_kernel`: the same formulations, method, tolerances and
+primary step budget, with three forward-mode tangents. The derivatives are then of that
+per-point solve, which agrees with the sweep's (grouped) one within the tolerances; a point
+whose differentiated solve ends otherwise than the sweep's says so
+(`GradientReason.DIFFERS_FROM_SWEEP`). Points the sweep gave to the implicit fallback are
+not differentiated (`STIFF_FALLBACK`): they cost nothing in this pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cylsweep.engine.batching import padded
+from cylsweep.engine.kernels import tangent_kernel
+from cylsweep.plan.resolve import initial_state_of
+from cylsweep.solve.fit import FitReason, fit_tangent
+from cylsweep.solve.settings import Controls
+from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Status
+from cylsweep.solve.tangent import GradientReason, gradient_reasons
+
+if TYPE_CHECKING:
+    from cylsweep.engine.engine import Engine, PointResults
+
+
+@dataclass
+class Sensitivities:
+    """Per-point derivatives along (log10 D*, A*, log10 P*) (last axis); per-model arrays in
+    (reference, candidate) order, as `PointResults`. NaN where `reason` is not OK, where the
+    FIT is undefined, and (t_e) where a model did not leave the domain."""
+
+    fit_gradient: np.ndarray  # (n, channel, 3) percent per unit
+    t_e_gradient: np.ndarray  # (n, 2, 3) T_s per unit
+    gradient_reason: np.ndarray  # (n,) `GradientReason`
+    fit: np.ndarray  # (n, channel) the differentiated solve's own FIT
+
+    def rows(self, rows: slice) -> Sensitivities:
+        return Sensitivities(*(getattr(self, k)[rows] for k in self.__dataclass_fields__))
+
+
+def solve_tangents(
+    engine: Engine, input_index: int, points: tuple, res: PointResults
+) -> Sensitivities:
+    """The derivatives at `points` (D, A, P arrays), which `res` holds the sweep's results of."""
+    from cylsweep.engine.engine import FIRST_STEP
+
+    plan = engine.plan
+    D, A, P = (np.asarray(x, dtype=float) for x in points)
+    n = len(D)
+    t_u = float(plan.durations[input_index])
+    budget = plan.fallback_after if plan.fallback_after is not None else plan.settings.max_steps
+    kernel = tangent_kernel(
+        plan.forms,
+        plan.settings.method,
+        int(budget),
+        initial_state_of(plan.job),
+        engine.point_batching,
+    )
+    u = np.stack([np.log10(D), A, np.log10(P)], -1)
+    # A point of the fallback, and a padding lane, get t_u = 0: nothing to solve.
+    lane_t_u = np.where(res.solver_pass == 0, t_u, 0.0)
+    size = engine.call_size
+    calls = []
+    for start in range(0, n, size):
+        rows = np.arange(start, min(start + size, n))
+        idx = padded(rows, size)
+        t = np.where(np.arange(size) < len(rows), lane_t_u[idx], 0.0)
+        calls.append((u[idx], t, np.full(size, FIRST_STEP * t_u)))
+    controls = Controls.from_settings(plan.settings, t_u)
+    raw = engine.queue.map(kernel, (plan.signals[input_index],), calls, (controls,))
+    out = {k: np.concatenate([np.asarray(getattr(r, k)) for r in raw])[:n] for k in _FIELDS}
+    return sensitivities_of(out, res, t_u)
+
+
+_FIELDS = (
+    "s1", "s2", "err", "shift", "t_fit", "t_e", "status",
+    "d_s1", "d_s2", "d_err", "d_t_fit", "d_t_e", "second_margin",
+)  # fmt: skip
+
+
+def sensitivities_of(out: dict[str, np.ndarray], res: PointResults, t_u: float) -> Sensitivities:
+    """`Sensitivities` from the tangent kernel's lanes `out` and the sweep's results `res`."""
+    from cylsweep.solve.fit import fit_from_integrals
+
+    fit, _ = fit_from_integrals(out["s1"], out["s2"], out["err"], out["shift"], out["t_fit"])
+    d_fit = fit_tangent(
+        out["s1"], out["s2"], out["err"], out["t_fit"],
+        out["d_s1"], out["d_s2"], out["d_err"], out["d_t_fit"],
+    )  # fmt: skip
+    defined = res.fit_reason == int(FitReason.OK)  # (n, channel)
+    d_fit = np.where(defined[..., None], d_fit, np.nan)
+    status = out["status"].astype(np.uint8)
+    left = (status >= FIRST_LEFT_DOMAIN) & (status < int(Status.STALLED))
+    d_t_e = np.where(left[..., None], out["d_t_e"], np.nan)
+    finite = np.all(np.isfinite(d_fit) | ~defined[..., None], axis=(1, 2)) & np.all(
+        np.isfinite(d_t_e) | ~left[..., None], axis=(1, 2)
+    )
+    reason = gradient_reasons(
+        status, res.status, out["t_e"], t_u, out["second_margin"], res.solver_pass, finite
+    )
+    bad = reason != int(GradientReason.OK)
+    return Sensitivities(
+        fit_gradient=np.where(bad[:, None, None], np.nan, d_fit),
+        t_e_gradient=np.where(bad[:, None, None], np.nan, d_t_e),
+        gradient_reason=reason,
+        fit=np.where(bad[:, None], np.nan, fit),
+    )
