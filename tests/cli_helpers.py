@@ -26,6 +26,7 @@ COMMANDS = [
     "fitmap",
     "worst",
     "certify",
+    "sobol",
     "report",
     "bench",
     "validate",

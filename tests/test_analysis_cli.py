@@ -229,6 +229,20 @@ def test_worst_json_grid_and_refined_worst(sweep, capsys):
     g, r = data["grid_worst"], data["refined_worst"]
     check_grid_worst(sweep, g, "min")
     check_refined(sweep, r, g, "min")
+    # the gradient search, from the same starts, is reported beside the compass search
+    for entry in data["per_input"]:
+        check_refined(sweep, entry["gradient_worst"], entry["grid_worst"], "min")
+        assert entry["gradient_worst"]["source"] == "gradient search"
+        c = entry["comparison"]
+        assert c["gradient_solves"] == entry["gradient_worst"]["search"]["solves"] > 0
+        assert c["compass_solves"] == entry["refined_worst"]["search"]["evaluations"]
+        assert c["fit_difference"] == pytest.approx(
+            entry["gradient_worst"]["fit"] - entry["refined_worst"]["fit"], rel=1e-12
+        )
+        assert c["agree"] == (abs(c["fit_difference"]) <= 0.01 and c["distance_in_grid_cells"] <= 1)
+    assert data["gradient_worst"]["fit"] == min(
+        e["gradient_worst"]["fit"] for e in data["per_input"]
+    )
     assert np.isfinite(data["max_displacement_error_mm"])
     assert data["max_displacement_error_mm"] >= 0
     figures = [Path(f) for f in data["figures"]]
@@ -264,9 +278,11 @@ def test_worst_of_one_channel(sweep, capsys):
         "s",
         "--format",
         "svg,png",
+        "--no-gradient",
     )
     assert rc == 0, err
     data = json.loads(out)
+    assert "gradient_worst" not in data and "gradient_worst" not in data["per_input"][0]
     check_grid_worst(sweep, data["grid_worst"], "s")
     check_refined(sweep, data["refined_worst"], data["grid_worst"], "s")
     figures = sorted(Path(f) for f in data["figures"])
@@ -274,7 +290,9 @@ def test_worst_of_one_channel(sweep, capsys):
     assert not is_blank(figures[0])
     assert ET.parse(figures[1]).getroot().tag.endswith("svg")
     # PNG alone again: the SVG, no longer drawn, goes
-    rc, out, err = cli(capsys, "worst", sweep.h5, "-o", sweep.out, "--sample", 4, "--channel", "s")
+    rc, out, err = cli(
+        capsys, "worst", sweep.h5, "-o", sweep.out, "--sample", 4, "--channel", "s", "--no-gradient"
+    )
     assert rc == 0, err
     assert figures[0].is_file() and not figures[1].exists()
 

@@ -160,7 +160,10 @@ def test_ctrl_c_keeps_the_finished_tiles_and_says_how_to_continue(tmp_path):
     from cli_helpers import CYLSWEEP, ENV
     from sweep_helpers import done_count
 
-    job = write_job(tmp_path, "ctrlc", **KILL_JOB)  # one window of 18 one-point tiles
+    # 18 one-point tiles, each its own window: the tiles are written one solve apart, so the
+    # run is still going when the third is on disk (in one window the 18 writes follow each
+    # other within milliseconds, and a loaded machine saw the run end before the signal).
+    job = write_job(tmp_path, "ctrlc", **KILL_JOB, window_size=1)
     out = tmp_path / "ctrlc.h5"
     proc = subprocess.Popen(
         [*CYLSWEEP, "run", str(job), "-q"],

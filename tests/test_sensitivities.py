@@ -179,3 +179,19 @@ def test_a_file_without_sensitivities_has_no_parameter_dimension(tmp_path, capsy
 
     with h5py.File(tmp_path / "job.h5") as f:
         assert "parameter" not in f and "fit_gradient" not in f
+
+
+def test_the_gradient_search_finds_the_worst_case_of_the_seeds_box():
+    """L-BFGS-B with forward-mode gradients, from the lowest point of the committed 4^3
+    reference grid at f* = 0.15, reaches the worst case that the compass search found on the
+    32^3 paper grid: -174.47 % at (1.327, 0.6528, 1) (docs/findings.md §3)."""
+    from cylsweep.analysis.evaluate import PointEvaluator
+    from cylsweep.analysis.worst import refine_by_gradient
+    from cylsweep.store.reader import load
+
+    rf = load("results/reference/coarse.h5")
+    got = refine_by_gradient(rf, PointEvaluator(rf.job), "min", FAST, starts=1)
+    assert got["fit"] == pytest.approx(-174.47, abs=0.01)
+    assert got["P"] == pytest.approx(1.0)  # on the P* = 1 face of the box
+    assert (got["D"], got["A"]) == (pytest.approx(1.327, rel=0.01), pytest.approx(0.6528, rel=0.01))
+    assert 0 < got["search"]["solves"] <= 60

@@ -24,7 +24,13 @@ import matplotlib
 
 from cylsweep.analysis import certificate, fitmap, mapdraw, responses, sobol
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
-from cylsweep.analysis.worst import channel_value, grid_worst, refine
+from cylsweep.analysis.worst import (
+    channel_value,
+    compare_searches,
+    grid_worst,
+    refine,
+    refine_by_gradient,
+)
 from cylsweep.errors import AnalysisError
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
 from cylsweep.plumbing.figures import FORMATS, save
@@ -362,12 +368,16 @@ class Session:
         max_iterations: int = 40,
         formats: Sequence[str] = ("png",),
         reuse: bool = False,
+        gradient: bool = True,
     ) -> dict[str, Any]:
         """The lowest FIT of the file, refined off the grid: `cylsweep worst`.
 
         For each input, a direct search starts from its lowest grid points and re-solves
-        off-grid points; the lowest of all is checked again at tighter and at
-        MATLAB-default-like tolerances, and its responses are drawn densely sampled in
+        off-grid points, and (`gradient`) L-BFGS-B with forward-mode gradients starts from
+        the same points (`worst.refine_by_gradient`); both are reported, with the solves
+        each needed and whether they agree (`gradient_worst`, `comparison`). The compass
+        search's lowest of all is checked again at tighter and at MATLAB-default-like
+        tolerances, and its responses are drawn densely sampled in
         the units of `theta`. The search is cached in `worst_<channel>.json` and the dense
         responses in `worst_<channel>_dense.json`; the report and figure go to
         `worst_<channel>_report.json` and `worst_<channel>_responses`, and what was drawn
@@ -386,6 +396,7 @@ class Session:
         - `reuse`: return the report recorded as up to date, figures and all, for the same
           file, search, θ, uncertainty and formats, instead of drawing again (the report's
           way).
+        - `gradient`: run the gradient search as well as the compass search.
 
         **Returns:** a JSON-ready report: the grid and refined worst points (overall and per
         input), the FIT changes at the other tolerances, the largest displacement error
@@ -403,8 +414,9 @@ class Session:
         self.refuse_foreign(self.worst_targets(channel), "worst")
         with self.writing():
             return self._worst(
-                channel, theta or EXPERIMENT_THETA, sample, max_iterations, formats, reuse
-            )
+                channel, theta or EXPERIMENT_THETA, sample, max_iterations, formats, reuse,
+                gradient,
+            )  # fmt: skip
 
     def _worst(
         self,
@@ -414,13 +426,16 @@ class Session:
         max_iterations: int,
         formats: tuple[str, ...],
         reuse: bool,
+        gradient: bool,
     ) -> dict[str, Any]:
         cert = self.certify(sample)
-        search_key = _key(self.rf, channel=channel, max_iterations=max_iterations)
+        search_key = _key(
+            self.rf, channel=channel, max_iterations=max_iterations, gradient=gradient
+        )
         search, _ = cached(
             self.out_dir / f"worst_{channel}.json",
             search_key,
-            lambda: self._search(channel, max_iterations),
+            lambda: self._search(channel, max_iterations, gradient),
         )
         refined = search["refined_worst"]
         uncertainty = max(
@@ -497,7 +512,7 @@ class Session:
         value, _ = cached(self._dense_file(channel), key, solve)
         return Evaluation.from_json(value)
 
-    def _search(self, channel: str, max_iterations: int) -> dict[str, Any]:
+    def _search(self, channel: str, max_iterations: int, gradient: bool) -> dict[str, Any]:
         rf = self.rf
         per_input = []
         for i in range(rf.n_inputs):
@@ -512,10 +527,23 @@ class Session:
                 max_iterations=max_iterations,
                 progress=self.progress,
             )
-            per_input.append({"grid_worst": g, "refined_worst": refined})
+            entry = {"grid_worst": g, "refined_worst": refined}
+            if gradient:
+                entry["gradient_worst"] = refine_by_gradient(
+                    rf, self.evaluator, channel, i, progress=self.progress
+                )
+                entry["comparison"] = compare_searches(rf, refined, entry["gradient_worst"])
+            per_input.append(entry)
         overall = grid_worst(rf, channel)
         best = min(per_input, key=lambda e: e["refined_worst"]["fit"])
         refined = best["refined_worst"]
+        by_gradient: dict[str, Any] = {}
+        if gradient:
+            lowest = min(per_input, key=lambda e: e["gradient_worst"]["fit"])["gradient_worst"]
+            by_gradient = {
+                "gradient_worst": lowest,
+                "comparison": compare_searches(rf, refined, lowest),
+            }
         checks = {}
         for key, tol in (("tighter", tighter(rf.job)), ("matlab", MATLAB_DEFAULTS)):
             self.progress.stage(f"worst: the refined worst at {tol.label} tolerances")
@@ -531,4 +559,5 @@ class Session:
             "refined_tighter_change": abs(checks["tighter"] - refined["fit"]),
             "refined_fit_matlab": checks["matlab"],
             "refined_matlab_change": abs(checks["matlab"] - refined["fit"]),
+            **by_gradient,
         }

@@ -16,6 +16,8 @@ import numpy as np
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.engine import Engine
+from cylsweep.engine.tangents import solve_tangents
+from cylsweep.model.equations import CHANNELS
 from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import min_over_channels
@@ -79,6 +81,27 @@ class Evaluation:
         )
 
 
+@dataclass
+class GradientEvaluation:
+    """FIT and its derivatives along (log10 D*, A*, log10 P*) at n points, from the
+    differentiated solve (`cylsweep.engine.tangents`)."""
+
+    fit: np.ndarray  # (n, channel)
+    fit_gradient: np.ndarray  # (n, channel, 3)
+    gradient_reason: np.ndarray  # (n,) `GradientReason`
+
+    def channel(self, channel: str) -> tuple[np.ndarray, np.ndarray]:
+        """(value (n,), gradient (n, 3)) of one channel, or of "min": the gradient of the
+        channel with the lowest FIT (NaN where no FIT is defined)."""
+        if channel != "min":
+            k = CHANNELS.index(channel)
+            return self.fit[:, k], self.fit_gradient[:, k]
+        value = min_over_channels(self.fit)
+        lowest = np.argmin(np.where(np.isfinite(self.fit), self.fit, np.inf), axis=1)
+        grad = np.take_along_axis(self.fit_gradient, lowest[:, None, None], axis=1)[:, 0]
+        return value, np.where(np.isfinite(value)[:, None], grad, np.nan)
+
+
 class PointEvaluator:
     """Solves the pair at arbitrary (D*, A*, P*) for one job, at chosen tolerances.
 
@@ -140,3 +163,13 @@ class PointEvaluator:
             times=plan.times[input_index],
             solver_pass=res.solver_pass,
         )
+
+    def with_gradient(self, input_index: int, D: Any, A: Any, P: Any) -> GradientEvaluation:
+        """The FIT and its derivatives at the points, at the job's own settings: the sweep's
+        solve, then the differentiated one (`engine.tangents.solve_tangents`)."""
+        engine = self._engine(None, None)
+        points = tuple(np.asarray(x, dtype=float).ravel() for x in (D, A, P))
+        res = engine.solve_points(input_index, *points)
+        sens = solve_tangents(engine, input_index, points, res)
+        self.progress.solved(len(res.t_fit))
+        return GradientEvaluation(sens.fit, sens.fit_gradient, sens.gradient_reason)

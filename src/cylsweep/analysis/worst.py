@@ -1,9 +1,16 @@
-"""The worst case: the grid's lowest FIT, refined by a direct search between the grid points.
+"""The worst case: the grid's lowest FIT, refined by a direct search between the grid points,
+and by a bounded gradient method.
 
-The search runs in (log10 D*, A*, log10 P*) — each axis in the coordinate its grid is spaced
-in — inside the grid's bounds, from the lowest grid points of the chosen input that are not
-neighbours of each other. The objective is the FIT of the chosen channel (by default the
-minimum over the five), solved by the sweep's own engine at the sweep's tolerances.
+Both searches run in (log10 D*, A*, log10 P*) — each axis in the coordinate its grid is
+spaced in — inside the grid's bounds, from the lowest grid points of the chosen input that
+are not neighbours of each other. The objective is the FIT of the chosen channel (by default
+the minimum over the five), solved by the sweep's own engine at the sweep's tolerances.
+
+- `refine`: the batched compass search (`cylsweep.analysis.search`), no derivatives.
+- `refine_by_gradient`: scipy's L-BFGS-B on the box, with the FIT's gradient from the
+  forward-mode differentiated solve (`cylsweep.engine.tangents`): one solve with three
+  tangents per evaluation. Where the derivative is undefined (a stall, a change of exit
+  kind, `GradientReason`), the start stops at the best point it has seen, and says so.
 """
 
 from __future__ import annotations
@@ -216,3 +223,110 @@ def refine(
         "history": result.history,
     }
     return refined, result
+
+
+class _UndefinedDerivativeError(Exception):
+    """The objective's derivative is undefined at a point (its `GradientReason`)."""
+
+
+def refine_by_gradient(
+    rf: ResultFile,
+    evaluator: PointEvaluator,
+    channel: str,
+    input_index: int,
+    starts: int = 3,
+    max_evaluations: int = 60,
+    progress: ProgressMeter = NO_PROGRESS,
+) -> dict[str, Any]:
+    """L-BFGS-B for the lowest FIT of one input, from the same starts as `refine`, with the
+    forward-mode gradient; the record of the best point found, as `refine` gives it."""
+    from scipy.optimize import minimize
+
+    from cylsweep.solve.tangent import GradientReason, gradient_along
+
+    space = SearchSpace.of(rf)
+    seeds = separated_minima(rf.values(channel)[input_index], starts)
+    if not seeds:
+        raise AnalysisError(f"{rf.path}: no defined FIT for input {input_index}")
+    searched = space.spacing > 0
+    best: dict[str, Any] = {"value": np.inf, "u": None}
+    runs: list[dict[str, Any]] = []
+    evaluations = 0
+
+    def objective(active: np.ndarray, base: np.ndarray) -> tuple[float, np.ndarray]:
+        nonlocal evaluations
+        u = base.copy()
+        u[searched] = active
+        dap = space.from_search(u)
+        got = evaluator.with_gradient(input_index, dap[:, 0], dap[:, 1], dap[:, 2])
+        evaluations += 1
+        value, grad = got.channel(channel)
+        if np.isfinite(value[0]) and value[0] < best["value"]:
+            best.update(value=float(value[0]), u=u)
+        progress.stage(
+            f"worst: input {input_index}, gradient search, {evaluations} solves, "
+            f"best FIT {best['value']:.4g} %"
+        )
+        reason = int(got.gradient_reason[0])
+        if reason != int(GradientReason.OK) or not np.all(np.isfinite(grad)):
+            raise _UndefinedDerivativeError(GradientReason(reason).name.lower())
+        return float(value[0]), gradient_along(grad, dap, space.log)[0][searched]
+
+    bounds = list(zip(space.lower[searched], space.upper[searched], strict=True))
+    grid = np.array([[rf.D[d], rf.A[a], rf.P[p]] for d, a, p in seeds])
+    for start in space.to_search(grid):
+        before = evaluations
+        try:
+            res = minimize(
+                objective,
+                start[searched],
+                args=(start,),
+                jac=True,
+                method="L-BFGS-B",
+                bounds=bounds,
+                options={"maxfun": max_evaluations, "ftol": 1e-12, "gtol": 1e-6},
+            )
+            run = {"message": str(res.message), "iterations": int(res.nit)}
+        except _UndefinedDerivativeError as exc:
+            run = {"message": f"stopped where the derivative is undefined ({exc})"}
+        runs.append({**run, "solves": evaluations - before})
+    if best["u"] is None:
+        raise AnalysisError(f"{rf.path}: the gradient search found no defined FIT")
+    D, A, P = space.from_search(best["u"])[0]
+    ev = evaluator(input_index, [D], [A], [P])
+    record = location(
+        rf, input_index, D, A, P, channel, channel_value(ev, channel)[0], ev.fit[0],
+        ev.status[0], ev.t_e[0], ev.t_fit[0], "gradient search",
+    )  # fmt: skip
+    record["search"] = {
+        "method": "L-BFGS-B on the box with forward-mode gradients, in "
+        + ", ".join(
+            f"log10 {a}*" if lg else f"{a}*" for a, lg in zip(AXES, space.log, strict=True)
+        ),
+        "starts": [[float(rf.D[d]), float(rf.A[a]), float(rf.P[p])] for d, a, p in seeds],
+        "solves": evaluations,
+        "runs": runs,
+        "best_fit_of_differentiated_solve": best["value"],
+    }
+    return record
+
+
+def compare_searches(
+    rf: ResultFile, compass: dict[str, Any], gradient: dict[str, Any]
+) -> dict[str, Any]:
+    """How the two refinements of one input compare: FIT, solves, and whether they agree
+    (their FITs within 0.01 % and their points within one grid cell of each other)."""
+    space = SearchSpace.of(rf)
+    u = space.to_search(np.array([[r["D"], r["A"], r["P"]] for r in (compass, gradient)]))
+    spacing = np.where(space.spacing > 0, space.spacing, np.inf)  # a degenerate axis: 0 cells
+    cells = np.abs(u[0] - u[1]) / spacing
+    difference = float(gradient["fit"] - compass["fit"])
+    return {
+        "compass_fit": compass["fit"],
+        "gradient_fit": gradient["fit"],
+        "compass_solves": compass["search"]["evaluations"],
+        "gradient_solves": gradient["search"]["solves"],
+        "fit_difference": difference,
+        "distance_in_grid_cells": float(np.max(cells)),
+        "agree": bool(abs(difference) <= 0.01 and np.max(cells) <= 1.0),
+    }

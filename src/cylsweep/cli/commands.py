@@ -219,6 +219,7 @@ def worst(args: argparse.Namespace) -> int:
             theta=_theta(block),
             sample=args.sample,
             formats=_items(args.format) or [],
+            gradient=not args.no_gradient,
         )
     if args.json:
         print(json.dumps(out, indent=2))
@@ -250,6 +251,71 @@ def sobol(args: argparse.Namespace) -> int:
         return 0
     print(format.sobol(s.rf.path, out))
     print(f"  written to {s.out_dir / f'sobol_{args.channel}.json'}")
+    return 0
+
+
+def boundary(args: argparse.Namespace) -> int:
+    from cylsweep.config.job import load_job
+    from cylsweep.config.overrides import with_command_line
+
+    job, _ = load_job(args.config)
+    job = with_command_line(job, args.executor, args.cluster, args.scheduler)
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other; choose one")
+    inputs = None
+    if args.input is not None:
+        try:
+            inputs = [int(i) for i in _items(args.input) or []]
+        except ValueError:
+            raise UsageError(f"--input {args.input!r}: give input indices, e.g. 0,1") from None
+    from cylsweep.names import FIGURE_FORMATS as FORMATS
+
+    formats = _items(args.format) or ["png"]
+    unknown = sorted(set(formats) - set(FORMATS))
+    if unknown:
+        raise UsageError(f"--format {','.join(unknown)}: choose of {', '.join(FORMATS)}")
+    output = Path(args.output or Path(job.output).with_name(Path(job.output).stem + "_boundary.h5"))
+    figures = [
+        output.with_name(f"{output.stem}_input{i}.{fmt}")
+        for i in (inputs if inputs is not None else range(len(job.inputs)))
+        for fmt in formats
+    ]
+    clobbered = [f for f in figures if f.exists()]
+    if clobbered and not (args.overwrite or args.resume):
+        raise UsageError(f"{clobbered[0]} exists; pass --overwrite to replace the search")
+    if job.executor.kind in ("dask", "slurm"):
+        from cylsweep.run.executors.dask import prepare_driver
+
+        prepare_driver()  # before JAX starts here
+    from cylsweep.run.boundary import BoundarySpec
+
+    spec = BoundarySpec(level=args.level, channel=args.channel, base=args.base, levels=args.levels)
+    _start_jax()
+    from cylsweep.analysis.boundary import BoundaryFile, draw
+    from cylsweep.plumbing.figures import save
+    from cylsweep.run.boundary import find_boundary
+
+    with _steps("boundary") as steps:
+        record = find_boundary(
+            job,
+            spec,
+            output,
+            inputs=inputs,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            progress=steps,
+        )
+        bf = BoundaryFile.open(output)
+        written = []
+        for entry in record["inputs"]:
+            steps.stage(f"boundary: drawing input {entry['input']}")
+            stem = output.with_name(f"{output.stem}_input{entry['input']}")
+            written += save(draw(bf, entry["input"]), stem, formats)
+    record["figures"] = [str(p) for p in written]
+    if args.json:
+        print(json.dumps(record, indent=2))
+        return 0
+    print(format.boundary(record))
     return 0
 
 

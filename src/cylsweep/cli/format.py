@@ -97,10 +97,17 @@ def worst(path: Any, channel: str, out: dict[str, Any]) -> str:
     for e in out["per_input"]:
         g, r = e["grid_worst"], e["refined_worst"]
         lines.append(
-            f"  input {g['input']} ({g['input_label']}): grid {g['fit']:.4f} %, refined "
-            f"{r['fit']:.4f} % in {r['search']['iterations']} iterations, "
-            f"{r['search']['batched_calls']} batched calls"
+            f"  input {g['input']} ({g['input_label']}): grid {g['fit']:.4f} %, compass "
+            f"{r['fit']:.4f} % in {r['search']['evaluations']} solves "
+            f"({r['search']['batched_calls']} batched calls)"
         )
+        if "comparison" in e:
+            c = e["comparison"]
+            lines.append(
+                f"    gradient (L-BFGS-B) {c['gradient_fit']:.4f} % in {c['gradient_solves']} "
+                f"solves with tangents; {'agrees' if c['agree'] else 'differs'} "
+                f"(ΔFIT {c['fit_difference']:+.2g} %, {c['distance_in_grid_cells']:.2g} cells)"
+            )
     lines += [
         f"  refined worst at 100x tighter tolerances: {out['refined_fit_tighter']:.4f} %, "
         f"at MATLAB-default-like tolerances: {out['refined_fit_matlab']:.4f} %",
@@ -200,3 +207,22 @@ def point(out: dict[str, Any]) -> str:
             f"  files: {', '.join(out['files'])}",
         ]
     )
+
+
+def boundary(record: dict[str, Any]) -> str:
+    """The boundary search (`cylsweep boundary`)."""
+    lines = [
+        f"{record['output']}: FIT {record['channel']} = {record['level']:g} %, lattice "
+        f"{2 ** record['base'] + 1} -> {2 ** (record['base'] + record['levels']) + 1} per axis, "
+        f"{record['wall_s']:.1f} s"
+    ]
+    for entry in record["inputs"]:
+        last = entry["rounds"][-1]
+        estimate = last["estimated_error"]
+        lines.append(
+            f"  input {entry['input']}: {entry['points']} points in {len(entry['rounds'])} "
+            f"rounds, {last['crossings']} crossings, estimated error "
+            + ("n/a" if estimate is None else f"{estimate:.2g} of the box")
+        )
+    lines.append(f"  figures: {', '.join(record['figures'])}")
+    return "\n".join(lines)

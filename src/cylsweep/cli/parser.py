@@ -164,7 +164,16 @@ def build_parser() -> CommandLine:
         f"{', '.join(CHANNEL_CHOICES)} (default: all)",
     )
     worst = _analysis_parser(
-        add, "worst", "worst FIT on the grid, refined by a direct search", commands.worst
+        add,
+        "worst",
+        "worst FIT on the grid, refined by a direct search and by a gradient method",
+        commands.worst,
+    )
+    worst.add_argument(
+        "--no-gradient",
+        action="store_true",
+        help="refine by the compass search only, not also by L-BFGS-B with forward-mode "
+        "gradients (which compiles the differentiated solve first)",
     )
     worst.add_argument(
         "--channel",
@@ -205,6 +214,62 @@ def build_parser() -> CommandLine:
         help="base samples per input, a power of two; 5 solves each (default 512)",
     )
     sobol.add_argument("--seed", type=int, default=0, help="seed of the sample and bootstrap")
+
+    boundary = add(
+        "boundary",
+        help="where FIT = LEVEL over the job's box, found by adaptive sampling with gradients",
+    )
+    boundary.add_argument("config", help="YAML job file: its box, inputs and solver")
+    boundary.add_argument(
+        "--level", type=float, default=90.0, help="the FIT level in %% (default 90)"
+    )
+    boundary.add_argument(
+        "--channel",
+        default="min",
+        choices=CHANNEL_CHOICES,
+        help="channel whose FIT is compared with the level (default: the minimum)",
+    )
+    boundary.add_argument(
+        "--input",
+        metavar="I,J",
+        help="the job's inputs to search, comma-separated indices (default: all)",
+    )
+    boundary.add_argument(
+        "--base",
+        type=int,
+        default=3,
+        help="first round: 2^BASE + 1 points per axis (default 3: 9)",
+    )
+    boundary.add_argument(
+        "--levels",
+        type=int,
+        default=3,
+        help="refinements after it: the finest lattice has 2^(BASE + LEVELS) + 1 points per "
+        "axis (default 3: 65)",
+    )
+    boundary.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        help="the search's result file (default: the job's output with _boundary); its "
+        "figures go beside it, FILE-stem_input<I>.png",
+    )
+    boundary.add_argument("--resume", action="store_true", help="continue an interrupted search")
+    boundary.add_argument(
+        "--overwrite", action="store_true", help="replace an existing search and its figures"
+    )
+    boundary.add_argument(
+        "--executor",
+        choices=EXECUTOR_KINDS,
+        help="where points are solved: this process (default), a Dask cluster, or SLURM jobs",
+    )
+    boundary.add_argument(
+        "--cluster", metavar="local:N", help="a Dask LocalCluster of N worker processes"
+    )
+    boundary.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    boundary.add_argument("--json", action="store_true", help="print one JSON object")
+    _format_option(boundary)
+    boundary.set_defaults(func=commands.boundary)
 
     report = add("report", help="one self-contained HTML page of a sweep")
     report.add_argument("results", help="HDF5 result file of `cylsweep run`")

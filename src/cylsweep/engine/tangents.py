@@ -111,3 +111,31 @@ def sensitivities_of(out: dict[str, np.ndarray], res: PointResults, t_u: float) 
         gradient_reason=reason,
         fit=np.where(bad[:, None], np.nan, fit),
     )
+
+
+def solve_with_tangents(
+    engine: Engine, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The sweep's results and derivatives at arbitrary points, as the result file's per-point
+    variables hold them (`cylsweep.store.layout`, trajectories left out): per-point arrays
+    (n, ...), per-model ones (model, n, ...) in `MODELS` order."""
+    points = tuple(np.asarray(x, dtype=float).ravel() for x in (D, A, P))
+    res = engine.solve_points(input_index, *points)
+    sens = solve_tangents(engine, input_index, points, res)
+    order = engine.plan.model_order
+
+    def per_model(x: np.ndarray) -> np.ndarray:
+        return np.moveaxis(x[:, order], 1, 0)
+
+    return {
+        "fit": res.fit,
+        "fit_reason": res.fit_reason,
+        "t_fit": res.t_fit,
+        "solver_pass": res.solver_pass,
+        "t_e": per_model(res.t_e),
+        "status": per_model(res.status).astype(np.uint8),
+        "num_steps": per_model(res.num_steps).astype(np.int64),
+        "fit_gradient": sens.fit_gradient,
+        "t_e_gradient": per_model(sens.t_e_gradient),
+        "gradient_reason": sens.gradient_reason,
+    }

@@ -34,7 +34,7 @@ from cylsweep.store.writer import ResultStore
 _log = logging.getLogger("cylsweep.run")
 
 
-def _provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
+def provenance_attrs(plan: Plan, where: dict[str, str]) -> dict[str, Any]:
     return {
         "title": f"cylsweep sweep {plan.job.name}",
         "config_yaml": _resolved_yaml(plan),
@@ -210,7 +210,7 @@ def run(
             layout=Layout.of(plan),
             resume=resume,
             overwrite=overwrite,
-            attrs=_provenance_attrs(plan, where),
+            attrs=provenance_attrs(plan, where),
             code=None if allow_other_version else provenance.code_id(),
             room=Room.for_file(need.file_bytes),
         )

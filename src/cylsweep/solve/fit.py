@@ -164,8 +164,8 @@ def fit_tangent(
     )
     t = np.asarray(duration, dtype=float)[..., None]
     dt = np.asarray(d_duration, dtype=float)[..., None, :]
-    spread2 = s2 - s1**2 / t
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        spread2 = s2 - s1**2 / t
         d_spread2 = d_s2 - 2 * (s1 / t)[..., None] * d_s1 + (s1**2 / t**2)[..., None] * dt
         ratio = np.sqrt(err / spread2)
         d_fit = -50.0 * ratio[..., None] * (d_err / err[..., None] - d_spread2 / spread2[..., None])

@@ -117,6 +117,23 @@ class TangentSolution(eqx.Module):
     second_margin: RealArray  # (2,) each model's second-smallest domain margin at its t_e
 
 
+#: Whether each coordinate of `PARAMETERS` is a log10.
+PARAMETER_LOG = (True, False, True)
+
+
+def gradient_along(grad: np.ndarray, dap: np.ndarray, log: tuple[bool, ...]) -> np.ndarray:
+    """Gradients (n, 3) along `PARAMETERS` as gradients along (D*, A*, P*) coordinates that
+    are each linear or log10 as `log` says (a grid's spacing, a search's coordinates), at the
+    points `dap` (n, 3) of (D*, A*, P*)."""
+    out = np.array(grad, dtype=float)
+    for k, (param_log, axis_log) in enumerate(zip(PARAMETER_LOG, log, strict=True)):
+        if param_log and not axis_log:  # d/dx = d/dlog10 x / (x ln 10)
+            out[:, k] = out[:, k] / (dap[:, k] * np.log(10.0))
+        elif axis_log and not param_log:  # d/dlog10 x = x ln 10 d/dx
+            out[:, k] = out[:, k] * dap[:, k] * np.log(10.0)
+    return out
+
+
 def theta_star_of(u: RealArray) -> ThetaStar:
     """θ* at u = (log10 D*, A*, log10 P*)."""
     return ThetaStar(10.0 ** u[0], u[1], 10.0 ** u[2])

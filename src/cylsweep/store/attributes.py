@@ -61,6 +61,15 @@ ATTRIBUTES: tuple[Attribute, ...] = (
         "trajectories_per_s", "number", "the finished runs' trajectories per second", "end of run"
     ),
     Attribute("complete", "flag", "1 once every point is done", "end of run"),
+    Attribute(
+        "boundary_search",
+        "json",
+        "a boundary search's file: its level, channel and lattice (`cylsweep boundary`)",
+        "creation",
+    ),
+    Attribute(
+        "boundary", "json", "the boundary search's record: rounds, points, estimate", "end of run"
+    ),
     Attribute("failed_tiles", "json", "the tiles that failed on every attempt", "end of run"),
     Attribute("mixed_versions", "flag", "1 if a resume let other code continue the file", "resume"),
 )

@@ -162,6 +162,7 @@ class ResultFile:
             "channel": len(CHANNELS),
             "sample": self.job.samples,
             "tile": self.tiles,
+            "parameter": 3,  # cylsweep.solve.tangent.PARAMETERS
         }
         return tuple(sizes[d] for d in variable.dims)
 

@@ -288,6 +288,63 @@ class ResultStore:
             self._write_failed(exc)
         self._done_points += tile.size
 
+    def write_points(self, input_index: int, index: np.ndarray, arrays: dict[str, Any]) -> None:
+        """Write the values of scattered points of one input, then mark them done (an
+        adaptive search's, `cylsweep.run.boundary`): block by block of the file's tiles
+        (its chunks), each touched block read, updated at its points and written back.
+
+        **Arguments:**
+
+        - `input_index`: the input the points belong to.
+        - `index`: (k, 3) grid indices along D, A, P.
+        - `arrays`: per-point variables by name, (k, ...) or, per model, (model, k, ...);
+          a name the file lacks is skipped.
+
+        **Raises:** `DiskFullError` as `write_tile`.
+        """
+        index = np.asarray(index, dtype=int).reshape(-1, 3)
+        if len(index) == 0:
+            return
+        f = self._datasets
+        block = np.array(json.loads(self.file.attrs["tile_block"]))
+        shape = np.array(f[DONE.name].shape[1:])
+        variables = [v for v in (*TILE_VARIABLES, DONE) if v.name in f]
+        values = {v.name: np.asarray(arrays[v.name]) for v in variables if v.name in arrays}
+        values[DONE.name] = np.ones(len(index), dtype=np.uint8)
+        self._check_room(sum(a.nbytes for a in values.values()))
+        corner = index // block
+        keys, inverse = np.unique(corner, axis=0, return_inverse=True)
+        try:
+            for t, key in enumerate(keys):
+                rows = np.flatnonzero(inverse.ravel() == t)
+                lo = key * block
+                hi = np.minimum(lo + block, shape)
+                region = (input_index, *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
+                local = tuple((index[rows] - lo).T)
+                for v in variables:
+                    if v.name not in values or v is DONE:
+                        continue
+                    where = (slice(None), *region) if v.per_model else region
+                    chunk = f[v.name][where]
+                    if v.per_model:
+                        chunk[(slice(None), *local)] = values[v.name][:, rows]
+                    else:
+                        chunk[local] = values[v.name][rows]
+                    f[v.name][where] = chunk
+            self.file.flush()
+            for t, key in enumerate(keys):  # done only once the data are on disk
+                rows = np.flatnonzero(inverse.ravel() == t)
+                lo = key * block
+                hi = np.minimum(lo + block, shape)
+                region = (input_index, *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
+                chunk = f[DONE.name][region]
+                chunk[tuple((index[rows] - lo).T)] = 1
+                f[DONE.name][region] = chunk
+            self.file.flush()
+        except (OSError, RuntimeError) as exc:
+            self._write_failed(exc)
+        self._done_points += len(index)
+
     def _check_room(self, need: int) -> None:
         free = free_bytes(self.path)
         need += self.room.margin

@@ -12,6 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numpy as np
+
 from cylsweep.plan.grid import Tile
 from cylsweep.plan.records import TileResult
 from cylsweep.plan.resolve import Plan
@@ -55,6 +57,18 @@ class Executor(Protocol):
         `progress` what the executor can tell: points as they finish inside a window
         (`solved`) and kernels as they are prepared (`stage`), where that happens in this
         process. The runner tells it of the tiles written."""
+        ...
+
+    def solve_points(
+        self,
+        plan: Plan,
+        input_index: int,
+        points: tuple[np.ndarray, np.ndarray, np.ndarray],
+        progress: ProgressMeter = NO_PROGRESS,
+    ) -> dict[str, np.ndarray]:
+        """The per-point variables and derivatives at arbitrary points (D, A, P) of one input
+        of `plan`, as `cylsweep.engine.tangents.solve_with_tangents` gives them: what an
+        adaptive search (`cylsweep.run.boundary`) asks for, round by round."""
         ...
 
     def close(self) -> None: ...

@@ -47,6 +47,8 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import numpy as np
+
 from cylsweep.config.job import (
     ExecutorSpec,
     SecuritySpec,
@@ -57,6 +59,7 @@ from cylsweep.config.loading import read_yaml_text
 from cylsweep.engine.devices import backend_started, describe, sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.engine.process import prepare
+from cylsweep.engine.tangents import solve_with_tangents
 from cylsweep.errors import ExecutorError
 from cylsweep.plan.grid import Tile
 from cylsweep.plan.records import TileResult
@@ -160,6 +163,15 @@ def solve_window(config_yaml: str, window_index: int) -> list[dict[str, Any]]:
         {"tile": r.tile.index, "data": r.data, "stats": r.stats, "finished": finished}
         for r in results
     ]
+
+
+def solve_point_batch(
+    config_yaml: str, input_index: int, D: np.ndarray, A: np.ndarray, P: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The task of an adaptive search: arbitrary points of one input, with derivatives."""
+    prepare_worker()
+    _, engine = _engine(config_yaml)
+    return solve_with_tangents(engine, input_index, D, A, P)
 
 
 def worker_description() -> str:
@@ -354,6 +366,47 @@ class DaskExecutor:
             finally:
                 future.release()
         return failures
+
+    #: Points per task of `solve_points`: enough to fill a batch, few enough to spread.
+    POINTS_PER_TASK = 256
+
+    def solve_points(
+        self,
+        plan: Plan,
+        input_index: int,
+        points: tuple[np.ndarray, np.ndarray, np.ndarray],
+        progress: ProgressMeter = NO_PROGRESS,
+    ) -> dict[str, np.ndarray]:
+        """`LocalExecutor.solve_points` on the cluster: the points in tasks of
+        `POINTS_PER_TASK`, results joined in their order. A task that fails on every
+        attempt raises `ExecutorError` (an adaptive search cannot go on without it)."""
+        assert self.client is not None
+        text = resolved_yaml(plan)
+        D, A, P = (np.asarray(x, dtype=float).ravel() for x in points)
+        starts = range(0, len(D), self.POINTS_PER_TASK)
+        futures = [
+            self.client.submit(
+                solve_point_batch,
+                text,
+                input_index,
+                *(x[k : k + self.POINTS_PER_TASK] for x in (D, A, P)),
+                retries=self.spec.retries,
+                pure=False,
+            )
+            for k in starts
+        ]
+        parts = []
+        for future in futures:
+            try:
+                parts.append(future.result())
+            except (Exception, CancelledError) as exc:
+                raise ExecutorError(f"a batch of points failed: {one_line(exc)}") from None
+            progress.solved(len(next(iter(parts[-1].values()))))
+        per_model = {"t_e", "status", "num_steps", "t_e_gradient"}
+        return {
+            k: np.concatenate([p[k] for p in parts], axis=1 if k in per_model else 0)
+            for k in parts[0]
+        }
 
     def close(self) -> None:
         if self.client is not None:

@@ -1,0 +1,253 @@
+"""Adaptive sampling of a level set, FIT = level, on a dyadic lattice over a job's box.
+
+The box is the unit cube in the job's own axis coordinates (log10 for a logspace axis),
+carrying a lattice of 2^(base + levels) intervals per axis. Round 0 solves the 2^base + 1
+points per axis of the coarsest level; round k solves, inside every cell of level k - 1
+that the level set may cross, the points of level k (the cell's 27 points at half its
+side). A cell is crossed when its corners do not all lie on one side of the level
+(undefined values count as a side of their own), or when the first-order model of any
+corner (its value and gradient) reaches the level inside the cell: the gradients find a
+fold of the level set between corners that agree.
+
+The level set is then located on each *leaf edge* (two solved lattice points whose
+midpoint was not solved) where the values straddle the level: by cubic Hermite
+interpolation where both ends have a gradient, linearly otherwise. `crossings` gives those
+points; the difference of the two interpolations is the estimate of their error.
+
+Everything here is numpy on the lattice's index space; what a value is and how it is
+solved is the caller's (`cylsweep.run.boundary`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cylsweep.model.equations import CHANNELS
+from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.tangent import gradient_along
+
+#: The eight corners of a cell, as 0/1 offsets.
+CORNERS = np.array(list(itertools.product((0, 1), repeat=3)))
+#: The 27 points of a cell at half its side, as 0/1/2 offsets.
+HALVES = np.array(list(itertools.product((0, 1, 2), repeat=3)))
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """2^(base + levels) intervals per axis of the unit cube; round k samples at stride
+    2^(levels - k)."""
+
+    base: int = 3
+    levels: int = 3
+
+    @property
+    def n(self) -> int:
+        """Intervals per axis at the finest level (points: n + 1)."""
+        return 2 ** (self.base + self.levels)
+
+    def stride(self, level: int) -> int:
+        return 2 ** (self.levels - level)
+
+    def unit(self, index: np.ndarray) -> np.ndarray:
+        """Unit-cube coordinates of lattice indices (k, 3)."""
+        return np.asarray(index, dtype=float) / self.n
+
+
+@dataclass
+class Samples:
+    """What is known at the lattice's points: solved or not, the value, its gradient in
+    unit-cube coordinates (NaN where undefined)."""
+
+    lattice: Lattice
+    solved: np.ndarray = field(init=False)
+    value: np.ndarray = field(init=False)
+    gradient: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        m = self.lattice.n + 1
+        self.solved = np.zeros((m, m, m), dtype=bool)
+        self.value = np.full((m, m, m), np.nan)
+        self.gradient = np.full((m, m, m, 3), np.nan)
+
+    def put(self, index: np.ndarray, value: np.ndarray, gradient: np.ndarray) -> None:
+        i = tuple(np.asarray(index).T)
+        self.solved[i] = True
+        self.value[i] = value
+        self.gradient[i] = gradient
+
+    @property
+    def count(self) -> int:
+        return int(self.solved.sum())
+
+
+def first_points(lattice: Lattice) -> np.ndarray:
+    """(k, 3) lattice indices of round 0: every point at the coarsest stride."""
+    axis = np.arange(0, lattice.n + 1, lattice.stride(0))
+    return np.array(list(itertools.product(axis, axis, axis)))
+
+
+def first_cells(lattice: Lattice) -> np.ndarray:
+    """(m, 3) lower corners of the cells of level 0."""
+    s = lattice.stride(0)
+    axis = np.arange(0, lattice.n, s)
+    return np.array(list(itertools.product(axis, axis, axis)))
+
+
+def _side(values: np.ndarray, level: float) -> np.ndarray:
+    """0 below, 1 at or above, 2 undefined."""
+    return np.where(np.isnan(values), 2, (values >= level).astype(int))
+
+
+def crossed(samples: Samples, cells: np.ndarray, side: int, level: float) -> np.ndarray:
+    """(m,) whether the level set may cross each cell (lower corners `cells`, `side` lattice
+    intervals): corners on different sides, or a corner's first-order model reaching the
+    level at another corner."""
+    corners = cells[:, None, :] + side * CORNERS[None]  # (m, 8, 3)
+    i = tuple(np.moveaxis(corners, -1, 0))
+    f = samples.value[i]  # (m, 8)
+    g = samples.gradient[i]  # (m, 8, 3)
+    sides = _side(f, level)
+    mixed = (sides != sides[:, :1]).any(axis=1)
+    # The model of corner c at corner o: f_c + g_c . (x_o - x_c), in unit coordinates.
+    step = (CORNERS[None, :, :] - CORNERS[:, None, :]) * (side / samples.lattice.n)  # (8, 8, 3)
+    model = f[:, :, None] + np.einsum("mcj,coj->mco", g, step)  # (m, c, o)
+    with np.errstate(invalid="ignore"):
+        low = np.nanmin(np.where(np.isfinite(model), model, np.nan), axis=(1, 2))
+        high = np.nanmax(np.where(np.isfinite(model), model, np.nan), axis=(1, 2))
+    folded = (low < level) & (high >= level)
+    return mixed | np.nan_to_num(folded, nan=0).astype(bool)
+
+
+def refine(cells: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """(points (k, 3), subcells (8m, 3)) of refining the cells of `side` (even) intervals:
+    their 27 points at half the side (unique) and their eight subcells."""
+    half = side // 2
+    points = (cells[:, None, :] + half * HALVES[None]).reshape(-1, 3)
+    subcells = (cells[:, None, :] + half * CORNERS[None]).reshape(-1, 3)
+    return np.unique(points, axis=0), subcells
+
+
+def _hermite_roots(f0, f1, d0, d1, level, iterations: int = 60) -> np.ndarray:
+    """t in [0, 1] where the cubic Hermite p (p(0) = f0, p(1) = f1, p'(0) = d0, p'(1) = d1)
+    equals `level`, by bisection: p - level changes sign over [0, 1] by assumption."""
+
+    def p(t):
+        h00 = 2 * t**3 - 3 * t**2 + 1
+        h10 = t**3 - 2 * t**2 + t
+        h01 = -2 * t**3 + 3 * t**2
+        h11 = t**3 - t**2
+        return h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1 - level
+
+    lo, hi = np.zeros_like(f0), np.ones_like(f0)
+    below = p(lo) < 0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        go_up = (p(mid) < 0) == below
+        lo, hi = np.where(go_up, mid, lo), np.where(go_up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+@dataclass
+class Crossings:
+    """Where the level set crosses leaf edges: unit-cube points (k, 3), located by Hermite
+    interpolation where both ends have a gradient (`hermite`), else linearly; `spread` is
+    |Hermite - linear| along the edge, in unit-cube length (NaN where linear only)."""
+
+    points: np.ndarray
+    hermite: np.ndarray
+    spread: np.ndarray
+
+
+def crossings(samples: Samples, level: float) -> Crossings:
+    """The level set's crossings of every leaf edge of the samples."""
+    lat = samples.lattice
+    solved, f, g = samples.solved, samples.value, samples.gradient
+    m = lat.n + 1
+    out_points, out_hermite, out_spread = [], [], []
+    for axis in range(3):
+        for level_k in range(lat.levels + 1):
+            s = lat.stride(level_k)
+            start = np.arange(0, m - s, s)
+            if len(start) == 0:
+                continue
+            a = np.take(solved, start, axis=axis)
+            b = np.take(solved, start + s, axis=axis)
+            leaf = a & b
+            if s > 1:
+                leaf &= ~np.take(solved, start + s // 2, axis=axis)
+            f0, f1 = np.take(f, start, axis=axis), np.take(f, start + s, axis=axis)
+            with np.errstate(invalid="ignore"):
+                straddle = leaf & (((f0 < level) & (f1 >= level)) | ((f0 >= level) & (f1 < level)))
+            where = np.argwhere(straddle)  # indices with `axis` counting edges
+            if len(where) == 0:
+                continue
+            lower = where.copy()
+            lower[:, axis] = start[where[:, axis]]
+            upper = lower.copy()
+            upper[:, axis] += s
+            i0, i1 = tuple(lower.T), tuple(upper.T)
+            v0, v1 = f[i0], f[i1]
+            length = s / lat.n
+            d0, d1 = g[i0][:, axis] * length, g[i1][:, axis] * length
+            t_linear = (level - v0) / (v1 - v0)
+            both = np.isfinite(d0) & np.isfinite(d1)
+            t_hermite = np.where(
+                both,
+                _hermite_roots(v0, v1, np.nan_to_num(d0), np.nan_to_num(d1), level),
+                t_linear,
+            )
+            point = lat.unit(lower)
+            point[:, axis] += t_hermite * length
+            out_points.append(point)
+            out_hermite.append(both)
+            out_spread.append(np.where(both, np.abs(t_hermite - t_linear) * length, np.nan))
+    if not out_points:
+        return Crossings(np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros(0))
+    return Crossings(
+        np.concatenate(out_points), np.concatenate(out_hermite), np.concatenate(out_spread)
+    )
+
+
+def grid_crossings(values: np.ndarray, level: float) -> np.ndarray:
+    """Unit-cube points (k, 3) where a full grid's values (nD, nA, nP) cross the level
+    along grid lines, by linear interpolation: the boundary a contour of gridded data
+    draws."""
+    shape = np.array(values.shape)
+    out = []
+    for axis in range(3):
+        f0 = np.take(values, np.arange(shape[axis] - 1), axis=axis)
+        f1 = np.take(values, np.arange(1, shape[axis]), axis=axis)
+        with np.errstate(invalid="ignore"):
+            straddle = ((f0 < level) & (f1 >= level)) | ((f0 >= level) & (f1 < level))
+        where = np.argwhere(straddle)
+        v0, v1 = f0[tuple(where.T)], f1[tuple(where.T)]
+        point = where.astype(float)
+        point[:, axis] += (level - v0) / (v1 - v0)
+        out.append(point / (shape - 1))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def channel_samples(
+    fit: np.ndarray,
+    fit_gradient: np.ndarray,
+    channel: str,
+    dap: np.ndarray,
+    box: tuple[np.ndarray, np.ndarray, tuple[bool, ...]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """(value (k,), gradient in unit-cube coordinates (k, 3)) of one channel (or "min", the
+    lowest FIT, with the gradient of its channel) at points `dap` (k, 3) of (D*, A*, P*),
+    from a result file's `fit` (k, 5) and `fit_gradient` (k, 5, 3); `box` is (lower, upper,
+    log) of the box in each axis's coordinate."""
+    if channel == "min":
+        value = min_over_channels(fit)
+        lowest = np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1)
+        g = np.take_along_axis(fit_gradient, lowest[:, None, None], axis=1)[:, 0]
+    else:
+        k = CHANNELS.index(channel)
+        value, g = fit[:, k], fit_gradient[:, k]
+    lower, upper, log = box
+    g = gradient_along(g, dap, log) * (upper - lower)
+    return value, np.where(np.isfinite(value)[:, None], g, np.nan)
