@@ -365,3 +365,25 @@ def test_command_line_executor_flags_override_the_job_file(tmp_path):
     assert with_command_line(job, None, None, None) is job
     # Where tiles are solved is not what the result is: same hash, so files resume across.
     assert plan_job(job).hash == plan_job(with_command_line(job, "local", None, None)).hash
+
+
+def test_a_boundary_search_on_the_cluster_writes_what_the_local_one_does(
+    cluster, one_device, tmp_path
+):
+    """`cylsweep boundary` solves its rounds' points as tasks on the cluster's workers; each
+    round fits one task, so its groups are the local executor's and the files agree."""
+    from cylsweep.analysis.boundary import BoundaryFile
+    from cylsweep.run.boundary import BoundarySpec, find_boundary
+
+    job = _job(write_job(tmp_path, "bnd"))
+    spec = BoundarySpec(base=1, levels=1)
+    local = find_boundary(job, spec, tmp_path / "local.h5", executor=one_device)
+    executor = _dask(cluster)
+    try:
+        remote = find_boundary(job, spec, tmp_path / "dask.h5", executor=executor)
+    finally:
+        executor.close()
+    assert [e["points"] for e in remote["inputs"]] == [e["points"] for e in local["inputs"]]
+    a, b = BoundaryFile.open(tmp_path / "local.h5").rf, BoundaryFile.open(tmp_path / "dask.h5").rf
+    np.testing.assert_array_equal(a.done, b.done)
+    np.testing.assert_array_equal(a.fit[a.done], b.fit[b.done])

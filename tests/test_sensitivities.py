@@ -195,3 +195,33 @@ def test_the_gradient_search_finds_the_worst_case_of_the_seeds_box():
     assert got["P"] == pytest.approx(1.0)  # on the P* = 1 face of the box
     assert (got["D"], got["A"]) == (pytest.approx(1.327, rel=0.01), pytest.approx(0.6528, rel=0.01))
     assert 0 < got["search"]["solves"] <= 60
+
+
+def test_fitmap_draws_the_derivatives_and_they_match_the_grids_differences(
+    sensitivity_file, tmp_path, capsys
+):
+    """|∇FIT| per grid cell against the FIT's own change between neighbouring grid points
+    along P*: the same size to first order (median ratio within a factor of 2)."""
+    from cylsweep.analysis import gradientmap
+    from cylsweep.store.reader import load
+
+    out = tmp_path / "maps"
+    ran = cli(capsys, "fitmap", sensitivity_file, "-o", out, "--gradients", "--sample", 0)
+    assert ran.rc == 0, ran.err
+    for what in ("gradient", "dominant"):
+        figure = out / f"{what}_min_input0.png"
+        assert figure.is_file() and figure.stat().st_size > 10_000
+    rf = load(sensitivity_file)
+    g = gradientmap.gradients(rf, 0, "s")
+    step = np.diff(np.log10(rf.P))[0]
+    predicted = 0.5 * np.abs(g[:, :, :-1, 2] + g[:, :, 1:, 2]) * step
+    actual = np.abs(np.diff(rf.fit[0][..., 0], axis=2))
+    ok = np.isfinite(predicted) & (actual > 1e-6)
+    assert ok.sum() >= 4
+    assert 0.5 < np.median(predicted[ok] / actual[ok]) < 2
+    assert set(np.unique(gradientmap.dominant(rf, g))) <= {-1, 0, 1, 2}
+
+
+def test_fitmap_refuses_gradients_of_a_file_without_them(capsys, tmp_path):
+    ran = cli(capsys, "fitmap", "results/reference/coarse.h5", "-o", tmp_path, "--gradients")
+    assert ran.rc != 0 and "sensitivities: true" in ran.err and len(ran.err.splitlines()) == 1

@@ -22,7 +22,7 @@ from typing import Any
 
 import matplotlib
 
-from cylsweep.analysis import certificate, fitmap, mapdraw, responses, sobol
+from cylsweep.analysis import certificate, fitmap, gradientmap, mapdraw, responses, sobol
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, Evaluation, PointEvaluator, tighter
 from cylsweep.analysis.worst import (
     channel_value,
@@ -37,6 +37,7 @@ from cylsweep.plumbing.figures import FORMATS, save
 from cylsweep.plumbing.json_cache import cached, store, stored, write_json
 from cylsweep.plumbing.outputs import default_output_dir, refuse_foreign, replacing, writing_into
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
+from cylsweep.store.layout import FIT_GRADIENT
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 
 #: What marks a file as an earlier output of these commands (see `outputs.foreign_reason`).
@@ -257,6 +258,7 @@ class Session:
         channels: Sequence[str] | None = None,
         reuse: bool = False,
         processes: int | None = None,
+        gradients: bool = False,
     ) -> dict[str, Any]:
         """FIT maps and their summary: `cylsweep fitmap`.
 
@@ -276,6 +278,9 @@ class Session:
         - `reuse`: keep the files of a map recorded as up to date in every format asked
           for, and draw only the others (the report's way).
         - `processes`: the most processes that draw (default: one per available core).
+        - `gradients`: also draw, for each map, |∇FIT| and the dominant parameter
+          (`gradientmap`; the file must hold derivatives, `sensitivities: true`); their
+          files are listed under `gradient_figures`.
 
         **Returns:** the summary: per input and over all, per channel, the share of the
         points with a defined FIT that are above 90 %, min, median and max, and the points
@@ -288,13 +293,27 @@ class Session:
         """
         formats = fitmap.check_formats(formats)
         maps = fitmap.select_maps(self.rf, inputs, channels)
-        self.refuse_foreign(self.fitmap_targets(maps), "fitmap")
+        targets = self.fitmap_targets(maps)
+        if gradients:
+            if not self.rf.has(FIT_GRADIENT):
+                raise AnalysisError(
+                    f"{self.rf.path} holds no derivatives: --gradients needs a file of a job "
+                    "with `sensitivities: true`"
+                )
+            for i, c in maps:
+                for what in ("gradient", "dominant"):
+                    targets |= self._figures(gradientmap.figure_stem(self.out_dir, what, c, i))
+        self.refuse_foreign(targets, "fitmap")
         with self.writing():
             cert = self.certify(sample)
             stats = fitmap.summary(self.rf)
             stats["numerical_uncertainty"] = certificate.statement(cert)
             files = self._maps(maps, formats, stats["numerical_uncertainty"], reuse, processes)
             stats["figures"] = [str(p) for p in files]
+            if gradients:
+                self.progress.stage(f"fitmap: drawing the derivatives of {len(maps)} maps")
+                drawn = gradientmap.write(self.rf, self.out_dir, maps, formats)
+                stats["gradient_figures"] = [str(p) for p in drawn]
             write_json(self.out_dir / "fitmap_summary.json", stats)
             with replacing(self.out_dir / "fitmap_summary.txt") as tmp:
                 tmp.write_text(

@@ -198,6 +198,7 @@ def fitmap(args: argparse.Namespace) -> int:
             formats=_items(args.format) or [],
             inputs=_items(args.input),
             channels=_items(args.channel),
+            gradients=args.gradients,
         )
     if args.json:
         print(json.dumps(stats, indent=2))
@@ -207,6 +208,8 @@ def fitmap(args: argparse.Namespace) -> int:
     print(format_summary(stats))
     print(f"  {stats['numerical_uncertainty']}")
     print(f"  {len(stats['figures'])} figures in {s.out_dir}/")
+    if args.gradients:
+        print(f"  {len(stats['gradient_figures'])} figures of the derivatives in {s.out_dir}/")
     return 0
 
 

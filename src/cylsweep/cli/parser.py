@@ -153,6 +153,12 @@ def build_parser() -> CommandLine:
     )
     _format_option(fitmap)
     fitmap.add_argument(
+        "--gradients",
+        action="store_true",
+        help="also draw |grad FIT| and the dominant parameter of each map (a file of a job "
+        "with sensitivities: true)",
+    )
+    fitmap.add_argument(
         "--input",
         metavar="INDICES",
         help="draw only the maps of these inputs, comma-separated indices (default: all)",

@@ -114,11 +114,11 @@ def crossed(samples: Samples, cells: np.ndarray, side: int, level: float) -> np.
     # The model of corner c at corner o: f_c + g_c . (x_o - x_c), in unit coordinates.
     step = (CORNERS[None, :, :] - CORNERS[:, None, :]) * (side / samples.lattice.n)  # (8, 8, 3)
     model = f[:, :, None] + np.einsum("mcj,coj->mco", g, step)  # (m, c, o)
-    with np.errstate(invalid="ignore"):
-        low = np.nanmin(np.where(np.isfinite(model), model, np.nan), axis=(1, 2))
-        high = np.nanmax(np.where(np.isfinite(model), model, np.nan), axis=(1, 2))
+    finite = np.isfinite(model)
+    low = np.min(np.where(finite, model, np.inf), axis=(1, 2))
+    high = np.max(np.where(finite, model, -np.inf), axis=(1, 2))
     folded = (low < level) & (high >= level)
-    return mixed | np.nan_to_num(folded, nan=0).astype(bool)
+    return mixed | folded
 
 
 def refine(cells: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
