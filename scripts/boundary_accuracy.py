@@ -72,11 +72,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--job", type=Path, default=Path("configs/quick.yaml"))
     parser.add_argument("--grid", type=int, default=48)
-    parser.add_argument("--lattice", action="append", default=None, metavar="BASE,LEVELS")
+    parser.add_argument(
+        "--lattice", action="append", default=None, metavar="BASE,LEVELS[,TOLERANCE]"
+    )
     parser.add_argument("--truth", type=int, default=200)
     parser.add_argument("--work", type=Path, default=Path("results/boundary_accuracy"))
     args = parser.parse_args()
-    lattices = [tuple(int(k) for k in s.split(",")) for s in (args.lattice or ["3,3"])]
+    lattices = [s.split(",") for s in (args.lattice or ["3,3"])]
     args.work.mkdir(parents=True, exist_ok=True)
     job = yaml.safe_load(args.job.read_text())
 
@@ -90,12 +92,13 @@ def main() -> None:
     evaluator = PointEvaluator(grid_rf.job)
     rng = np.random.default_rng(0)
     out = []
-    for base, levels in lattices:
-        path = args.work / f"boundary_{base}_{levels}.h5"
+    for base, levels, *rest in lattices:
+        tolerance = rest[0] if rest else "1e-3"
+        path = args.work / f"boundary_{base}_{levels}_{tolerance}.h5"
         t0 = time.perf_counter()
         _cylsweep(
-            "boundary", str(args.job), "--base", str(base), "--levels", str(levels),
-            "-o", str(path), "--overwrite",
+            "boundary", str(args.job), "--base", base, "--levels", levels,
+            "--tolerance", tolerance, "-o", str(path), "--overwrite",
         )  # fmt: skip
         wall = time.perf_counter() - t0
         bf = BoundaryFile.open(path)
@@ -105,7 +108,8 @@ def main() -> None:
             grid = grid_boundary(grid_rf, i, 90.0, "min")
             adaptive = bf.crossings(i).points
             row = {
-                "lattice": [base, levels],
+                "lattice": [int(base), int(levels)],
+                "tolerance": float(tolerance),
                 "input": i,
                 "solves": entry["points"],
                 "grid_solves": n**3,
@@ -118,7 +122,7 @@ def main() -> None:
             out.append(row)
             d = row["distance"]
             print(
-                f"lattice {base},{levels} input {i}: {row['solves']} solves "
+                f"lattice {base},{levels} tolerance {tolerance} input {i}: {row['solves']} solves "
                 f"({100 * row['share_of_grid']:.1f} % of {n}^3); distance to the grid's "
                 f"boundary median {d['adaptive_to_grid_cells']['median']:.3f} / p90 "
                 f"{d['adaptive_to_grid_cells']['p90']:.3f} cells, grid to it median "

@@ -26,7 +26,7 @@ def _gradient(x):
     return g
 
 
-def _search(lattice, f, g, level=90.0):
+def _search(lattice, f, g, level=90.0, tolerance=0.0):
     samples = octree.Samples(lattice)
     todo, cells = octree.first_points(lattice), octree.first_cells(lattice)
     for k in range(lattice.levels + 1):
@@ -35,6 +35,8 @@ def _search(lattice, f, g, level=90.0):
         samples.put(todo, f(x), g(x))
         if k < lattice.levels:
             flagged = octree.crossed(samples, cells, lattice.stride(k), level)
+            if tolerance > 0:
+                flagged &= ~octree.resolved(samples, cells, lattice.stride(k), level, tolerance)
             todo, cells = octree.refine(cells[flagged], lattice.stride(k))
     return samples
 
@@ -47,6 +49,16 @@ def test_the_search_finds_a_smooth_level_set_to_first_order_zero():
     error = np.abs(_field(found.points) - 90) / np.linalg.norm(_gradient(found.points), axis=1)
     assert np.max(error) < 1e-5  # of the unit box; a 48^3 grid's linear crossings: ~5e-4
     assert samples.count < 0.3 * (lattice.n + 1) ** 3  # only near the level set
+
+
+def test_the_tolerance_spares_cells_whose_crossings_are_located_already():
+    lattice = octree.Lattice(3, 2)
+    full = _search(lattice, _field, _gradient)
+    spared = _search(lattice, _field, _gradient, tolerance=1e-2)
+    assert spared.count < 0.5 * full.count
+    found = octree.crossings(spared, 90.0).points
+    error = np.abs(_field(found) - 90) / np.linalg.norm(_gradient(found), axis=1)
+    assert np.max(error) < 1e-2 / 10  # the Hermite crossing kept beats the tolerance
 
 
 def test_a_grid_locates_a_linear_level_set_exactly():

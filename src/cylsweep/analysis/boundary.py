@@ -146,7 +146,7 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     crossings of the plane's leaf edges, as fine as the search went there)."""
     from matplotlib.colors import TwoSlopeNorm
 
-    from cylsweep.analysis.mapdraw import cmap
+    from cylsweep.analysis.mapdraw import BOUNDS, bar_ticks, cell_edges, cmap
     from cylsweep.plumbing.figures import new_figure
 
     rf, lat = bf.rf, bf.lattice
@@ -167,14 +167,17 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     fig = new_figure(3.0 * cols, 2.6 * rows + 0.6)
     axs = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
     level = bf.level
-    lo = float(np.nanmin(values)) if np.isfinite(values).any() else level - 1
-    hi = float(np.nanmax(values)) if np.isfinite(values).any() else level + 1
-    norm = TwoSlopeNorm(vcenter=level, vmin=min(lo, level - 1e-6), vmax=max(hi, level + 1e-6))
+    low = float(np.nanmin(values)) if np.isfinite(values).any() else level - 10
+    # as the FIT maps' scale: the level at the centre, floored at 0 %, up to 100 %
+    vmin = min(max(np.floor(low / 10) * 10, 0.0), level - 10)
+    norm = TwoSlopeNorm(vmin=vmin, vcenter=level, vmax=max(100.0, level + 1))
     D, A, P = rf.D[coarse], rf.A[coarse], rf.P[coarse]
+    d_edges = cell_edges(D, rf.is_log("D"), BOUNDS["D"])
+    a_edges = cell_edges(A, rf.is_log("A"), BOUNDS["A"])
     dap = to_dap(found, bf.box)
     mesh = None
     for ax, k in zip(axs.ravel(), slices, strict=False):
-        mesh = ax.pcolormesh(D, A, values[:, :, k].T, cmap=cmap(), norm=norm, shading="nearest")
+        mesh = ax.pcolormesh(d_edges, a_edges, values[:, :, k].T, cmap=cmap(), norm=norm)
         plane = found[:, 2] == coarse[k] / lat.n  # edges along D* and A* in the plane
         ax.plot(dap[plane, 0], dap[plane, 1], "k.", ms=1.5)
         ax.set_title(f"P* = {P[k]:.3g}", fontsize=8)
@@ -187,7 +190,8 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     for ax in axs[:, 0]:
         ax.set_ylabel("A*")
     if mesh is not None:
-        fig.colorbar(mesh, ax=axs, label=f"FIT {bf.search['channel']} [%]", shrink=0.8)
+        bar = fig.colorbar(mesh, ax=axs, label=f"FIT {bf.search['channel']} [%]", shrink=0.8)
+        bar.set_ticks(bar_ticks(norm.vmin, level, norm.vmax))
     record = bf.record or {}
     points = next(
         (r["points"] for r in record.get("inputs", []) if r["input"] == input_index), None

@@ -292,7 +292,13 @@ def boundary(args: argparse.Namespace) -> int:
         prepare_driver()  # before JAX starts here
     from cylsweep.run.boundary import BoundarySpec
 
-    spec = BoundarySpec(level=args.level, channel=args.channel, base=args.base, levels=args.levels)
+    spec = BoundarySpec(
+        level=args.level,
+        channel=args.channel,
+        base=args.base,
+        levels=args.levels,
+        tolerance=args.tolerance,
+    )
     _start_jax()
     from cylsweep.analysis.boundary import BoundaryFile, draw
     from cylsweep.plumbing.figures import save

@@ -249,9 +249,17 @@ def build_parser() -> CommandLine:
     boundary.add_argument(
         "--levels",
         type=int,
-        default=3,
-        help="refinements after it: the finest lattice has 2^(BASE + LEVELS) + 1 points per "
-        "axis (default 3: 65)",
+        default=2,
+        help="refinements after it, at most: the finest lattice has 2^(BASE + LEVELS) + 1 "
+        "points per axis (default 2: 33)",
+    )
+    boundary.add_argument(
+        "--tolerance",
+        type=float,
+        default=1e-3,
+        help="refine a crossed cell only where its crossings' Hermite and linear locations "
+        "differ by more than this fraction of the box (default 1e-3; 0: refine every crossed "
+        "cell to the finest lattice)",
     )
     boundary.add_argument(
         "-o",

@@ -121,6 +121,52 @@ def crossed(samples: Samples, cells: np.ndarray, side: int, level: float) -> np.
     return mixed | folded
 
 
+#: The twelve edges of a cell, as pairs of indices into `CORNERS`.
+EDGES = np.array(
+    [
+        (a, b)
+        for a in range(8)
+        for b in range(a + 1, 8)
+        if np.abs(CORNERS[a] - CORNERS[b]).sum() == 1
+    ]
+)
+
+
+def resolved(
+    samples: Samples, cells: np.ndarray, side: int, level: float, tolerance: float
+) -> np.ndarray:
+    """(m,) whether each cell's crossings are located well enough not to refine it: every
+    edge where the corners straddle the level has gradients at both ends, and there the
+    Hermite and the linear crossing agree within `tolerance` (unit-cube length). Where they
+    agree, both are that accurate; the Hermite one is the one kept."""
+    lat = samples.lattice
+    corners = cells[:, None, :] + side * CORNERS[None]  # (m, 8, 3)
+    i = tuple(np.moveaxis(corners, -1, 0))
+    f, g = samples.value[i], samples.gradient[i]  # (m, 8), (m, 8, 3)
+    a, b = EDGES[:, 0], EDGES[:, 1]
+    axis = np.argmax(CORNERS[b] - CORNERS[a], axis=1)  # (12,) the edge's direction
+    f0, f1 = f[:, a], f[:, b]  # (m, 12)
+    length = side / lat.n
+    d0 = np.take_along_axis(g[:, a], axis[None, :, None], axis=2)[..., 0] * length
+    d1 = np.take_along_axis(g[:, b], axis[None, :, None], axis=2)[..., 0] * length
+    with np.errstate(invalid="ignore", divide="ignore"):
+        straddle = ((f0 < level) & (f1 >= level)) | ((f0 >= level) & (f1 < level))
+        t_linear = (level - f0) / (f1 - f0)
+    both = np.isfinite(d0) & np.isfinite(d1)
+    t_hermite = _hermite_roots(
+        np.where(straddle, f0, level - 1),
+        np.where(straddle, f1, level + 1),
+        np.nan_to_num(d0),
+        np.nan_to_num(d1),
+        level,
+    )
+    good = both & (np.abs(t_hermite - t_linear) * length <= tolerance)
+    undefined = np.isnan(f).any(axis=1)
+    # a cell with no straddling edge is crossed only through its corners' models (a fold):
+    # nothing located there yet, so never resolved
+    return ~undefined & straddle.any(axis=1) & np.all(~straddle | good, axis=1)
+
+
 def refine(cells: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
     """(points (k, 3), subcells (8m, 3)) of refining the cells of `side` (even) intervals:
     their 27 points at half the side (unique) and their eight subcells."""
@@ -141,7 +187,7 @@ def _hermite_roots(f0, f1, d0, d1, level, iterations: int = 60) -> np.ndarray:
         h11 = t**3 - t**2
         return h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1 - level
 
-    lo, hi = np.zeros_like(f0), np.ones_like(f0)
+    lo, hi = np.zeros_like(f0, dtype=float), np.ones_like(f0, dtype=float)
     below = p(lo) < 0
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)

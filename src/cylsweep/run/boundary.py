@@ -49,13 +49,18 @@ class BoundarySpec:
     level: float = 90.0
     channel: str = "min"
     base: int = 3  # 2^base + 1 points per axis in the first round
-    levels: int = 3  # refinements: the finest grid has 2^(base + levels) + 1 per axis
+    levels: int = 2  # refinements at most: the finest grid has 2^(base + levels) + 1 per axis
+    # A crossed cell is refined unless its crossings' Hermite and linear locations agree
+    # within this much of the box (0: always refine a crossed cell).
+    tolerance: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.channel not in (*CHANNELS, "min"):
             raise ParameterError(
                 f"channel {self.channel!r} is unknown; choose one of {', '.join(CHANNELS)}, min"
             )
+        if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
+            raise ParameterError(f"tolerance must be >= 0, got {self.tolerance!r}")
         if not np.isfinite(self.level):
             raise ParameterError(f"level must be a finite FIT in %, got {self.level!r}")
         if not (1 <= self.base <= 6 and 0 <= self.levels <= 5):
@@ -187,6 +192,8 @@ def search_input(
             break
         side = lattice.stride(level)
         flagged = octree.crossed(samples, cells, side, spec.level)
+        if spec.tolerance > 0:
+            flagged &= ~octree.resolved(samples, cells, side, spec.level, spec.tolerance)
         todo, cells = octree.refine(cells[flagged], side)
     return {"input": input_index, "points": samples.count, "rounds": rounds}
 
