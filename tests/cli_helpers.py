@@ -27,6 +27,7 @@ COMMANDS = [
     "worst",
     "certify",
     "sobol",
+    "boundary",
     "report",
     "bench",
     "validate",
