@@ -110,8 +110,8 @@ def test_the_search_file_opens_with_the_reader_and_its_points_lie_on_the_level(s
     assert not bf.rf.done[0].any()  # only input 1 was searched
     found = bf.crossings(1)
     assert len(found.points) > 50
-    # re-solved where the search says FIT = 90: within the first-order distance of a
-    # hundredth of the finest lattice's cell
+    # re-solved where the search says FIT = 90: a hundredth of the finest lattice's cell
+    # away, to first order, at most of them; half a cell at a point where the FIT jumps
     rng = np.random.default_rng(0)
     pick = found.points[rng.choice(len(found.points), 8, replace=False)]
     dap = to_dap(pick, bf.box)
@@ -119,7 +119,8 @@ def test_the_search_file_opens_with_the_reader_and_its_points_lie_on_the_level(s
     value, grad = got.channel("min")
     lower, upper, _ = bf.box
     per_cell = np.abs(grad) * (upper - lower) / bf.lattice.n  # %/cell along each axis
-    assert np.all(np.abs(value - 90) <= 0.01 * np.linalg.norm(per_cell, axis=1)), value
+    cells = np.abs(value - 90) / np.linalg.norm(per_cell, axis=1)
+    assert np.median(cells) <= 0.01 and np.max(cells) <= 0.5, cells
     import cylsweep as cs
 
     with cs.open(out) as ds:

@@ -171,6 +171,9 @@ def test_ctrl_c_keeps_the_finished_tiles_and_says_how_to_continue(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
+        # as a shell starts it: a test runner's worker may ignore SIGINT, and a child that
+        # inherits that has no KeyboardInterrupt to raise
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None and not 3 <= done_count(out) < 18:

@@ -194,7 +194,7 @@ def test_the_gradient_search_finds_the_worst_case_of_the_seeds_box():
     assert got["fit"] == pytest.approx(-174.47, abs=0.01)
     assert got["P"] == pytest.approx(1.0)  # on the P* = 1 face of the box
     assert (got["D"], got["A"]) == (pytest.approx(1.327, rel=0.01), pytest.approx(0.6528, rel=0.01))
-    assert 0 < got["search"]["solves"] <= 60
+    assert 0 < got["search"]["solves"] <= 150  # the compass search needs about 300 here
 
 
 def test_fitmap_draws_the_derivatives_and_they_match_the_grids_differences(

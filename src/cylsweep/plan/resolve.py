@@ -33,6 +33,10 @@ FIT_METHOD = (
 #: Job keys that say where and how a sweep runs, not what it computes.
 SCHEDULING_KEYS = ("output", "batch_size", "window_size", "executor")
 
+#: Keys added after files were written, with the default that computes what those files
+#: hold: at that default a key is left out of the identity, so that the files keep theirs.
+ADDED_KEYS = {"sensitivities": False}
+
 
 def config_hash(resolved: dict[str, Any]) -> str:
     """The identity of a job in a result file: a hash of what it computes.
@@ -46,9 +50,13 @@ def config_hash(resolved: dict[str, Any]) -> str:
     - `resolved`: the resolved job, `JobConfig.model_dump(mode="json")`.
 
     **Returns:** the SHA-256, as 64 hex digits, of its canonical JSON (keys sorted), without
-    the keys of `SCHEDULING_KEYS`.
+    the keys of `SCHEDULING_KEYS`, nor those of `ADDED_KEYS` at their default.
     """
-    identity = {k: v for k, v in resolved.items() if k not in SCHEDULING_KEYS}
+    identity = {
+        k: v
+        for k, v in resolved.items()
+        if k not in SCHEDULING_KEYS and not (k in ADDED_KEYS and v == ADDED_KEYS[k])
+    }
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
