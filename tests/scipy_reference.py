@@ -59,14 +59,9 @@ def _events(P):
     ]
 
 
-def reference_solve(
-    model, D, A, P, x0, amplitude, frequency, t_end, ts, rtol=1e-12, atol=1e-14, max_step=np.inf
-):
-    """Returns (t_e, outputs over ts[ts <= t_e] as (n, 5), outputs at t_e as (5,), message).
-
-    scipy looks for an event's sign change only at the ends of its steps: a `max_step` short
-    enough finds a dip through a boundary that one long step would step over."""
-    sol = solve_ivp(
+def _dop853(model, D, A, P, x0, amplitude, frequency, t_end, rtol, atol, max_step=np.inf):
+    """One model from x0 to its terminal domain event or t_end, with dense output."""
+    return solve_ivp(
         rhs(model, D, A, P, amplitude, frequency),
         (0.0, t_end),
         np.asarray(x0, dtype=float),
@@ -77,6 +72,16 @@ def reference_solve(
         events=_events(P),
         max_step=max_step,
     )
+
+
+def reference_solve(
+    model, D, A, P, x0, amplitude, frequency, t_end, ts, rtol=1e-12, atol=1e-14, max_step=np.inf
+):
+    """Returns (t_e, outputs over ts[ts <= t_e] as (n, 5), outputs at t_e as (5,), message).
+
+    scipy looks for an event's sign change only at the ends of its steps: a `max_step` short
+    enough finds a dip through a boundary that one long step would step over."""
+    sol = _dop853(model, D, A, P, x0, amplitude, frequency, t_end, rtol, atol, max_step)
     t_e = float(sol.t[-1])
     inside = ts[ts <= t_e]
     states = sol.sol(inside).T
@@ -95,16 +100,7 @@ def reference_fit(D, A, P, x0, amplitude, frequency, t_end, nodes=20001, rtol=1e
 
     ends, sols = [], []
     for model in ("conventional", "proposed"):
-        sol = solve_ivp(
-            rhs(model, D, A, P, amplitude, frequency),
-            (0.0, t_end),
-            np.asarray(x0, dtype=float),
-            method="DOP853",
-            rtol=rtol,
-            atol=atol,
-            dense_output=True,
-            events=_events(P),
-        )
+        sol = _dop853(model, D, A, P, x0, amplitude, frequency, t_end, rtol, atol)
         ends.append(float(sol.t[-1]))
         sols.append(sol.sol)
     t_e = min(ends)

@@ -146,7 +146,7 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     crossings of the plane's leaf edges, as fine as the search went there)."""
     from matplotlib.colors import TwoSlopeNorm
 
-    from cylsweep.analysis.mapdraw import BOUNDS, bar_ticks, cell_edges, cmap
+    from cylsweep.analysis.mapdraw import BOUNDS, bar_ticks, cell_edges, cmap, slice_axes
     from cylsweep.plumbing.figures import new_figure
 
     rf, lat = bf.rf, bf.lattice
@@ -165,7 +165,7 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     cols = 3
     rows = -(-len(slices) // cols)
     fig = new_figure(3.0 * cols, 2.6 * rows + 0.6)
-    axs = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
+    used, axs = slice_axes(fig, len(slices), cols, rf.is_log("D"))
     level = bf.level
     low = float(np.nanmin(values)) if np.isfinite(values).any() else level - 10
     # as the FIT maps' scale: the level at the centre, floored at 0 %, up to 100 %
@@ -176,19 +176,11 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     a_edges = cell_edges(A, rf.is_log("A"), BOUNDS["A"])
     dap = to_dap(found, bf.box)
     mesh = None
-    for ax, k in zip(axs.ravel(), slices, strict=False):
+    for ax, k in zip(used, slices, strict=True):
         mesh = ax.pcolormesh(d_edges, a_edges, values[:, :, k].T, cmap=cmap(), norm=norm)
         plane = found[:, 2] == coarse[k] / lat.n  # edges along D* and A* in the plane
         ax.plot(dap[plane, 0], dap[plane, 1], "k.", ms=1.5)
         ax.set_title(f"P* = {P[k]:.3g}", fontsize=8)
-        if rf.is_log("D"):
-            ax.set_xscale("log")
-    for ax in axs.ravel()[len(slices) :]:
-        ax.set_visible(False)
-    for ax in axs[-1]:
-        ax.set_xlabel("D*")
-    for ax in axs[:, 0]:
-        ax.set_ylabel("A*")
     if mesh is not None:
         bar = fig.colorbar(mesh, ax=axs, label=f"FIT {bf.search['channel']} [%]", shrink=0.8)
         bar.set_ticks(bar_ticks(norm.vmin, level, norm.vmax))

@@ -75,6 +75,7 @@ def draw(rf: ResultFile, input_index: int, channel: str, what: str) -> Any:
     """The figure of `what` ("gradient" or "dominant") for one input and channel."""
     from matplotlib.colors import ListedColormap, LogNorm
 
+    from cylsweep.analysis.mapdraw import BOUNDS, cell_edges, slice_axes
     from cylsweep.plumbing.figures import new_figure
 
     g = gradients(rf, input_index, channel)
@@ -82,7 +83,7 @@ def draw(rf: ResultFile, input_index: int, channel: str, what: str) -> Any:
     cols = min(4, len(panels))
     rows = -(-len(panels) // cols)
     fig = new_figure(2.6 * cols + 1.0, 2.3 * rows + 0.7)
-    axs = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
+    used, axs = slice_axes(fig, len(panels), cols, rf.is_log("D"))
     if what == "gradient":
         values = per_cell(rf, g)
         finite = values[np.isfinite(values) & (values > 0)]
@@ -97,23 +98,14 @@ def draw(rf: ResultFile, input_index: int, channel: str, what: str) -> Any:
         values[values < 0] = np.nan
         style = {"cmap": ListedColormap(DOMINANT_COLOURS), "vmin": -0.5, "vmax": 2.5}
         label = "parameter that moves the FIT most"
-    from cylsweep.analysis.mapdraw import BOUNDS, cell_edges
 
     d_edges = cell_edges(rf.D, rf.is_log("D"), BOUNDS["D"])
     a_edges = cell_edges(rf.A, rf.is_log("A"), BOUNDS["A"])  # A* ends at 1
     mesh = None
-    for ax, k in zip(axs.ravel(), panels, strict=False):
+    for ax, k in zip(used, panels, strict=True):
         ax.set_facecolor("0.8")  # not given
         mesh = ax.pcolormesh(d_edges, a_edges, values[:, :, k].T, shading="flat", **style)
         ax.set_title(f"P* = {rf.P[k]:.3g}", fontsize=8)
-        if rf.is_log("D"):
-            ax.set_xscale("log")
-    for ax in axs.ravel()[len(panels) :]:
-        ax.set_visible(False)
-    for ax in axs[-1]:
-        ax.set_xlabel("D*")
-    for ax in axs[:, 0]:
-        ax.set_ylabel("A*")
     bar = fig.colorbar(mesh, ax=axs, label=label, shrink=0.8)
     if what == "dominant":
         bar.set_ticks([0, 1, 2], labels=list(PARAMETER_LABELS))

@@ -297,6 +297,25 @@ class PanelGrid:
         return bar
 
 
+def slice_axes(fig: Any, count: int, cols: int, log_d: bool) -> tuple[list[Any], Any]:
+    """(the first `count` axes, all axes) of a grid of D* x A* panels, one per P* slice, in
+    `cols` columns: shared axes, D* below and A* on the left, the unused panels hidden (the
+    simple panels of the derivative and boundary figures; the FIT maps place their own)."""
+    rows = -(-count // cols)
+    axs = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
+    for ax in axs.ravel()[count:]:
+        ax.set_visible(False)
+    for ax in axs[-1]:
+        ax.set_xlabel("D*")
+    for ax in axs[:, 0]:
+        ax.set_ylabel("A*")
+    used = list(axs.ravel()[:count])
+    if log_d:
+        for ax in used:
+            ax.set_xscale("log")
+    return used, axs
+
+
 def cmap() -> Any:
     """The FIT colour map: red below 90 %, blue above; light grey where not done."""
     import matplotlib

@@ -47,6 +47,26 @@ def _analysis_parser(add, name: str, help_text: str, func) -> argparse.ArgumentP
     return cmd
 
 
+def _executor_options(cmd: argparse.ArgumentParser, what: str) -> None:
+    """--executor, --cluster and --scheduler of a command that solves on the job's executor."""
+    cmd.add_argument(
+        "--executor",
+        choices=EXECUTOR_KINDS,
+        help=f"where {what} are solved: this process (default), a Dask cluster, or Dask workers "
+        "in SLURM jobs (settings: the job file's executor.slurm block, docs/cluster.md)",
+    )
+    cmd.add_argument(
+        "--cluster",
+        metavar="local:N",
+        help="a Dask LocalCluster of N worker processes on loopback (implies --executor dask)",
+    )
+    cmd.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://host:8786 (implies --executor dask)",
+    )
+
+
 def _verbosity() -> argparse.ArgumentParser:
     """-v, accepted before or after the command."""
     common = argparse.ArgumentParser(add_help=False)
@@ -130,22 +150,7 @@ def build_parser() -> CommandLine:
     run.add_argument("--tile-size", type=int, help="points per tile (overrides tile_size)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    run.add_argument(
-        "--executor",
-        choices=EXECUTOR_KINDS,
-        help="where tiles are solved: this process (default), a Dask cluster, or Dask workers "
-        "in SLURM jobs (settings: the job file's executor.slurm block, docs/cluster.md)",
-    )
-    run.add_argument(
-        "--cluster",
-        metavar="local:N",
-        help="a Dask LocalCluster of N worker processes on loopback (implies --executor dask)",
-    )
-    run.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="an existing Dask scheduler, e.g. tcp://host:8786 (implies --executor dask)",
-    )
+    _executor_options(run, "tiles")
     run.set_defaults(func=commands.run)
 
     fitmap = _analysis_parser(
@@ -272,15 +277,7 @@ def build_parser() -> CommandLine:
     boundary.add_argument(
         "--overwrite", action="store_true", help="replace an existing search and its figures"
     )
-    boundary.add_argument(
-        "--executor",
-        choices=EXECUTOR_KINDS,
-        help="where points are solved: this process (default), a Dask cluster, or SLURM jobs",
-    )
-    boundary.add_argument(
-        "--cluster", metavar="local:N", help="a Dask LocalCluster of N worker processes"
-    )
-    boundary.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    _executor_options(boundary, "points")
     boundary.add_argument("--json", action="store_true", help="print one JSON object")
     _format_option(boundary)
     boundary.set_defaults(func=commands.boundary)
