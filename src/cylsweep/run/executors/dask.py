@@ -208,7 +208,10 @@ def start_local_cluster(workers: int, security: Security) -> LocalCluster:
             dashboard_address=None,
             worker_dashboard_address=None,
             env={**worker_environment(), LOCAL_WORKER_ENV: "1"},
-            silence_logs=logging.ERROR,
+            # A private cluster's user reads failures from cylsweep (a tile's one line), not
+            # from its workers' logs; at Ctrl-C a worker whose heartbeat meets the closed
+            # scheduler would log a traceback at ERROR (seen once in CI).
+            silence_logs=logging.CRITICAL,
         )
 
 
