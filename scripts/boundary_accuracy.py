@@ -46,17 +46,15 @@ def grid_file(job: dict, n: int, work: Path) -> Path:
     return out
 
 
-def truth_error(evaluator, input_index, unit, box, n, count, rng) -> dict[str, float]:
+def truth_error(evaluator, input_index, unit, space, n, count, rng) -> dict[str, float]:
     """First-order distance (grid cells) of `count` of the points `unit` to the true level."""
-    from cylsweep.analysis.boundary import to_dap
-
     pick = unit[rng.choice(len(unit), min(count, len(unit)), replace=False)]
-    dap = to_dap(pick, box)
+    dap = space.from_unit(pick)
     got = evaluator.with_gradient(input_index, dap[:, 0], dap[:, 1], dap[:, 2])
     value, grad = got.channel("min")
     from cylsweep.solve.tangent import gradient_along
 
-    lower, upper, log = box
+    lower, upper, log = space.box
     per_cell = gradient_along(grad, dap, log) * (upper - lower) / (n - 1)
     d = np.abs(value - 90.0) / np.linalg.norm(per_cell, axis=1)
     d = d[np.isfinite(d)]
@@ -82,13 +80,15 @@ def main() -> None:
     args.work.mkdir(parents=True, exist_ok=True)
     job = yaml.safe_load(args.job.read_text())
 
-    from cylsweep.analysis.boundary import BoundaryFile, box_of, distances, grid_boundary
+    from cylsweep.analysis.boundary import BoundaryFile, distances, grid_boundary
     from cylsweep.analysis.evaluate import PointEvaluator
+    from cylsweep.analysis.worst import SearchSpace
     from cylsweep.solve.fit import min_over_channels
     from cylsweep.store.reader import load
 
     grid_rf = load(grid_file(job, args.grid, args.work))
     n = args.grid
+    grid_space = SearchSpace.of(grid_rf)
     evaluator = PointEvaluator(grid_rf.job)
     rng = np.random.default_rng(0)
     out = []
@@ -116,8 +116,8 @@ def main() -> None:
                 "share_of_grid": entry["points"] / n**3,
                 "wall_s": wall,
                 "distance": distances(adaptive, grid, values, 90.0),
-                "truth_adaptive": truth_error(evaluator, i, adaptive, bf.box, n, args.truth, rng),
-                "truth_grid": truth_error(evaluator, i, grid, box_of(grid_rf), n, args.truth, rng),
+                "truth_adaptive": truth_error(evaluator, i, adaptive, bf.space, n, args.truth, rng),
+                "truth_grid": truth_error(evaluator, i, grid, grid_space, n, args.truth, rng),
             }
             out.append(row)
             d = row["distance"]

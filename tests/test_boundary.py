@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cli_helpers import cli, cli_json
-from cylsweep.analysis.boundary import BoundaryFile, distances, to_dap
+from cylsweep.analysis.boundary import BoundaryFile, distances
 from cylsweep.analysis.evaluate import PointEvaluator
 from cylsweep.plan import octree
 
@@ -114,7 +114,7 @@ def test_the_search_file_opens_with_the_reader_and_its_points_lie_on_the_level(s
     # away, to first order, at most of them; half a cell at a point where the FIT jumps
     rng = np.random.default_rng(0)
     pick = found.points[rng.choice(len(found.points), 8, replace=False)]
-    dap = to_dap(pick, bf.box)
+    dap = bf.space.from_unit(pick)
     got = PointEvaluator(bf.rf.job).with_gradient(1, dap[:, 0], dap[:, 1], dap[:, 2])
     value, grad = got.channel("min")
     lower, upper, _ = bf.box

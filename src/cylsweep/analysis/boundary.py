@@ -14,27 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from cylsweep.analysis.worst import SearchSpace
 from cylsweep.errors import AnalysisError
 from cylsweep.plan import octree
 from cylsweep.solve.fit import min_over_channels
 from cylsweep.store.layout import FIT_GRADIENT
 from cylsweep.store.reader import AXES, ResultFile, load
-
-
-def box_of(rf: ResultFile) -> tuple[np.ndarray, np.ndarray, tuple[bool, ...]]:
-    """(lower, upper, log) of a result file's box in each axis's coordinate."""
-    log = tuple(rf.is_log(a) for a in AXES)
-    coords = [
-        np.log10(getattr(rf, a)) if lg else getattr(rf, a) for a, lg in zip(AXES, log, strict=True)
-    ]
-    return np.array([c[0] for c in coords]), np.array([c[-1] for c in coords]), log
-
-
-def to_dap(unit: np.ndarray, box: tuple[np.ndarray, np.ndarray, tuple[bool, ...]]) -> np.ndarray:
-    """(D*, A*, P*) (k, 3) of unit-cube points of a box."""
-    lower, upper, log = box
-    u = lower + np.asarray(unit) * (upper - lower)
-    return np.column_stack([10.0 ** u[:, k] if log[k] else u[:, k] for k in range(3)])
 
 
 @dataclass
@@ -64,8 +49,13 @@ class BoundaryFile:
         return octree.Lattice(int(self.search["base"]), int(self.search["levels"]))
 
     @property
+    def space(self) -> SearchSpace:
+        """The file's box, and the map between its unit cube and (D*, A*, P*)."""
+        return SearchSpace.of(self.rf)
+
+    @property
     def box(self) -> tuple[np.ndarray, np.ndarray, tuple[bool, ...]]:
-        return box_of(self.rf)
+        return self.space.box
 
     def samples(self, input_index: int) -> octree.Samples:
         """The search's samples of one input, from the file's done points."""
@@ -174,7 +164,7 @@ def draw(bf: BoundaryFile, input_index: int, panels: int = 9) -> Any:
     D, A, P = rf.D[coarse], rf.A[coarse], rf.P[coarse]
     d_edges = cell_edges(D, rf.is_log("D"), BOUNDS["D"])
     a_edges = cell_edges(A, rf.is_log("A"), BOUNDS["A"])
-    dap = to_dap(found, bf.box)
+    dap = bf.space.from_unit(found)
     mesh = None
     for ax, k in zip(used, slices, strict=True):
         mesh = ax.pcolormesh(d_edges, a_edges, values[:, :, k].T, cmap=cmap(), norm=norm)

@@ -17,10 +17,9 @@ from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.engine import Engine
 from cylsweep.engine.tangents import solve_tangents
-from cylsweep.model.equations import CHANNELS
 from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.fit import channel_and_gradient, min_over_channels
 
 
 @dataclass(frozen=True)
@@ -93,13 +92,7 @@ class GradientEvaluation:
     def channel(self, channel: str) -> tuple[np.ndarray, np.ndarray]:
         """(value (n,), gradient (n, 3)) of one channel, or of "min": the gradient of the
         channel with the lowest FIT (NaN where no FIT is defined)."""
-        if channel != "min":
-            k = CHANNELS.index(channel)
-            return self.fit[:, k], self.fit_gradient[:, k]
-        value = min_over_channels(self.fit)
-        lowest = np.argmin(np.where(np.isfinite(self.fit), self.fit, np.inf), axis=1)
-        grad = np.take_along_axis(self.fit_gradient, lowest[:, None, None], axis=1)[:, 0]
-        return value, np.where(np.isfinite(value)[:, None], grad, np.nan)
+        return channel_and_gradient(self.fit, self.fit_gradient, channel)
 
 
 class PointEvaluator:

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from cylsweep.analysis.fitmap import panel_indices
+from cylsweep.analysis.worst import SearchSpace
 from cylsweep.errors import AnalysisError
-from cylsweep.model.equations import CHANNELS
 from cylsweep.store.layout import FIT_GRADIENT
-from cylsweep.store.reader import AXES, ResultFile
+from cylsweep.store.reader import ResultFile
 
 #: The derivatives' coordinates as the figures name them.
 PARAMETER_LABELS = ("log10 D*", "A*", "log10 P*")
@@ -32,6 +32,7 @@ DOMINANT_COLOURS = ("#1b9e77", "#d95f02", "#7570b3")
 def gradients(rf: ResultFile, input_index: int, channel: str) -> np.ndarray:
     """(D, A, P, 3) ∂FIT/∂u along each axis's own coordinate (log10 where logspace), NaN
     where not given; "min" is the gradient of the channel with the lowest FIT."""
+    from cylsweep.solve.fit import channel_and_gradient
     from cylsweep.solve.tangent import gradient_along
 
     if not rf.has(FIT_GRADIENT):
@@ -39,33 +40,23 @@ def gradients(rf: ResultFile, input_index: int, channel: str) -> np.ndarray:
             f"{rf.path} holds no derivatives; run its job with `sensitivities: true`"
         )
     grad = rf.read(FIT_GRADIENT, (input_index,))  # (D, A, P, channel, 3)
-    fit = rf.fit[input_index]
-    if channel == "min":
-        lowest = np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=-1)
-        g = np.take_along_axis(grad, lowest[..., None, None], axis=-2)[..., 0, :]
-        g = np.where(np.isfinite(fit).any(-1)[..., None], g, np.nan)
-    else:
-        g = grad[..., CHANNELS.index(channel), :]
+    _, g = channel_and_gradient(rf.fit[input_index], grad, channel)
     g = np.where(rf.done[input_index][..., None], g, np.nan)
-    log = tuple(rf.is_log(a) for a in AXES)
     mesh = np.stack(np.meshgrid(rf.D, rf.A, rf.P, indexing="ij"), -1)
+    log = SearchSpace.of(rf).log
     return gradient_along(g.reshape(-1, 3), mesh.reshape(-1, 3), log).reshape(g.shape)
-
-
-def _coordinates(rf: ResultFile) -> list[np.ndarray]:
-    return [np.log10(getattr(rf, a)) if rf.is_log(a) else getattr(rf, a) for a in AXES]
 
 
 def per_cell(rf: ResultFile, g: np.ndarray) -> np.ndarray:
     """|∇FIT| in % per grid cell (D, A, P)."""
-    spacing = np.array([(c[-1] - c[0]) / max(len(c) - 1, 1) for c in _coordinates(rf)])
-    return np.linalg.norm(g * spacing, axis=-1)
+    return np.linalg.norm(g * SearchSpace.of(rf).spacing, axis=-1)
 
 
 def dominant(rf: ResultFile, g: np.ndarray) -> np.ndarray:
     """(D, A, P) index of the coordinate that moves the FIT most across the box; -1 where
     the gradient is not given."""
-    extent = np.array([c[-1] - c[0] for c in _coordinates(rf)])
+    space = SearchSpace.of(rf)
+    extent = space.upper - space.lower
     moved = np.abs(g) * extent
     known = np.isfinite(moved).all(-1)
     return np.where(known, np.argmax(np.where(np.isfinite(moved), moved, -1), axis=-1), -1)

@@ -155,6 +155,56 @@ class SearchSpace:
         u = np.atleast_2d(u)
         return np.stack([10.0**c if lg else c for c, lg in zip(u.T, self.log, strict=True)], -1)
 
+    def from_unit(self, unit: np.ndarray) -> np.ndarray:
+        """(D*, A*, P*) (k, 3) of points (k, 3) of the box scaled to the unit cube."""
+        return self.from_search(self.lower + np.asarray(unit) * (self.upper - self.lower))
+
+    @property
+    def box(self) -> tuple[np.ndarray, np.ndarray, tuple[bool, ...]]:
+        """(lower, upper, log): the box as `cylsweep.plan.octree` takes it."""
+        return self.lower, self.upper, self.log
+
+    @property
+    def coordinates(self) -> str:
+        """The search coordinates, as a record names them: 'log10 D*, A*, log10 P*'."""
+        return ", ".join(
+            f"log10 {a}*" if lg else f"{a}*" for a, lg in zip(AXES, self.log, strict=True)
+        )
+
+
+def _seeds(rf: ResultFile, channel: str, input_index: int, starts: int) -> list:
+    """The searches' starts: the lowest grid points of one input, no two neighbours."""
+    seeds = separated_minima(rf.values(channel)[input_index], starts)
+    if not seeds:
+        raise AnalysisError(f"{rf.path}: no defined FIT for input {input_index}")
+    return seeds
+
+
+def _found(
+    rf: ResultFile,
+    evaluator: PointEvaluator,
+    space: SearchSpace,
+    channel: str,
+    input_index: int,
+    u: np.ndarray,
+    seeds: list,
+    source: str,
+    method: str,
+) -> dict[str, Any]:
+    """The record of a search's best point `u` (search coordinates), re-solved by the sweep's
+    own solve, with the search's method, coordinates and starts under `search`."""
+    D, A, P = space.from_search(u)[0]
+    ev = evaluator(input_index, [D], [A], [P])
+    record = location(
+        rf, input_index, D, A, P, channel, channel_value(ev, channel)[0], ev.fit[0],
+        ev.status[0], ev.t_e[0], ev.t_fit[0], source,
+    )  # fmt: skip
+    record["search"] = {
+        "method": f"{method} in {space.coordinates}",
+        "starts": [[float(rf.D[d]), float(rf.A[a]), float(rf.P[p])] for d, a, p in seeds],
+    }
+    return record
+
 
 def refine(
     rf: ResultFile,
@@ -168,10 +218,7 @@ def refine(
     """Direct search for the lowest FIT of one input, from its lowest grid points; `progress`
     is told (as a stage) each iteration and the best FIT so far."""
     space = SearchSpace.of(rf)
-    values = rf.values(channel)[input_index]
-    seeds = separated_minima(values, starts)
-    if not seeds:
-        raise AnalysisError(f"{rf.path}: no defined FIT for input {input_index}")
+    seeds = _seeds(rf, channel, input_index, starts)
     grid = np.array([[rf.D[d], rf.A[a], rf.P[p]] for d, a, p in seeds])
     # A degenerate axis (one value) has zero spacing and is not searched.
     step = np.where(space.spacing > 0, space.spacing, 0.0)
@@ -195,28 +242,11 @@ def refine(
             f"best FIT {best:.4g} %"
         ),
     )
-    D, A, P = space.from_search(result.x)[0]
-    ev = evaluator(input_index, [D], [A], [P])
-    refined = location(
-        rf,
-        input_index,
-        D,
-        A,
-        P,
-        channel,
-        channel_value(ev, channel)[0],
-        ev.fit[0],
-        ev.status[0],
-        ev.t_e[0],
-        ev.t_fit[0],
-        "direct search",
-    )
-    refined["search"] = {
-        "method": "batched compass search in "
-        + ", ".join(
-            f"log10 {a}*" if lg else f"{a}*" for a, lg in zip(AXES, space.log, strict=True)
-        ),
-        "starts": [[float(rf.D[d]), float(rf.A[a]), float(rf.P[p])] for d, a, p in seeds],
+    refined = _found(
+        rf, evaluator, space, channel, input_index, result.x, seeds, "direct search",
+        "batched compass search",
+    )  # fmt: skip
+    refined["search"] |= {
         "iterations": result.iterations,
         "evaluations": result.evaluations,
         "batched_calls": result.calls,
@@ -245,9 +275,7 @@ def refine_by_gradient(
     from cylsweep.solve.tangent import GradientReason, gradient_along
 
     space = SearchSpace.of(rf)
-    seeds = separated_minima(rf.values(channel)[input_index], starts)
-    if not seeds:
-        raise AnalysisError(f"{rf.path}: no defined FIT for input {input_index}")
+    seeds = _seeds(rf, channel, input_index, starts)
     searched = space.spacing > 0
     best: dict[str, Any] = {"value": np.inf, "u": None}
     runs: list[dict[str, Any]] = []
@@ -292,18 +320,11 @@ def refine_by_gradient(
         runs.append({**run, "solves": evaluations - before})
     if best["u"] is None:
         raise AnalysisError(f"{rf.path}: the gradient search found no defined FIT")
-    D, A, P = space.from_search(best["u"])[0]
-    ev = evaluator(input_index, [D], [A], [P])
-    record = location(
-        rf, input_index, D, A, P, channel, channel_value(ev, channel)[0], ev.fit[0],
-        ev.status[0], ev.t_e[0], ev.t_fit[0], "gradient search",
+    record = _found(
+        rf, evaluator, space, channel, input_index, best["u"], seeds, "gradient search",
+        "L-BFGS-B on the box with forward-mode gradients,",
     )  # fmt: skip
-    record["search"] = {
-        "method": "L-BFGS-B on the box with forward-mode gradients, in "
-        + ", ".join(
-            f"log10 {a}*" if lg else f"{a}*" for a, lg in zip(AXES, space.log, strict=True)
-        ),
-        "starts": [[float(rf.D[d]), float(rf.A[a]), float(rf.P[p])] for d, a, p in seeds],
+    record["search"] |= {
         "solves": evaluations,
         "runs": runs,
         "best_fit_of_differentiated_solve": best["value"],

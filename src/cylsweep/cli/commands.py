@@ -271,21 +271,6 @@ def boundary(args: argparse.Namespace) -> int:
             inputs = [int(i) for i in _items(args.input) or []]
         except ValueError:
             raise UsageError(f"--input {args.input!r}: give input indices, e.g. 0,1") from None
-    from cylsweep.names import FIGURE_FORMATS as FORMATS
-
-    formats = _items(args.format) or ["png"]
-    unknown = sorted(set(formats) - set(FORMATS))
-    if unknown:
-        raise UsageError(f"--format {','.join(unknown)}: choose of {', '.join(FORMATS)}")
-    output = Path(args.output or Path(job.output).with_name(Path(job.output).stem + "_boundary.h5"))
-    figures = [
-        output.with_name(f"{output.stem}_input{i}.{fmt}")
-        for i in (inputs if inputs is not None else range(len(job.inputs)))
-        for fmt in formats
-    ]
-    clobbered = [f for f in figures if f.exists()]
-    if clobbered and not (args.overwrite or args.resume):
-        raise UsageError(f"{clobbered[0]} exists; pass --overwrite to replace the search")
     if job.executor.kind in ("dask", "slurm"):
         from cylsweep.run.executors.dask import prepare_driver
 
@@ -299,6 +284,18 @@ def boundary(args: argparse.Namespace) -> int:
         levels=args.levels,
         tolerance=args.tolerance,
     )
+    from cylsweep.analysis.fitmap import check_formats
+
+    formats = check_formats(_items(args.format) or ["png"])
+    output = Path(args.output or Path(job.output).with_name(Path(job.output).stem + "_boundary.h5"))
+    figures = [
+        output.with_name(f"{output.stem}_input{i}.{fmt}")
+        for i in (inputs if inputs is not None else range(len(job.inputs)))
+        for fmt in formats
+    ]
+    clobbered = [f for f in figures if f.exists()]
+    if clobbered and not (args.overwrite or args.resume):
+        raise UsageError(f"{clobbered[0]} exists; pass --overwrite to replace the search")
     _start_jax()
     from cylsweep.analysis.boundary import BoundaryFile, draw
     from cylsweep.plumbing.figures import save

@@ -20,7 +20,7 @@ import numpy as np
 from cylsweep.engine.batching import padded
 from cylsweep.engine.kernels import tangent_kernel
 from cylsweep.plan.resolve import initial_state_of
-from cylsweep.solve.fit import FitReason, fit_tangent
+from cylsweep.solve.fit import FitReason, fit_from_integrals, fit_tangent
 from cylsweep.solve.settings import Controls
 from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Status
 from cylsweep.solve.tangent import GradientReason, gradient_reasons
@@ -86,8 +86,6 @@ _FIELDS = (
 
 def sensitivities_of(out: dict[str, np.ndarray], res: PointResults, t_u: float) -> Sensitivities:
     """`Sensitivities` from the tangent kernel's lanes `out` and the sweep's results `res`."""
-    from cylsweep.solve.fit import fit_from_integrals
-
     fit, _ = fit_from_integrals(out["s1"], out["s2"], out["err"], out["shift"], out["t_fit"])
     d_fit = fit_tangent(
         out["s1"], out["s2"], out["err"], out["t_fit"],

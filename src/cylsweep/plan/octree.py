@@ -25,8 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cylsweep.model.equations import CHANNELS
-from cylsweep.solve.fit import min_over_channels
+from cylsweep.solve.fit import channel_and_gradient
 from cylsweep.solve.tangent import gradient_along
 
 #: The eight corners of a cell, as 0/1 offsets.
@@ -287,13 +286,7 @@ def channel_samples(
     lowest FIT, with the gradient of its channel) at points `dap` (k, 3) of (D*, A*, P*),
     from a result file's `fit` (k, 5) and `fit_gradient` (k, 5, 3); `box` is (lower, upper,
     log) of the box in each axis's coordinate."""
-    if channel == "min":
-        value = min_over_channels(fit)
-        lowest = np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1)
-        g = np.take_along_axis(fit_gradient, lowest[:, None, None], axis=1)[:, 0]
-    else:
-        k = CHANNELS.index(channel)
-        value, g = fit[:, k], fit_gradient[:, k]
+    value, g = channel_and_gradient(fit, fit_gradient, channel)
     lower, upper, log = box
     g = gradient_along(g, dap, log) * (upper - lower)
     return value, np.where(np.isfinite(value)[:, None], g, np.nan)

@@ -126,10 +126,12 @@ def _round_points(
     known: _Known,
     input_index: int,
     index: np.ndarray,
+    dap: np.ndarray,
     progress: ProgressMeter,
 ) -> tuple[dict[str, np.ndarray], int]:
-    """FIT and gradient at lattice indices (k, 3): read where the file has them, solved and
-    written otherwise. Returns them and the number solved."""
+    """FIT and gradient at lattice indices (k, 3), the points `dap` (k, 3) of (D*, A*, P*):
+    read where the file has them, solved and written otherwise. Returns them and the number
+    solved."""
     fresh = ~known.done[tuple(index.T)]
     out = {
         "fit": np.full((len(index), len(CHANNELS)), np.nan),
@@ -139,10 +141,9 @@ def _round_points(
         for name, values in known.take(index[~fresh]).items():
             out[name][~fresh] = values
     if fresh.any():
-        todo = index[fresh]
-        points = tuple(getattr(plan.grid, a)[todo[:, k]] for k, a in enumerate(AXES))
+        points = tuple(dap[fresh].T)
         data = executor.solve_points(plan, input_index, points, progress)
-        store.write_points(input_index, todo, data)
+        store.write_points(input_index, index[fresh], data)
         for name in out:
             out[name][fresh] = data[name]
     return out, int(fresh.sum())
@@ -162,13 +163,14 @@ def search_input(
     known = _Known(store, input_index)
     cells = octree.first_cells(lattice)
     todo = octree.first_points(lattice)
+    box = _box(plan)
     rounds = []
     for level in range(lattice.levels + 1):
         todo = todo[~samples.solved[tuple(todo.T)]]
-        data, solved = _round_points(plan, executor, store, known, input_index, todo, progress)
-        points = np.column_stack([getattr(plan.grid, a)[todo[:, k]] for k, a in enumerate(AXES)])
+        dap = np.column_stack([getattr(plan.grid, a)[todo[:, k]] for k, a in enumerate(AXES)])
+        data, solved = _round_points(plan, executor, store, known, input_index, todo, dap, progress)
         value, grad = octree.channel_samples(
-            data["fit"], data["fit_gradient"], spec.channel, points, _box(plan)
+            data["fit"], data["fit_gradient"], spec.channel, dap, box
         )
         samples.put(todo, value, grad)
         found = octree.crossings(samples, spec.level)

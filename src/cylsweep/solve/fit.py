@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cylsweep.model.arraytypes import BoolLike, HostArray, IntArray, Outputs, RealArray, Value
+from cylsweep.model.equations import CHANNELS
 
 #: A reference whose spread is below this fraction of its magnitude counts as constant.
 CONSTANT_TOLERANCE = 1e-12
@@ -171,3 +172,24 @@ def fit_tangent(
         d_fit = -50.0 * ratio[..., None] * (d_err / err[..., None] - d_spread2 / spread2[..., None])
     defined = (err > 0) & (spread2 > 0) & np.isfinite(ratio)
     return np.where(defined[..., None] & np.isfinite(d_fit), d_fit, np.nan)
+
+
+def channel_and_gradient(
+    fit: Outputs, fit_gradient: Value, channel: str
+) -> tuple[HostArray, HostArray]:
+    """(FIT (...), its gradient (..., k)) of one channel, or of "min": the lowest defined FIT
+    (`min_over_channels`) and the gradient of the channel that has it, the derivative of the
+    minimum where that channel is the only lowest one (NaN where no FIT is defined).
+
+    **Arguments:** `fit` (..., channels) and `fit_gradient` (..., channels, k), as a result
+    file's `fit` and `fit_gradient`; `channel` of `CHANNELS` or "min".
+    """
+    fit = np.asarray(fit, dtype=float)
+    fit_gradient = np.asarray(fit_gradient, dtype=float)
+    if channel != "min":
+        k = CHANNELS.index(channel)
+        return fit[..., k], fit_gradient[..., k, :]
+    value = min_over_channels(fit)
+    lowest = np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=-1)
+    grad = np.take_along_axis(fit_gradient, lowest[..., None, None], axis=-2)[..., 0, :]
+    return value, np.where(np.isfinite(value)[..., None], grad, np.nan)

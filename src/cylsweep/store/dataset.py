@@ -173,7 +173,7 @@ def _view(src: xr.Dataset, chunks: Any) -> xr.Dataset:
         elif var.nbytes < _SMALL:
             var = var.load()
         if name == FIT_GRADIENT.name:
-            var = _gradient_with_min(var, src[FIT.name].variable, done)
+            var = _gradient_with_min(var, src[FIT.name].variable)
         elif "channel" in var.dims and name != "channel":
             var = _with_min(var, name)
         variables[name] = var
@@ -241,19 +241,26 @@ def _with_min(var: xr.Variable, name: Hashable) -> xr.Variable:
         attrs["comment"] = 'channel "min": the lowest defined FIT over the five channels'
     else:
         attrs["comment"] = 'NaN at channel "min", which is a FIT channel only'
-    encoding = dict(var.encoding)
+    shape = (*var.shape[:-1], n + 1)
+    return derived(var.dims, shape, var.dtype, read, attrs, _channel_extended(var.encoding))
+
+
+def _channel_extended(encoding: dict[str, Any]) -> dict[str, Any]:
+    """The encoding of a variable given the channel "min": the file's chunks along
+    `channel` no longer fit it."""
+    encoding = dict(encoding)
     if "preferred_chunks" in encoding:
         encoding["preferred_chunks"] = {
             d: c for d, c in encoding["preferred_chunks"].items() if d != "channel"
         }
-    shape = (*var.shape[:-1], n + 1)
-    return derived(var.dims, shape, var.dtype, read, attrs, encoding)
+    return encoding
 
 
-def _gradient_with_min(grad: xr.Variable, fit: xr.Variable, done: np.ndarray) -> xr.Variable:
+def _gradient_with_min(grad: xr.Variable, fit: xr.Variable) -> xr.Variable:
     """`fit_gradient` (masked) with the channel "min": the gradient of the channel whose FIT
     is the lowest at the point (the derivative of the minimum where that channel is the
     only lowest one), NaN where every FIT is undefined."""
+    from cylsweep.solve.fit import channel_and_gradient
     from cylsweep.store.lazy import derived, take
 
     assert grad.dims[-2:] == ("channel", "parameter"), grad.dims
@@ -264,24 +271,16 @@ def _gradient_with_min(grad: xr.Variable, fit: xr.Variable, done: np.ndarray) ->
         if not (picked == n).any():
             return take(grad, (*key[:-2], picked, key[-1]))
         values = take(grad, (*key[:-2], slice(None), key[-1]))  # (..., channel, parameter)
-        fits = np.asarray(take(fit, (*key[:-2], slice(None))), dtype=float)
-        defined = np.isfinite(fits).any(axis=-1)
-        lowest = np.argmin(np.where(np.isfinite(fits), fits, np.inf), axis=-1)
-        extra = np.take_along_axis(values, lowest[..., None, None], axis=-2)
-        extra = np.where(defined[..., None, None], extra, np.nan)
-        return np.concatenate([values, extra], axis=-2)[..., picked, :]
+        fits = take(fit, (*key[:-2], slice(None)))
+        _, extra = channel_and_gradient(fits, values, "min")
+        return np.concatenate([values, extra[..., None, :]], axis=-2)[..., picked, :]
 
     attrs = dict(grad.attrs)
     attrs["comment"] = (
         'channel "min": the gradient of the channel with the lowest FIT; ' + attrs["comment"]
     )
-    encoding = dict(grad.encoding)
-    if "preferred_chunks" in encoding:
-        encoding["preferred_chunks"] = {
-            d: c for d, c in encoding["preferred_chunks"].items() if d != "channel"
-        }
     shape = (*grad.shape[:-2], n + 1, grad.shape[-1])
-    return derived(grad.dims, shape, grad.dtype, read, attrs, encoding)
+    return derived(grad.dims, shape, grad.dtype, read, attrs, _channel_extended(grad.encoding))
 
 
 def _labels(codes: xr.Variable) -> xr.Variable:

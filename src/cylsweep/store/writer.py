@@ -37,6 +37,7 @@ from cylsweep.store.layout import (
     TIME,
     UNITS,
     Layout,
+    Variable,
     stats_field,
 )
 from cylsweep.store.resume_check import check_resumable, one_line, read_history
@@ -312,34 +313,32 @@ class ResultStore:
         values = {v.name: np.asarray(arrays[v.name]) for v in variables if v.name in arrays}
         values[DONE.name] = np.ones(len(index), dtype=np.uint8)
         self._check_room(sum(a.nbytes for a in values.values()))
-        corner = index // block
-        keys, inverse = np.unique(corner, axis=0, return_inverse=True)
+        # each touched block once: (the points' rows, its region of one input, their place in it)
+        keys, inverse = np.unique(index // block, axis=0, return_inverse=True)
+        blocks = []
+        for t, key in enumerate(keys):
+            rows = np.flatnonzero(inverse.ravel() == t)
+            lo = key * block
+            hi = np.minimum(lo + block, shape)
+            region = (input_index, *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
+            blocks.append((rows, region, tuple((index[rows] - lo).T)))
+
+        def update(v: Variable) -> None:
+            for rows, region, local in blocks:
+                where = (slice(None), *region) if v.per_model else region
+                chunk = f[v.name][where]
+                if v.per_model:
+                    chunk[(slice(None), *local)] = values[v.name][:, rows]
+                else:
+                    chunk[local] = values[v.name][rows]
+                f[v.name][where] = chunk
+
         try:
-            for t, key in enumerate(keys):
-                rows = np.flatnonzero(inverse.ravel() == t)
-                lo = key * block
-                hi = np.minimum(lo + block, shape)
-                region = (input_index, *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
-                local = tuple((index[rows] - lo).T)
-                for v in variables:
-                    if v.name not in values or v is DONE:
-                        continue
-                    where = (slice(None), *region) if v.per_model else region
-                    chunk = f[v.name][where]
-                    if v.per_model:
-                        chunk[(slice(None), *local)] = values[v.name][:, rows]
-                    else:
-                        chunk[local] = values[v.name][rows]
-                    f[v.name][where] = chunk
+            for v in variables:
+                if v.name in values and v is not DONE:
+                    update(v)
             self.file.flush()
-            for t, key in enumerate(keys):  # done only once the data are on disk
-                rows = np.flatnonzero(inverse.ravel() == t)
-                lo = key * block
-                hi = np.minimum(lo + block, shape)
-                region = (input_index, *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
-                chunk = f[DONE.name][region]
-                chunk[tuple((index[rows] - lo).T)] = 1
-                f[DONE.name][region] = chunk
+            update(DONE)  # done only once the data are on disk
             self.file.flush()
         except (OSError, RuntimeError) as exc:
             self._write_failed(exc)
