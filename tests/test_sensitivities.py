@@ -13,7 +13,6 @@ import pytest
 from cli_helpers import cli
 from cylsweep.config.job import load_job
 from cylsweep.engine.engine import Engine
-from cylsweep.engine.tangents import solve_tangents
 from cylsweep.plan.resolve import plan_job
 from cylsweep.solve.fit import fit_from_integrals, fit_tangent
 from cylsweep.solve.status import Status
@@ -27,10 +26,11 @@ POINTS = np.array([[0.00056, 0.79, 0.0049], [1.327, 0.6528, 1.0], [0.05, 0.4, 0.
 FAST = 1  # the quick job's f* = 0.15 input
 
 
-def _engine(rtol: float = 1e-8, atol: float = 1e-10) -> Engine:
+def _engine(rtol: float = 1e-8, atol: float = 1e-10, batching: str = "auto") -> Engine:
     job, _ = load_job("configs/quick.yaml")
     solver = job.solver.model_copy(update={"rtol": rtol, "atol": atol})
-    return Engine(plan_job(job.model_copy(update={"solver": solver, "batch_size": 4})))
+    update = {"solver": solver, "batch_size": 4, "batching": batching}
+    return Engine(plan_job(job.model_copy(update=update)))
 
 
 def _u(points: np.ndarray) -> np.ndarray:
@@ -41,9 +41,12 @@ def _dap(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 10.0 ** u[:, 0], u[:, 1], 10.0 ** u[:, 2]
 
 
+def _solved(engine: Engine, input_index: int, u: np.ndarray):
+    return engine.solve_points(input_index, *_dap(u), sensitivities=True)
+
+
 def _tangents(engine: Engine, input_index: int, u: np.ndarray):
-    dap = _dap(u)
-    return solve_tangents(engine, input_index, dap, engine.solve_points(input_index, *dap))
+    return _solved(engine, input_index, u).sensitivities
 
 
 def test_the_fit_tangent_is_the_derivative_of_the_fit_of_the_integrals():
@@ -72,18 +75,46 @@ def test_derivatives_match_central_differences_at_tight_tolerance():
     u = _u(POINTS)
     got = _tangents(engine, FAST, u)
     assert (got.gradient_reason == int(GradientReason.OK)).all()
+    left = np.isfinite(got.t_e_gradient[..., 0])
+    assert left[2].all() and not left[:2].any(), "point 2 leaves the domain, 0 and 1 do not"
     h = 2e-3
     for k in range(3):
         step = np.zeros(3)
         step[k] = h
-        fit = {m: _tangents(engine, FAST, u + m * step).fit for m in (-2, -1, 1, 2)}
-        # fourth-order central differences: the FIT's curvature at P* = 1 defeats second order
-        fd_fit = (8 * (fit[1] - fit[-1]) - (fit[2] - fit[-2])) / (12 * h)
+        moved = {m: _solved(engine, FAST, u + m * step) for m in (-2, -1, 1, 2)}
+
+        def fourth_order(values):  # the FIT's curvature at P* = 1 defeats second order
+            return (8 * (values[1] - values[-1]) - (values[2] - values[-2])) / (12 * h)
+
+        fd_fit = fourth_order({m: r.sensitivities.fit for m, r in moved.items()})
         scale = np.abs(got.fit_gradient).max(axis=(1, 2))[:, None]  # each point's largest
         miss = np.abs(got.fit_gradient[:, :, k] - fd_fit)
         assert (miss <= 1e-4 * np.abs(fd_fit) + 1e-5 * scale).all(), (k, miss, fd_fit)
-    left = np.isfinite(got.t_e_gradient[..., 0])
-    assert left[2].all() and not left[:2].any(), "point 2 leaves the domain, 0 and 1 do not"
+        # the exit times' derivative: the bisection's crossing, corrected by the implicit
+        # function theorem, against differences of the exit times themselves
+        fd_t_e = fourth_order({m: r.t_e[2] for m, r in moved.items()})
+        np.testing.assert_allclose(got.t_e_gradient[2, :, k], fd_t_e, rtol=1e-5, atol=1e-7)
+
+
+def test_the_grouped_derivatives_are_those_of_the_plain_sweep_and_of_a_solve_alone():
+    """Under group batching the sweep's own solve is differentiated: its values are the
+    plain solve's (the same steps, exits and statuses; the FIT and samples to rounding, as the
+    differentiated program is compiled apart); its derivatives agree with those of each point
+    solved on its own (map batching, a tangent pass after the sweep) within the solver's
+    tolerances."""
+    u = _u(POINTS)
+    grouped = _engine()
+    assert grouped.batching == "group"
+    res = _solved(grouped, FAST, u)
+    plain = grouped.solve_points(FAST, *_dap(u))
+    for key in ("status", "t_e", "num_steps"):
+        np.testing.assert_array_equal(getattr(res, key), getattr(plain, key), err_msg=key)
+    for key in ("fit", "samples"):
+        np.testing.assert_allclose(getattr(res, key), getattr(plain, key), rtol=1e-12, err_msg=key)
+    alone = _tangents(_engine(batching="map"), FAST, u)
+    np.testing.assert_array_equal(res.sensitivities.gradient_reason, alone.gradient_reason)
+    np.testing.assert_allclose(res.sensitivities.fit_gradient, alone.fit_gradient, rtol=1e-4)
+    np.testing.assert_allclose(res.sensitivities.t_e_gradient, alone.t_e_gradient, rtol=1e-4)
 
 
 def test_derivatives_match_an_independent_scipy_computation():

@@ -16,7 +16,6 @@ import numpy as np
 from cylsweep.config.job import JobConfig
 from cylsweep.engine.devices import sweep_devices
 from cylsweep.engine.engine import Engine
-from cylsweep.engine.tangents import solve_tangents
 from cylsweep.plan.resolve import plan_job
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import channel_and_gradient, min_over_channels
@@ -159,10 +158,11 @@ class PointEvaluator:
 
     def with_gradient(self, input_index: int, D: Any, A: Any, P: Any) -> GradientEvaluation:
         """The FIT and its derivatives at the points, at the job's own settings: the sweep's
-        solve, then the differentiated one (`engine.tangents.solve_tangents`)."""
+        solve, differentiated (`engine.tangents`)."""
         engine = self._engine(None, None)
         points = tuple(np.asarray(x, dtype=float).ravel() for x in (D, A, P))
-        res = engine.solve_points(input_index, *points)
-        sens = solve_tangents(engine, input_index, points, res)
+        res = engine.solve_points(input_index, *points, sensitivities=True)
+        sens = res.sensitivities
+        assert sens is not None
         self.progress.solved(len(res.t_fit))
         return GradientEvaluation(sens.fit, sens.fit_gradient, sens.gradient_reason)

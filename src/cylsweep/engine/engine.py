@@ -43,12 +43,18 @@ from cylsweep.engine.group_pool import CHUNK_ENDS, GroupPool
 from cylsweep.engine.kernels import (
     DeviceQueue,
     group_kernel,
+    group_tangent_kernel,
     lane_steps,
     pair_kernel,
     pilot_kernel,
 )
 from cylsweep.engine.pools import PairPool, PilotPool, lane_arrays, run_rounds
-from cylsweep.engine.tangents import Sensitivities, solve_tangents
+from cylsweep.engine.tangents import (
+    Sensitivities,
+    grouped_sensitivities,
+    initial_tangents,
+    solve_tangents,
+)
 from cylsweep.model.equations import N_CHANNELS, State, outputs
 from cylsweep.model.params import ThetaStar
 from cylsweep.plan.grid import Tile
@@ -85,6 +91,8 @@ class PointResults:
     samples: np.ndarray  # (n, 2, sample, channel)
     solver_pass: np.ndarray  # (n,) 0 primary, 1 stiff fallback
     lockstep_efficiency: float = 1.0
+    #: The derivatives, where `solve_points` was asked for them.
+    sensitivities: Sensitivities | None = None
 
     @classmethod
     def empty(cls, n: int, samples: int) -> PointResults:
@@ -108,9 +116,10 @@ class PointResults:
             **{
                 f.name: getattr(self, f.name)[rows]
                 for f in fields(self)
-                if f.name != "lockstep_efficiency"
+                if f.name not in ("lockstep_efficiency", "sensitivities")
             },
             lockstep_efficiency=self.lockstep_efficiency,
+            sensitivities=None if self.sensitivities is None else self.sensitivities.rows(rows),
         )
 
 
@@ -353,9 +362,12 @@ class Engine:
         units: list[np.ndarray],
         out: PointResults,
         lockstep: _Lockstep,
-    ) -> None:
+        tangents: bool = False,
+    ) -> dict[str, np.ndarray] | None:
         """Solve every point with the primary solver as groups (`engine.group_pool`): chunk
-        by chunk, the groups of each chunk in calls of `batch_size // group_size` groups."""
+        by chunk, the groups of each chunk in calls of `batch_size // group_size` groups.
+        With `tangents`, the differentiated chunks (`solve.group_tangent`): returns their
+        values and derivatives for `engine.tangents.grouped_sensitivities`."""
         plan = self.plan
         size = plan.group_size
         per_call = max(1, self.call_size // size)
@@ -364,8 +376,13 @@ class Engine:
         D, A, P = points
         theta = _theta_of(D, A, P)
         shift = _reference_outputs(x0, theta)
-        pool = GroupPool(x0, units, len(ts), FIRST_STEP * t_u)
-        kernel = group_kernel(plan.forms, plan.settings.method)
+        d_x0 = d_shift = None
+        if tangents:
+            d_x0, d_shift = initial_tangents(initial_state_of(plan.job), D, A, P)
+            kernel = group_tangent_kernel(plan.forms, plan.settings.method)
+        else:
+            kernel = group_kernel(plan.forms, plan.settings.method)
+        pool = GroupPool(x0, units, len(ts), FIRST_STEP * t_u, d_x0=d_x0)
         controls = Controls.from_settings(plan.settings, t_u)
         budget = float(self._primary_budget())
         shared = (plan.signals[input_index],)
@@ -385,7 +402,12 @@ class Engine:
                 lanes = [pool.lanes(g, size) for g in mine]
                 idx = np.stack([lane[0] for lane in lanes])
                 state = jax.tree.map(lambda *xs: np.stack(xs), *[lane[1] for lane in lanes])
-                calls.append((ThetaStar(D[idx], A[idx], P[idx]), state, shift[idx]))
+                point = ThetaStar(D[idx], A[idx], P[idx])
+                if tangents:
+                    d_state = pool.lane_tangents(idx)
+                    calls.append((point, state, d_state, shift[idx], d_shift[idx]))
+                else:
+                    calls.append((point, state, shift[idx]))
                 members.append(mine)
             finished = 0
             for raw, mine in zip(
@@ -408,6 +430,9 @@ class Engine:
         out.fit_reason[:] = np.asarray(reason)
         for key in ("t_fit", "status", "t_e", "num_steps", "samples"):
             getattr(out, key)[:] = res[key]
+        if not tangents:
+            return None
+        return {**res, "shift": shift, "x_end": pool.state["x"], **pool.d_result()}
 
     def solve_points(
         self,
@@ -416,6 +441,8 @@ class Engine:
         A: np.ndarray,
         P: np.ndarray,
         units: list[np.ndarray] | None = None,
+        *,
+        sensitivities: bool = False,
     ) -> PointResults:
         """Solve both models at arbitrary points (D*, A*, P*) for one input of the plan.
 
@@ -431,6 +458,9 @@ class Engine:
         - `units`: under `group` batching, index arrays that partition the points; a group
           never crosses a unit, so a point's result depends on its unit only (default: one
           unit of all points). `solve_window` passes one unit per tile.
+        - `sensitivities`: also the derivatives along (log10 D*, A*, log10 P*)
+          (`engine.tangents`), in the result's `sensitivities`: under `group` batching from
+          the same solve, differentiated; otherwise by a pass of their own after it.
 
         **Returns:** a `PointResults`: per-point arrays are flat (n, ...), per-model arrays
         (n, 2, ...) in (reference, candidate) order; `by_model` reorders them to `MODELS`.
@@ -454,9 +484,12 @@ class Engine:
                 stiff = pilot_status == int(Status.MAX_STEPS)
         lockstep = _Lockstep()
         primary = np.flatnonzero(~stiff)
+        differentiated = None
         if self.grouped(plan.settings):
             units = [np.arange(n)] if units is None else units
-            self._solve_groups(input_index, points, x0, units, out, lockstep)
+            differentiated = self._solve_groups(
+                input_index, points, x0, units, out, lockstep, tangents=sensitivities
+            )
         else:
             self._solve_pool(
                 input_index,
@@ -477,6 +510,11 @@ class Engine:
             )
             out.solver_pass[redo] = 1
         out.lockstep_efficiency = lockstep.efficiency
+        if differentiated is not None:
+            t_u = float(plan.durations[input_index])
+            out.sensitivities = grouped_sensitivities(differentiated, out, t_u, _theta_of(*points))
+        elif sensitivities:
+            out.sensitivities = solve_tangents(self, input_index, points, out)
         return out
 
     def solve(self, tile: Tile) -> TileResult:
@@ -508,11 +546,8 @@ class Engine:
         )
         sizes = np.cumsum([0] + [t.size for t in window])
         units = [np.arange(a, b) for a, b in itertools.pairwise(sizes)]
-        res = self.solve_points(window[0].input, D, A, P, units=units)
-        sens = (
-            solve_tangents(self, window[0].input, (D, A, P), res)
-            if self.plan.job.sensitivities
-            else None
+        res = self.solve_points(
+            window[0].input, D, A, P, units=units, sensitivities=self.plan.job.sensitivities
         )
         wall = time.perf_counter() - started
         total = sum(t.size for t in window)
@@ -527,7 +562,7 @@ class Engine:
                 max_steps=int(mine.num_steps.max()),
                 fallback_points=int(mine.solver_pass.sum()),
             )
-            data = self._shape(tile, mine, None if sens is None else sens.rows(rows))
+            data = self._shape(tile, mine, mine.sensitivities)
             out.append(TileResult(tile, data, stats))
         return out
 

@@ -24,6 +24,7 @@ import numpy as np
 from cylsweep.engine.batching import cost_batches
 from cylsweep.model.equations import N_CHANNELS
 from cylsweep.solve.group import GroupState
+from cylsweep.solve.group_tangent import DIFFERENTIABLE
 from cylsweep.solve.status import status_of
 
 #: Where the chunks of a grouped solve end, as fractions of the test period: a short first
@@ -42,12 +43,28 @@ class GroupPool:
     - `units`: index arrays that partition range(n); groups never cross a unit.
     - `samples`: the number of sample times.
     - `dt0`: the first step of every point.
+    - `d_x0`: (n, 2, 4, 3) the tangents of `x0` along `solve.tangent.PARAMETERS`, to carry
+      the state's tangents (`DIFFERENTIABLE`) from chunk to chunk; None for none.
     """
 
-    def __init__(self, x0: np.ndarray, units: list[np.ndarray], samples: int, dt0: float):
+    def __init__(
+        self,
+        x0: np.ndarray,
+        units: list[np.ndarray],
+        samples: int,
+        dt0: float,
+        d_x0: np.ndarray | None = None,
+    ):
         n = len(x0)
         start = GroupState.start(np.asarray(x0, dtype=float), np.ones(n), dt0)
         self.state = {k: np.array(getattr(start, k)) for k in _STATE_FIELDS}
+        #: The tangents of the state's differentiable leaves, each (..., 3); empty without.
+        self.tangents: dict[str, np.ndarray] = {}
+        if d_x0 is not None:
+            self.tangents = {
+                k: np.zeros((*self.state[k].shape, 3)) for k in DIFFERENTIABLE if k != "x"
+            }
+            self.tangents["x"] = np.array(d_x0, dtype=float)
         self.units = [np.asarray(u, dtype=np.int64) for u in units]
         self.samples = np.full((n, 2, samples, N_CHANNELS), np.nan)
         self.rate = np.zeros(n)  # effort per unit time in the point's last chunk
@@ -74,6 +91,10 @@ class GroupPool:
         state["fit_on"][len(group) :] = False
         return idx, GroupState(**state)
 
+    def lane_tangents(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The state's tangents at the lanes `idx` (from `lanes`), in `DIFFERENTIABLE` order."""
+        return tuple(self.tangents[k][idx] for k in DIFFERENTIABLE)
+
     def absorb(
         self, group: np.ndarray, chunk: dict[str, np.ndarray], span: float, reached: slice
     ) -> int:
@@ -85,6 +106,8 @@ class GroupPool:
         before = self.state["effort"][group].copy()
         for k in _STATE_FIELDS:
             self.state[k][group] = chunk[k][:n]
+        for k, v in self.tangents.items():
+            v[group] = chunk[f"d_{k}"][:n]
         self.samples[group, :, reached] = chunk["samples"][:n, :, reached]
         self.rate[group] = (self.state["effort"][group] - before) / span
         self.lane_steps += int(chunk["group_steps"]) * len(chunk["effort"])
@@ -107,3 +130,9 @@ class GroupPool:
             "s2": s["s2"],
             "err": s["err"],
         }
+
+    def d_result(self) -> dict[str, np.ndarray]:
+        """The derivatives of `result`'s t_e, t_fit and FIT integrals (last axis 3), as
+        `d_t_e`, `d_t_fit`, `d_s1`, `d_s2`, `d_err`; empty without tangents."""
+        key = {"t_end": "t_e"}
+        return {f"d_{key.get(k, k)}": v for k, v in self.tangents.items() if k != "x"}

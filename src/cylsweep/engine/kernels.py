@@ -16,6 +16,8 @@ the root-finder of diffrax's event uses, rejects the arguments it sees inside sh
 - `pair_kernel`: one chunk of a segment of the pair solve (see `cylsweep.solve.pair`).
 - `pilot_kernel`: a chunk of the pilot, a cheap, capped solve of the reference model that
   predicts each point's cost.
+- `group_tangent_kernel`: a chunk of the grouped pair solve with its derivatives along
+  (log10 D*, A*, log10 P*) (`cylsweep.solve.group_tangent`), for `sensitivities: true`.
 - `tangent_kernel`: the pair solve of a point from t = 0 with its derivatives along
   (log10 D*, A*, log10 P*) (`cylsweep.solve.tangent`), for `sensitivities: true`.
 """
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import queue
 from concurrent.futures import ThreadPoolExecutor
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any
 
 import equinox as eqx
@@ -38,6 +40,7 @@ from cylsweep.model.equations import Formulation, State
 from cylsweep.model.params import ThetaStar
 from cylsweep.progress import NO_PROGRESS, ProgressMeter, reporting
 from cylsweep.solve.group import GroupChunk, GroupState, group_core
+from cylsweep.solve.group_tangent import GroupTangentChunk, group_tangent_core
 from cylsweep.solve.pair import PairSolution, pair_core
 from cylsweep.solve.pair_newton import pair_solver
 from cylsweep.solve.settings import SOLVERS
@@ -153,6 +156,21 @@ def group_kernel(forms: tuple[Formulation, Formulation], method: str) -> Any:
 
     batched = batch_kernel(one, (None, 0, 0, 0, None, None, None, None, None, None), "group")
     return StoredKernel("group", (forms, method), batched, GroupChunk)
+
+
+@lru_cache(maxsize=32)
+def group_tangent_kernel(forms: tuple[Formulation, Formulation], method: str) -> Any:
+    """`kernel(signal, point, state, d_state, shift, d_shift, ts, t0, t_stop, t1, budget,
+    controls)`, a `GroupTangentChunk` of each group: `group_kernel`'s chunk with the
+    tangents of the state (`d_state`, a tuple in `group_tangent.DIFFERENTIABLE`'s order) and
+    of the shift carried through it. Batched as `group_kernel`."""
+    # The stages' loop as a plain while loop: its default, checkpointed one is a custom_vjp,
+    # which forward mode cannot enter (diffrax's ForwardMode makes the same choice).
+    solver = SOLVERS[method](scan_kind="lax")
+    one = partial(group_tangent_core, forms, solver)
+    in_axes = (None, 0, 0, 0, 0, 0, None, None, None, None, None, None)
+    batched = batch_kernel(one, in_axes, "group")
+    return StoredKernel("group_tangent", (forms, method), batched, GroupTangentChunk)
 
 
 @lru_cache(maxsize=32)

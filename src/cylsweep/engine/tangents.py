@@ -1,25 +1,37 @@
-"""The sweep's sensitivities: a pass of the differentiated pair solve over solved points.
+"""The sweep's sensitivities: the derivatives of each point's FIT and exit times.
 
-With `sensitivities: true` a window's points are solved once more after the sweep's own
-solve, each on its own (`map` on CPUs, `vmap` lanes on accelerators) by
-`cylsweep.engine.kernels.tangent_kernel`: the same formulations, method, tolerances and
-primary step budget, with three forward-mode tangents. The derivatives are then of that
-per-point solve, which agrees with the sweep's (grouped) one within the tolerances; a point
-whose differentiated solve ends otherwise than the sweep's says so
-(`GradientReason.DIFFERS_FROM_SWEEP`). Points the sweep gave to the implicit fallback are
-not differentiated (`STIFF_FALLBACK`): they cost nothing in this pass.
+With `sensitivities: true` and `group` batching (CPUs), the grouped solve itself is
+differentiated (`cylsweep.solve.group_tangent`): each point is solved once, its three
+tangents riding the group's steps, and its derivatives are those of the values the sweep
+stores. `grouped_sensitivities` forms them from that solve.
+
+Otherwise (`map` or `vmap` batching) a window's points are solved once more after the
+sweep's own solve, each on its own, by `cylsweep.engine.kernels.tangent_kernel`: the same
+formulations, method, tolerances and primary step budget, with three forward-mode tangents
+(`solve_tangents`). Those derivatives are of that per-point solve, which agrees with the
+sweep's within the tolerances; a point whose differentiated solve ends otherwise than the
+sweep's says so (`GradientReason.DIFFERS_FROM_SWEEP`).
+
+Either way, points the sweep gave to the implicit fallback are not differentiated
+(`STIFF_FALLBACK`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
+import jax
 import numpy as np
 
 from cylsweep.engine.batching import padded
 from cylsweep.engine.kernels import tangent_kernel
+from cylsweep.model.domain import domain_margins
+from cylsweep.model.equations import State
+from cylsweep.model.params import ThetaStar
 from cylsweep.plan.resolve import initial_state_of
+from cylsweep.solve import group_tangent
 from cylsweep.solve.fit import FitReason, fit_from_integrals, fit_tangent
 from cylsweep.solve.settings import Controls
 from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Status
@@ -42,6 +54,38 @@ class Sensitivities:
 
     def rows(self, rows: slice) -> Sensitivities:
         return Sensitivities(*(getattr(self, k)[rows] for k in self.__dataclass_fields__))
+
+
+@partial(jax.jit, static_argnums=0)
+def _initial_tangents(initial: str | tuple[float, ...], D: Any, A: Any, P: Any) -> Any:
+    _, d_x0, _, d_shift = group_tangent.initial_tangents(initial, ThetaStar(D, A, P))
+    return d_x0, d_shift
+
+
+def initial_tangents(
+    initial: str | tuple[float, ...], D: np.ndarray, A: np.ndarray, P: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(d_x0 (n, 2, 4, 3), d_shift (n, 5, 3)): the tangents of the initial state `initial`
+    of both models and of the FIT's shift, at the points (D*, A*, P*)."""
+    d_x0, d_shift = _initial_tangents(initial, *(np.asarray(x, dtype=float) for x in (D, A, P)))
+    return np.asarray(d_x0), np.asarray(d_shift)
+
+
+def grouped_sensitivities(
+    solved: dict[str, np.ndarray], res: PointResults, t_u: float, theta: Any
+) -> Sensitivities:
+    """`Sensitivities` from the differentiated grouped solve's values and derivatives
+    `solved` (`Engine._solve_groups`) and the sweep's results `res` (the same solve, then the
+    fallback's), at the points of θ `theta`."""
+    x = solved["x_end"]  # (n, 2, 4): each model where it ended
+    margins = np.stack(
+        [np.stack(domain_margins(State(*x[:, k].T), theta), -1) for k in range(2)], 1
+    )
+    out = {**solved, "second_margin": np.sort(margins, axis=-1)[..., 1]}
+    sens = sensitivities_of(out, res, t_u)
+    fallback = np.asarray(res.solver_pass) != 0
+    sens.gradient_reason[fallback] = int(GradientReason.STIFF_FALLBACK)
+    return sens
 
 
 def solve_tangents(
@@ -118,8 +162,9 @@ def solve_with_tangents(
     variables hold them (`cylsweep.store.layout`, trajectories left out): per-point arrays
     (n, ...), per-model ones (model, n, ...) in `MODELS` order."""
     points = tuple(np.asarray(x, dtype=float).ravel() for x in (D, A, P))
-    res = engine.solve_points(input_index, *points)
-    sens = solve_tangents(engine, input_index, points, res)
+    res = engine.solve_points(input_index, *points, sensitivities=True)
+    sens = res.sensitivities
+    assert sens is not None
     order = engine.plan.model_order
 
     def per_model(x: np.ndarray) -> np.ndarray:

@@ -179,6 +179,8 @@ def group_core(
     t1: Scalar,
     budget: Scalar,
     controls: Controls,
+    *,
+    tangents: bool = False,
 ) -> GroupChunk:
     """Advance M models of G points as one system from `t0` to `t_stop`, or until every
     model has ended.
@@ -197,6 +199,9 @@ def group_core(
     - `t0`, `t_stop`: the chunk's span; `t1`: the end of the test period (a model that
       reaches it has completed); `budget`: the most steps of a point (its effort).
     - `controls`: tolerances and the step floor.
+    - `tangents`: made to be differentiated in forward mode (`group_tangent_core`): the
+      step sizes and the samples stop gradients, and an exit time gets its implicit
+      derivative. The values are those of the plain solve.
 
     **Returns:** a `GroupChunk`: the state at `t_stop` (models still moving there stay
     alive), the samples of the chunk, and the group's step counts.
@@ -320,6 +325,8 @@ def group_core(
             j, buf = state
             y = interp(ts[j])
             value = jnp.moveaxis(channel_outputs(y), 0, -1)  # (M, 5, G)
+            if tangents:
+                value = jax.lax.stop_gradient(value)
             return j + 1, jax.lax.dynamic_update_slice(
                 buf, value[None], (j, *(jnp.zeros((), j.dtype),) * 3)
             )
@@ -377,6 +384,8 @@ def group_core(
         h = t_next - c.t
         moving = c.alive.any(axis=1)
         r = jnp.where(moving, point_error(c.y, y1, y_error), 0.0)
+        if tangents:  # the tangents are those of the discrete solution on its own steps
+            r = jax.lax.stop_gradient(r)
         q = solver.error_order(terms)
         assert q is not None  # the offered solvers all have an error estimate
 
@@ -507,7 +516,28 @@ def group_core(
                 return jax.lax.fori_loop(0, BISECTIONS, halve, bracket)[1]
 
             t_cross = jax.lax.cond(crossing.any(), bisect, lambda b: b[1], (lo, hi))
+            if tangents:
+                t_cross = jax.lax.cond(
+                    crossing.any(), lambda t: _implicit(t, crossing, interp), lambda t: t, t_cross
+                )
             return crossing, jnp.where(crossing, t_cross, jnp.inf)
+
+        def _implicit(t_cross, crossing, interp):
+            """`t_cross` with the derivative of the crossing's time, -m_θ / m_t by the
+            implicit function theorem (m the model's smallest margin on the interpolant),
+            which the bisection's comparisons do not carry; its value is unchanged."""
+
+            def margin(t):  # (G, M)
+                return jnp.stack(
+                    [jnp.min(margins(per_point(interp, t[:, mm]))[:, mm], -1) for mm in range(M)],
+                    1,
+                )
+
+            t = jax.lax.stop_gradient(t_cross)
+            m, m_t = jax.jvp(margin, (t,), (jnp.ones_like(t),))
+            m_t = jax.lax.stop_gradient(m_t)
+            slope = jnp.where(crossing & (m_t != 0), m_t, 1.0)
+            return t - jnp.where(crossing, (m - jax.lax.stop_gradient(m)) / slope, 0.0)
 
         def on_reject(c: _Carry) -> _Carry:
             return eqx.tree_at(lambda c: c.rejected, c, c.rejected + 1)
