@@ -24,6 +24,10 @@ from sweep_helpers import write_job
 #: §3), and a point where both models leave the domain (p_cap_min) at f* = 0.15.
 POINTS = np.array([[0.00056, 0.79, 0.0049], [1.327, 0.6528, 1.0], [0.05, 0.4, 0.02]])
 FAST = 1  # the quick job's f* = 0.15 input
+#: A point where both models leave at p_cap_min at f* = 0.15 with the cap side draining, so
+#: the crossing step's trial stages meet the orifice's floor (its derivatives were NaN when
+#: the floor's derivative was sqrt'(0) * 0).
+AT_THE_FLOOR = np.array([[0.01873817422860383, 0.6545454545454545, 0.001]])
 
 
 def _engine(rtol: float = 1e-8, atol: float = 1e-10, batching: str = "auto") -> Engine:
@@ -67,16 +71,42 @@ def test_the_fit_tangent_is_the_derivative_of_the_fit_of_the_integrals():
         np.testing.assert_allclose(got[:, k], (fit(1) - fit(-1)) / (2 * h), rtol=1e-6)
 
 
+def test_the_orifice_floor_has_a_zero_derivative_below_it():
+    """Q_cap = C sqrt(p_cap) u for u < 0: its derivative in p_cap is C u / (2 sqrt(p_cap))
+    inside the domain and 0 below the floor at p_cap = 0, where a trial stage past the
+    boundary evaluates it, not NaN."""
+    import jax
+
+    from cylsweep.model.equations import valve_flows
+    from cylsweep.model.params import ThetaStar
+
+    theta = ThetaStar(0.05, 0.4, 0.02).as_theta()
+    u, p_rod = -0.3, 0.5 * theta.P
+
+    def q_cap(p_cap):
+        return valve_flows(p_cap, p_rod, u, theta)[0]
+
+    for p_cap in (0.2 * theta.P, 1e-6 * theta.P):
+        expected = theta.C * u / (2 * np.sqrt(p_cap))
+        np.testing.assert_allclose(jax.grad(q_cap)(p_cap), expected, rtol=1e-12)
+    for p_cap in (-1e-3 * theta.P, 0.0):
+        assert jax.grad(q_cap)(p_cap) == 0.0, p_cap
+
+
 def test_derivatives_match_central_differences_at_tight_tolerance():
     """At rtol 1e-12 the FIT of the differentiated solve is smooth enough in u for central
     differences (fourth order, h = 2e-3; a smaller h meets the solve's noise) to check the
-    tangents to 1e-4 of each value plus 1e-5 of the point's largest derivative."""
+    tangents to 1e-4 of each value plus 1e-5 of the point's largest derivative. At the
+    floor's point to 1e-3 and 1e-3: there the solve crosses the orifice's sqrt(head) at
+    head = 0 within its last step, a kink of the discrete solution in θ* that the
+    differences straddle (its derivatives at rtol 1e-8 stay within 2e-3 of these; its
+    differences at rtol 1e-8 move by several %)."""
     engine = _engine(rtol=1e-12, atol=1e-14)
-    u = _u(POINTS)
+    u = _u(np.vstack([POINTS, AT_THE_FLOOR]))
     got = _tangents(engine, FAST, u)
     assert (got.gradient_reason == int(GradientReason.OK)).all()
     left = np.isfinite(got.t_e_gradient[..., 0])
-    assert left[2].all() and not left[:2].any(), "point 2 leaves the domain, 0 and 1 do not"
+    assert left[2:].all() and not left[:2].any(), "points 2 and 3 leave the domain, 0, 1 not"
     h = 2e-3
     for k in range(3):
         step = np.zeros(3)
@@ -89,11 +119,14 @@ def test_derivatives_match_central_differences_at_tight_tolerance():
         fd_fit = fourth_order({m: r.sensitivities.fit for m, r in moved.items()})
         scale = np.abs(got.fit_gradient).max(axis=(1, 2))[:, None]  # each point's largest
         miss = np.abs(got.fit_gradient[:, :, k] - fd_fit)
-        assert (miss <= 1e-4 * np.abs(fd_fit) + 1e-5 * scale).all(), (k, miss, fd_fit)
+        tight = 1e-4 * np.abs(fd_fit) + 1e-5 * scale
+        assert (miss[:3] <= tight[:3]).all(), (k, miss, fd_fit)
+        assert (miss[3] <= 1e-3 * np.abs(fd_fit[3]) + 1e-3 * scale[3]).all(), (k, miss, fd_fit)
         # the exit times' derivative: the bisection's crossing, corrected by the implicit
         # function theorem, against differences of the exit times themselves
-        fd_t_e = fourth_order({m: r.t_e[2] for m, r in moved.items()})
-        np.testing.assert_allclose(got.t_e_gradient[2, :, k], fd_t_e, rtol=1e-5, atol=1e-7)
+        fd_t_e = fourth_order({m: r.t_e[2:] for m, r in moved.items()})
+        np.testing.assert_allclose(got.t_e_gradient[2, :, k], fd_t_e[0], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(got.t_e_gradient[3, :, k], fd_t_e[1], rtol=2e-3)
 
 
 def test_the_grouped_derivatives_are_those_of_the_plain_sweep_and_of_a_solve_alone():

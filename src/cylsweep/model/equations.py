@@ -67,9 +67,15 @@ def _orifice_coefficient(r: Value, w: Value, theta: Theta) -> Value:
     nothing. It only gives the solver's trial stages a continuous vector field just outside the
     boundary, so that the domain event can be located; solves stop at the boundary (see
     `cylsweep.solve.single`), so no reported trajectory ever uses the floor.
+
+    The floor is written so that its derivative is 0 below it: sqrt(max(head, 0)) would give
+    sqrt'(0) * 0 = inf * 0 = NaN there, and a trial stage past the boundary would turn the
+    tangents of the whole step, so the exit's derivatives, into NaN (`sensitivities: true`).
     """
     head = jnp.where(w > 0, theta.P - r, r)
-    return jnp.where(w == 0, 0.0, theta.C * jnp.sqrt(jnp.maximum(head, 0.0)))
+    inside = head > 0
+    root = jnp.where(inside, jnp.sqrt(jnp.where(inside, head, 1.0)), 0.0)
+    return jnp.where(w == 0, 0.0, theta.C * root)
 
 
 def valve_flows(p_cap: Value, p_rod: Value, u: Value, theta: Theta) -> tuple[Value, Value]:
