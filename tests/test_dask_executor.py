@@ -321,7 +321,9 @@ def test_a_peer_that_is_no_scheduler_is_one_line_within_the_connect_timeout(
 
 
 def test_a_worker_address_given_as_the_scheduler_is_one_line(cluster, tmp_path, capsys):
-    path = write_job(tmp_path, "worker", **JOB, executor={"kind": "dask", "connect_timeout": 5})
+    # A generous timeout: a loaded machine's worker once took over 5 s to answer the
+    # handshake, and the test is about what the answer says, not how soon it comes.
+    path = write_job(tmp_path, "worker", **JOB, executor={"kind": "dask", "connect_timeout": 30})
     worker = next(iter(cluster.workers.values())).worker_address
     rc, _, err = cli(capsys, "run", path, "-q", "--scheduler", worker)
     assert rc == 2
