@@ -27,7 +27,6 @@ import numpy as np
 
 from cylsweep.engine.batching import padded
 from cylsweep.engine.kernels import tangent_kernel
-from cylsweep.model.domain import domain_margins
 from cylsweep.model.equations import State
 from cylsweep.model.params import ThetaStar
 from cylsweep.plan.resolve import initial_state_of
@@ -35,7 +34,7 @@ from cylsweep.solve import group_tangent
 from cylsweep.solve.fit import FitReason, fit_from_integrals, fit_tangent
 from cylsweep.solve.settings import Controls
 from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Status
-from cylsweep.solve.tangent import GradientReason, gradient_reasons
+from cylsweep.solve.tangent import GradientReason, gradient_reasons, second_margin
 
 if TYPE_CHECKING:
     from cylsweep.engine.engine import Engine, PointResults
@@ -78,10 +77,8 @@ def grouped_sensitivities(
     `solved` (`Engine._solve_groups`) and the sweep's results `res` (the same solve, then the
     fallback's), at the points of θ `theta`."""
     x = solved["x_end"]  # (n, 2, 4): each model where it ended
-    margins = np.stack(
-        [np.stack(domain_margins(State(*x[:, k].T), theta), -1) for k in range(2)], 1
-    )
-    out = {**solved, "second_margin": np.sort(margins, axis=-1)[..., 1]}
+    near = np.stack([second_margin(State(*x[:, k].T), theta) for k in range(2)], 1)
+    out = {**solved, "second_margin": near}
     sens = sensitivities_of(out, res, t_u)
     fallback = np.asarray(res.solver_pass) != 0
     sens.gradient_reason[fallback] = int(GradientReason.STIFF_FALLBACK)

@@ -501,40 +501,28 @@ def group_core(
                 def halve(_, b):
                     lo, hi = b
                     mid = (lo + hi) / 2
-                    inside = (
-                        jnp.stack(
-                            [
-                                jnp.min(margins(per_point(interp, mid[:, mm]))[:, mm], -1)
-                                for mm in range(M)
-                            ],
-                            1,
-                        )
-                        >= 0
-                    )
+                    inside = _smallest_margin(interp, mid) >= 0
                     return jnp.where(inside, mid, lo), jnp.where(inside, hi, mid)
 
-                return jax.lax.fori_loop(0, BISECTIONS, halve, bracket)[1]
+                t_cross = jax.lax.fori_loop(0, BISECTIONS, halve, bracket)[1]
+                return _implicit(t_cross, crossing, interp) if tangents else t_cross
 
             t_cross = jax.lax.cond(crossing.any(), bisect, lambda b: b[1], (lo, hi))
-            if tangents:
-                t_cross = jax.lax.cond(
-                    crossing.any(), lambda t: _implicit(t, crossing, interp), lambda t: t, t_cross
-                )
             return crossing, jnp.where(crossing, t_cross, jnp.inf)
+
+        def _smallest_margin(interp, t):
+            """(G, M): each model's smallest domain margin on the step's interpolant at its
+            point's time `t` (G, M)."""
+            return jnp.stack(
+                [jnp.min(margins(per_point(interp, t[:, mm]))[:, mm], -1) for mm in range(M)], 1
+            )
 
         def _implicit(t_cross, crossing, interp):
             """`t_cross` with the derivative of the crossing's time, -m_θ / m_t by the
             implicit function theorem (m the model's smallest margin on the interpolant),
             which the bisection's comparisons do not carry; its value is unchanged."""
-
-            def margin(t):  # (G, M)
-                return jnp.stack(
-                    [jnp.min(margins(per_point(interp, t[:, mm]))[:, mm], -1) for mm in range(M)],
-                    1,
-                )
-
             t = jax.lax.stop_gradient(t_cross)
-            m, m_t = jax.jvp(margin, (t,), (jnp.ones_like(t),))
+            m, m_t = jax.jvp(lambda t: _smallest_margin(interp, t), (t,), (jnp.ones_like(t),))
             m_t = jax.lax.stop_gradient(m_t)
             slope = jnp.where(crossing & (m_t != 0), m_t, 1.0)
             return t - jnp.where(crossing, (m - jax.lax.stop_gradient(m)) / slope, 0.0)

@@ -22,11 +22,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.model.arraytypes import IntArray, RealArray, Scalar, Times
+from cylsweep.model.arraytypes import IntArray, RealArray, Scalar, Times, Value
 from cylsweep.model.domain import BOUNDARIES, domain_margins
 from cylsweep.model.equations import Formulation, State, outputs
 from cylsweep.model.inputs import Signal
-from cylsweep.model.params import ThetaStar
+from cylsweep.model.params import Theta, ThetaStar
 from cylsweep.solve.pair import pair_core
 from cylsweep.solve.settings import Controls
 from cylsweep.solve.single import initial_state
@@ -57,6 +57,12 @@ class GradientReason(IntEnum):
     STIFF_FALLBACK = 4  # solved by the implicit fallback, whose solve is not differentiated
     DIFFERS_FROM_SWEEP = 5  # the differentiated solve ended otherwise than the sweep's
     NOT_FINITE = 6  # a derivative came out infinite or NaN
+
+
+def second_margin(x: State, theta: Theta) -> Value:
+    """The second-smallest of the domain margins at `x`: how near a second boundary is where
+    a model leaves by the nearest one (the tie test of `gradient_reasons`)."""
+    return jnp.sort(jnp.stack(domain_margins(x, theta), -1), axis=-1)[..., 1]
 
 
 def gradient_reasons(
@@ -181,9 +187,9 @@ def pair_tangents(
         t_e = jnp.where(went_on, second.t_end, first.t_end)
         status = jnp.where(went_on, second_status, first_status)
         at_end = jnp.where(went_on[:, None], second.final, first.final)  # (2, 4)
-        margins = jnp.stack([jnp.stack(domain_margins(State(*at_end[k]), theta)) for k in range(2)])
+        near = jnp.stack([second_margin(State(*at_end[k]), theta) for k in range(2)])
         values = (first.s1, first.s2, first.err, first.t_end, t_e)
-        return values, (values, shift, status, jnp.sort(margins, axis=1)[:, 1])
+        return values, (values, shift, status, near)
 
     jac, (values, shift, status, second_margin) = jax.jacfwd(solve, has_aux=True)(u)
     s1, s2, err, t_fit, t_e = values
