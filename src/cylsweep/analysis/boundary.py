@@ -46,7 +46,8 @@ class BoundaryFile:
 
     @property
     def lattice(self) -> octree.Lattice:
-        return octree.Lattice(int(self.search["base"]), int(self.search["levels"]))
+        splits = int(self.search.get("splits", 0))  # files of searches before the edges' halvings
+        return octree.Lattice(int(self.search["base"]), int(self.search["levels"]) + splits)
 
     @property
     def space(self) -> SearchSpace:

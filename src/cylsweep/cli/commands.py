@@ -282,6 +282,7 @@ def boundary(args: argparse.Namespace) -> int:
         channel=args.channel,
         base=args.base,
         levels=args.levels,
+        splits=args.splits,
         tolerance=args.tolerance,
     )
     from cylsweep.analysis.fitmap import check_formats

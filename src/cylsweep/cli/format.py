@@ -213,7 +213,8 @@ def boundary(record: dict[str, Any]) -> str:
     """The boundary search (`cylsweep boundary`)."""
     lines = [
         f"{record['output']}: FIT {record['channel']} = {record['level']:g} %, lattice "
-        f"{2 ** record['base'] + 1} -> {2 ** (record['base'] + record['levels']) + 1} per axis, "
+        f"{2 ** record['base'] + 1} -> "
+        f"{2 ** (record['base'] + record['levels'] + record.get('splits', 0)) + 1} per axis, "
         f"{record['wall_s']:.1f} s"
     ]
     for entry in record["inputs"]:

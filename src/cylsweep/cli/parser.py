@@ -255,16 +255,23 @@ def build_parser() -> CommandLine:
         "--levels",
         type=int,
         default=2,
-        help="refinements after it, at most: the finest lattice has 2^(BASE + LEVELS) + 1 "
-        "points per axis (default 2: 33)",
+        help="refinements of the crossed cells after it, at most (default 2: 33 points per axis)",
+    )
+    boundary.add_argument(
+        "--splits",
+        type=int,
+        default=2,
+        help="halvings after them of each crossed edge whose crossing is not located within "
+        "the tolerance (the FIT jumps there, or an end has no gradient); the finest lattice "
+        "has 2^(BASE + LEVELS + SPLITS) + 1 points per axis (default 2: 129)",
     )
     boundary.add_argument(
         "--tolerance",
         type=float,
         default=1e-3,
-        help="refine a crossed cell only where its crossings' Hermite and linear locations "
-        "differ by more than this fraction of the box (default 1e-3; 0: refine every crossed "
-        "cell to the finest lattice)",
+        help="refine a crossed cell, or split a crossed edge, only where its crossings' "
+        "Hermite and linear locations differ by more than this fraction of the box (default "
+        "1e-3; 0: refine every crossed cell and split every crossed edge)",
     )
     boundary.add_argument(
         "-o",

@@ -2,21 +2,23 @@
 
 The box is the unit cube in the job's own axis coordinates (log10 for a logspace axis),
 carrying a lattice of 2^(base + levels) intervals per axis. Round 0 solves the 2^base + 1
-points per axis of the coarsest level; round k solves, inside every cell of level k - 1
-that the level set may cross, the points of level k (the cell's 27 points at half its
-side). A cell is crossed when its corners do not all lie on one side of the level
-(undefined values count as a side of their own), or when the first-order model of any
-corner (its value and gradient) reaches the level inside the cell: the gradients find a
-fold of the level set between corners that agree.
+points per axis of the coarsest level; each round of cells solves, inside every cell of the
+level before that the level set may cross, the points of the next level (the cell's 27
+points at half its side). A cell is crossed when its corners do not all lie on one side of
+the level (undefined values count as a side of their own), or when the gradients find a
+fold of the level set between corners that agree: in the first round a corner's
+first-order model reaching the level at another corner, later the cubic Hermite
+interpolant of an edge's ends reaching it along the edge (`crossed`). A round of edges
+then halves each crossed edge whose crossing is not located well enough yet
+(`split_points`), one point per edge.
 
-The level set is then located on each *leaf edge* (two solved lattice points whose
-midpoint was not solved) where the values straddle the level: by cubic Hermite
-interpolation where both ends have a gradient, linearly otherwise. `crossings` gives those
-points; the difference of the two interpolations is the estimate of their error.
+The level set is located on each *leaf edge* (an edge of a solved cell whose midpoint was
+not solved) where the values straddle the level: by cubic Hermite interpolation where both
+ends have a gradient, linearly otherwise. `crossings` gives those points; the difference of
+the two interpolations is the estimate of their error.
 
 Everything here is numpy on the lattice's index space; what a value is and how it is
-solved is the caller's (`cylsweep.run.boundary`).
-"""
+solved is the caller's (`cylsweep.run.boundary`)."""
 
 from __future__ import annotations
 
@@ -100,24 +102,74 @@ def _side(values: np.ndarray, level: float) -> np.ndarray:
     return np.where(np.isnan(values), 2, (values >= level).astype(int))
 
 
-def crossed(samples: Samples, cells: np.ndarray, side: int, level: float) -> np.ndarray:
+def crossed(
+    samples: Samples, cells: np.ndarray, side: int, level: float, *, reach: str = "edges"
+) -> np.ndarray:
     """(m,) whether the level set may cross each cell (lower corners `cells`, `side` lattice
-    intervals): corners on different sides, or a corner's first-order model reaching the
-    level at another corner."""
+    intervals): corners on different sides, or a fold between corners on one side. With
+    `reach` "edges", a fold is the cubic Hermite interpolant of an edge's ends (values and
+    gradients) reaching the level along it; with "corners", also a corner's first-order
+    model (its value and gradient) reaching it at any other corner, which finds pockets
+    inside a large cell that no edge meets, and flags many cells where none is (the search
+    uses it in its first round only, docs/performance.md)."""
     corners = cells[:, None, :] + side * CORNERS[None]  # (m, 8, 3)
     i = tuple(np.moveaxis(corners, -1, 0))
     f = samples.value[i]  # (m, 8)
     g = samples.gradient[i]  # (m, 8, 3)
     sides = _side(f, level)
     mixed = (sides != sides[:, :1]).any(axis=1)
-    # The model of corner c at corner o: f_c + g_c . (x_o - x_c), in unit coordinates.
-    step = (CORNERS[None, :, :] - CORNERS[:, None, :]) * (side / samples.lattice.n)  # (8, 8, 3)
-    model = f[:, :, None] + np.einsum("mcj,coj->mco", g, step)  # (m, c, o)
-    finite = np.isfinite(model)
-    low = np.min(np.where(finite, model, np.inf), axis=(1, 2))
-    high = np.max(np.where(finite, model, -np.inf), axis=(1, 2))
-    folded = (low < level) & (high >= level)
+    d0, d1 = _edge_slopes(g, side / samples.lattice.n)
+    low, high = _hermite_range(f[:, EDGES[:, 0]], f[:, EDGES[:, 1]], d0, d1)
+    with np.errstate(invalid="ignore"):
+        folded = ((low < level) & (high >= level)).any(axis=1)  # NaN (no gradient): no fold
+    if reach == "corners":
+        # The model of corner c at corner o: f_c + g_c . (x_o - x_c), in unit coordinates.
+        step = (CORNERS[None, :, :] - CORNERS[:, None, :]) * (side / samples.lattice.n)
+        model = f[:, :, None] + np.einsum("mcj,coj->mco", g, step)  # (m, c, o)
+        finite = np.isfinite(model)
+        low = np.min(np.where(finite, model, np.inf), axis=(1, 2))
+        high = np.max(np.where(finite, model, -np.inf), axis=(1, 2))
+        folded |= (low < level) & (high >= level)
+    elif reach != "edges":
+        raise ValueError(f"reach {reach!r}: use 'edges' or 'corners'")
     return mixed | folded
+
+
+def _edge_slopes(g: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 12) each cell edge's derivative at its two ends, per edge length, from the
+    corners' gradients `g` (m, 8, 3) in unit-cube coordinates."""
+    a, b = EDGES[:, 0], EDGES[:, 1]
+    axis = np.argmax(CORNERS[b] - CORNERS[a], axis=1)  # (12,) the edge's direction
+    d0 = np.take_along_axis(g[:, a], axis[None, :, None], axis=2)[..., 0] * length
+    d1 = np.take_along_axis(g[:, b], axis[None, :, None], axis=2)[..., 0] * length
+    return d0, d1
+
+
+def _hermite_range(f0, f1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the cubic Hermite p on [0, 1] (p(0) = f0, p(1) = f1, p'(0) = d0,
+    p'(1) = d1): its values at the ends and where p' = 0 inside."""
+    # p'(t) = qa t^2 + qb t + d0
+    qa = 6 * f0 + 3 * d0 - 6 * f1 + 3 * d1
+    qb = -6 * f0 - 4 * d0 + 6 * f1 - 2 * d1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        disc = np.sqrt(qb**2 - 4 * qa * d0)
+        linear = np.abs(qa) < 1e-12 * (np.abs(qb) + np.abs(d0) + 1e-300)
+        roots = [
+            np.where(linear, -d0 / qb, (-qb - disc) / (2 * qa)),
+            np.where(linear, np.nan, (-qb + disc) / (2 * qa)),
+        ]
+    low, high = np.minimum(f0, f1), np.maximum(f0, f1)
+    for t in roots:
+        inside = (t > 0) & (t < 1)
+        t = np.where(inside, t, 0.0)
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        p = h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1
+        low = np.where(inside, np.minimum(low, p), low)
+        high = np.where(inside, np.maximum(high, p), high)
+    # an end without a gradient gives no fold
+    unknown = ~(np.isfinite(d0) & np.isfinite(d1))
+    return np.where(unknown, np.nan, low), np.where(unknown, np.nan, high)
 
 
 #: The twelve edges of a cell, as pairs of indices into `CORNERS`.
@@ -142,12 +194,9 @@ def resolved(
     corners = cells[:, None, :] + side * CORNERS[None]  # (m, 8, 3)
     i = tuple(np.moveaxis(corners, -1, 0))
     f, g = samples.value[i], samples.gradient[i]  # (m, 8), (m, 8, 3)
-    a, b = EDGES[:, 0], EDGES[:, 1]
-    axis = np.argmax(CORNERS[b] - CORNERS[a], axis=1)  # (12,) the edge's direction
-    f0, f1 = f[:, a], f[:, b]  # (m, 12)
+    f0, f1 = f[:, EDGES[:, 0]], f[:, EDGES[:, 1]]  # (m, 12)
     length = side / lat.n
-    d0 = np.take_along_axis(g[:, a], axis[None, :, None], axis=2)[..., 0] * length
-    d1 = np.take_along_axis(g[:, b], axis[None, :, None], axis=2)[..., 0] * length
+    d0, d1 = _edge_slopes(g, length)
     with np.errstate(invalid="ignore", divide="ignore"):
         straddle = ((f0 < level) & (f1 >= level)) | ((f0 >= level) & (f1 < level))
         t_linear = (level - f0) / (f1 - f0)
@@ -199,19 +248,25 @@ def _hermite_roots(f0, f1, d0, d1, level, iterations: int = 60) -> np.ndarray:
 class Crossings:
     """Where the level set crosses leaf edges: unit-cube points (k, 3), located by Hermite
     interpolation where both ends have a gradient (`hermite`), else linearly; `spread` is
-    |Hermite - linear| along the edge, in unit-cube length (NaN where linear only)."""
+    |Hermite - linear| along the edge, in unit-cube length (NaN where linear only); `edges`
+    (k, 2, 3) the lattice indices of each crossed edge's ends; `gradient` (k, 3) the
+    gradient at the crossing in unit-cube coordinates, interpolated linearly between the
+    ends' (NaN where linear only)."""
 
     points: np.ndarray
     hermite: np.ndarray
     spread: np.ndarray
+    edges: np.ndarray
+    gradient: np.ndarray
 
 
 def crossings(samples: Samples, level: float) -> Crossings:
-    """The level set's crossings of every leaf edge of the samples."""
+    """The level set's crossings of every leaf edge of the samples: an edge of a solved
+    cell whose midpoint is not solved."""
     lat = samples.lattice
     solved, f, g = samples.solved, samples.value, samples.gradient
     m = lat.n + 1
-    out_points, out_hermite, out_spread = [], [], []
+    found: list[tuple[np.ndarray, ...]] = []
     for axis in range(3):
         for level_k in range(lat.levels + 1):
             s = lat.stride(level_k)
@@ -227,6 +282,10 @@ def crossings(samples: Samples, level: float) -> Crossings:
             with np.errstate(invalid="ignore"):
                 straddle = leaf & (((f0 < level) & (f1 >= level)) | ((f0 >= level) & (f1 < level)))
             where = np.argwhere(straddle)  # indices with `axis` counting edges
+            # an edge of a cell of side s lies on the lattice's lines at stride s; two solved
+            # points s apart elsewhere belong to no common cell
+            others = [k for k in range(3) if k != axis]
+            where = where[np.all(where[:, others] % s == 0, axis=1)]
             if len(where) == 0:
                 continue
             lower = where.copy()
@@ -246,14 +305,28 @@ def crossings(samples: Samples, level: float) -> Crossings:
             )
             point = lat.unit(lower)
             point[:, axis] += t_hermite * length
-            out_points.append(point)
-            out_hermite.append(both)
-            out_spread.append(np.where(both, np.abs(t_hermite - t_linear) * length, np.nan))
-    if not out_points:
-        return Crossings(np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros(0))
-    return Crossings(
-        np.concatenate(out_points), np.concatenate(out_hermite), np.concatenate(out_spread)
-    )
+            spread = np.where(both, np.abs(t_hermite - t_linear) * length, np.nan)
+            gradient = g[i0] + t_hermite[:, None] * (g[i1] - g[i0])
+            found.append((point, both, spread, np.stack([lower, upper], 1), gradient))
+    if not found:
+        return Crossings(
+            np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, 2, 3), int),
+            np.zeros((0, 3)),
+        )  # fmt: skip
+    return Crossings(*(np.concatenate(column) for column in zip(*found, strict=True)))
+
+
+def split_points(found: Crossings, tolerance: float) -> np.ndarray:
+    """(k, 3) lattice indices of the midpoints of the crossed edges whose crossing is not
+    located within `tolerance` (unit-cube length): linear only (an end has no gradient), or
+    Hermite and linear further apart than that (a jump of the FIT, or a strong curvature).
+    Solving them halves those edges; an edge of one lattice interval cannot be split and is
+    left out."""
+    rough = ~(found.hermite & (found.spread <= tolerance))
+    lower, upper = found.edges[rough, 0], found.edges[rough, 1]
+    splittable = (upper - lower).sum(axis=1) > 1
+    mid = (lower + upper)[splittable] // 2
+    return np.unique(mid, axis=0) if len(mid) else np.zeros((0, 3), int)
 
 
 def grid_crossings(values: np.ndarray, level: float) -> np.ndarray:

@@ -49,9 +49,13 @@ class BoundarySpec:
     level: float = 90.0
     channel: str = "min"
     base: int = 3  # 2^base + 1 points per axis in the first round
-    levels: int = 2  # refinements at most: the finest grid has 2^(base + levels) + 1 per axis
-    # A crossed cell is refined unless its crossings' Hermite and linear locations agree
-    # within this much of the box (0: always refine a crossed cell).
+    levels: int = 2  # refinements of crossed cells after it, at most
+    # Halvings of each crossed edge, after the last refinement, while its crossing is not
+    # located within `tolerance` (where the FIT jumps, or an end has no gradient): the
+    # finest grid has 2^(base + levels + splits) + 1 points per axis.
+    splits: int = 2
+    # A crossed cell is refined, and a crossed edge split, unless its crossings' Hermite and
+    # linear locations agree within this much of the box (0: always).
     tolerance: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -63,14 +67,18 @@ class BoundarySpec:
             raise ParameterError(f"tolerance must be >= 0, got {self.tolerance!r}")
         if not np.isfinite(self.level):
             raise ParameterError(f"level must be a finite FIT in %, got {self.level!r}")
-        if not (1 <= self.base <= 6 and 0 <= self.levels <= 5):
+        if not (1 <= self.base <= 6 and min(self.levels, self.splits) >= 0) or (
+            self.levels + self.splits > 5
+        ):
             raise ParameterError(
-                f"base {self.base} and levels {self.levels}: use 1 <= base <= 6, 0 <= levels <= 5"
+                f"base {self.base}, levels {self.levels} and splits {self.splits}: use "
+                "1 <= base <= 6, levels >= 0, splits >= 0 and levels + splits <= 5"
             )
 
     @property
     def lattice(self) -> octree.Lattice:
-        return octree.Lattice(self.base, self.levels)
+        """The finest lattice: its cells' refinements, then its edges' halvings."""
+        return octree.Lattice(self.base, self.levels + self.splits)
 
 
 def lattice_job(job: JobConfig, spec: BoundarySpec, output: Path) -> JobConfig:
@@ -112,7 +120,12 @@ class _Known:
     def __init__(self, store: ResultStore, input_index: int):
         f = store.file
         self.done = f["done"][input_index].astype(bool)
-        self.arrays = {name: f[name][input_index] for name in ("fit", "fit_gradient")}
+        # a fresh search holds nothing: the (large, empty) arrays are not read
+        self.arrays = (
+            {name: f[name][input_index] for name in ("fit", "fit_gradient")}
+            if self.done.any()
+            else {}
+        )
 
     def take(self, index: np.ndarray) -> dict[str, np.ndarray]:
         i = tuple(index.T)
@@ -165,7 +178,8 @@ def search_input(
     todo = octree.first_points(lattice)
     box = _box(plan)
     rounds = []
-    for level in range(lattice.levels + 1):
+    last = lattice.levels  # spec.levels rounds of cells, then spec.splits of edges
+    for level in range(last + 1):
         todo = todo[~samples.solved[tuple(todo.T)]]
         dap = np.column_stack([getattr(plan.grid, a)[todo[:, k]] for k, a in enumerate(AXES)])
         data, solved = _round_points(plan, executor, store, known, input_index, todo, dap, progress)
@@ -178,6 +192,7 @@ def search_input(
         rounds.append(
             {
                 "level": level,
+                "kind": "cells" if level <= spec.levels else "edges",
                 "points": len(todo),
                 "solved": solved,
                 "total": samples.count,
@@ -186,17 +201,24 @@ def search_input(
             }
         )
         progress.stage(
-            f"boundary: input {input_index}, round {level + 1} of {lattice.levels + 1}: "
+            f"boundary: input {input_index}, round {level + 1} of {last + 1}: "
             f"{samples.count} points, {len(found.points)} crossings, estimated error "
             + ("n/a" if estimate is None else f"{estimate:.2g} of the box")
         )
-        if level == lattice.levels:
+        if level == last:
             break
-        side = lattice.stride(level)
-        flagged = octree.crossed(samples, cells, side, spec.level)
-        if spec.tolerance > 0:
-            flagged &= ~octree.resolved(samples, cells, side, spec.level, spec.tolerance)
-        todo, cells = octree.refine(cells[flagged], side)
+        if level < spec.levels:
+            side = lattice.stride(level)
+            # the first round's large cells can hide a pocket that no edge meets
+            reach = "corners" if level == 0 else "edges"
+            flagged = octree.crossed(samples, cells, side, spec.level, reach=reach)
+            if spec.tolerance > 0:
+                flagged &= ~octree.resolved(samples, cells, side, spec.level, spec.tolerance)
+            todo, cells = octree.refine(cells[flagged], side)
+        else:
+            todo = octree.split_points(found, spec.tolerance)
+            if len(todo) == 0:
+                break
     return {"input": input_index, "points": samples.count, "rounds": rounds}
 
 

@@ -102,7 +102,8 @@ def group_tangent_core(
 ) -> GroupTangentChunk:
     """One chunk of `group_core` for the points `point` (a `ThetaStar` of (G,) arrays) and
     its derivatives: `d_state` holds the tangents of `state`'s `DIFFERENTIABLE` leaves at
-    `t0`, in that order, `d_shift` (G, 5, 3) those of `shift`."""
+    `t0`, in that order, `d_shift` (G, 5, k) those of `shift`, along the first k of the
+    three coordinates (3 for a sweep; fewer to time them, `scripts/tangent_breakdown.py`)."""
     G = state.x.shape[0]
     rest = {f.name: getattr(state, f.name) for f in fields(GroupState)}
 
@@ -121,8 +122,9 @@ def group_tangent_core(
     def push(direction, d_leaves, d_shift):
         return jax.jvp(chunk, (zero, leaves, shift), (direction, d_leaves, d_shift), has_aux=True)
 
+    directions = _basis(G, zero.dtype)[: d_shift.shape[-1]]
     _, tangents, out = jax.vmap(push, in_axes=(0, -1, -1), out_axes=(None, -1, None))(
-        _basis(G, zero.dtype), tuple(d_state), d_shift
+        directions, tuple(d_state), d_shift
     )
     return GroupTangentChunk(
         **{f.name: getattr(out, f.name) for f in fields(GroupChunk)},
