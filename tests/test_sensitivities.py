@@ -32,9 +32,8 @@ AT_THE_FLOOR = np.array([[0.01873817422860383, 0.6545454545454545, 0.001]])
 
 def _engine(rtol: float = 1e-8, atol: float = 1e-10, batching: str = "auto") -> Engine:
     job, _ = load_job("configs/quick.yaml")
-    solver = job.solver.model_copy(update={"rtol": rtol, "atol": atol})
-    update = {"solver": solver, "batch_size": 4, "batching": batching}
-    return Engine(plan_job(job.model_copy(update=update)))
+    solver = job.solver.model_copy(update={"rtol": rtol, "atol": atol, "batching": batching})
+    return Engine(plan_job(job.model_copy(update={"solver": solver, "batch_size": 4})))
 
 
 def _u(points: np.ndarray) -> np.ndarray:
@@ -144,9 +143,16 @@ def test_the_grouped_derivatives_are_those_of_the_plain_sweep_and_of_a_solve_alo
         np.testing.assert_array_equal(getattr(res, key), getattr(plain, key), err_msg=key)
     for key in ("fit", "samples"):
         np.testing.assert_allclose(getattr(res, key), getattr(plain, key), rtol=1e-12, err_msg=key)
-    alone = _tangents(_engine(batching="map"), FAST, u)
+    per_point = _engine(batching="map")
+    assert per_point.batching == "map"  # the per-point tangent pass, not the grouped solve
+    alone = _tangents(per_point, FAST, u)
     np.testing.assert_array_equal(res.sensitivities.gradient_reason, alone.gradient_reason)
-    np.testing.assert_allclose(res.sensitivities.fit_gradient, alone.fit_gradient, rtol=1e-4)
+    # Two discretisations, each point's own steps against steps shared with its group-mates;
+    # the tangents are not under error control: ~1e-4 of a point's largest derivative.
+    scale = np.abs(alone.fit_gradient).max(axis=(1, 2))[:, None, None]
+    miss = np.abs(res.sensitivities.fit_gradient - alone.fit_gradient)
+    assert (miss <= 1e-4 * np.abs(alone.fit_gradient) + 2e-4 * scale).all(), miss / scale
+    assert (miss > 1e-9 * scale).any()  # the two are solved apart, not one solve twice
     np.testing.assert_allclose(res.sensitivities.t_e_gradient, alone.t_e_gradient, rtol=1e-4)
 
 

@@ -191,11 +191,11 @@ def pair_tangents(
         values = (first.s1, first.s2, first.err, first.t_end, t_e)
         return values, (values, shift, status, near)
 
-    jac, (values, shift, status, second_margin) = jax.jacfwd(solve, has_aux=True)(u)
+    jac, (values, shift, status, near) = jax.jacfwd(solve, has_aux=True)(u)
     s1, s2, err, t_fit, t_e = values
     d_s1, d_s2, d_err, d_t_fit, d_t_e = jac
     return TangentSolution(
         s1=s1, s2=s2, err=err, shift=shift, t_fit=t_fit, t_e=t_e, status=status,
         d_s1=d_s1, d_s2=d_s2, d_err=d_err, d_t_fit=d_t_fit, d_t_e=d_t_e,
-        second_margin=second_margin,
+        second_margin=near,
     )  # fmt: skip
