@@ -47,12 +47,13 @@ def once(job: dict, work: Path, name: str) -> tuple[float, float]:
     return sum(h["wall_s"] for h in history), process_s
 
 
-def in_process(job_path: Path, reps: int) -> None:
+def grouped_grid(job_path: Path):
+    """(engine, (D, A, P)): the job's engine, which must batch as `group`, and every point of
+    its grid as flat arrays (also `scripts/tangent_breakdown.py`'s)."""
     import numpy as np
 
     from cylsweep.config.job import load_job
     from cylsweep.engine.engine import Engine
-    from cylsweep.engine.tangents import solve_tangents
     from cylsweep.plan.resolve import plan_job
 
     job, _ = load_job(str(job_path))
@@ -60,7 +61,13 @@ def in_process(job_path: Path, reps: int) -> None:
     if engine.batching != "group":
         raise SystemExit(f"{job_path}: batching resolves to {engine.batching!r}, not 'group'")
     grid = engine.plan.grid
-    D, A, P = (x.ravel() for x in np.meshgrid(grid.D, grid.A, grid.P, indexing="ij"))
+    return engine, tuple(x.ravel() for x in np.meshgrid(grid.D, grid.A, grid.P, indexing="ij"))
+
+
+def in_process(job_path: Path, reps: int) -> None:
+    from cylsweep.engine.tangents import solve_tangents
+
+    engine, (D, A, P) = grouped_grid(job_path)
 
     def plain(i: int) -> None:
         engine.solve_points(i, D, A, P)

@@ -45,16 +45,9 @@ def kernels(job_path: Path, input_index: int, reps: int) -> None:
     import jax
     import numpy as np
 
-    from cylsweep.config.job import load_job
-    from cylsweep.engine.engine import Engine
-    from cylsweep.plan.resolve import plan_job
+    from sensitivity_cost import grouped_grid  # this script's neighbour in scripts/
 
-    job, _ = load_job(str(job_path))
-    engine = Engine(plan_job(job))
-    if engine.batching != "group":
-        raise SystemExit(f"{job_path}: batching resolves to {engine.batching!r}, not 'group'")
-    grid = engine.plan.grid
-    D, A, P = (x.ravel() for x in np.meshgrid(grid.D, grid.A, grid.P, indexing="ij"))
+    engine, (D, A, P) = grouped_grid(job_path)
     captured: dict[str, list] = {"group": [], "group_tangent": []}
     imap = engine.queue.imap
 
