@@ -146,8 +146,8 @@ def _edge_slopes(g: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _hermite_range(f0, f1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of the cubic Hermite p on [0, 1] (p(0) = f0, p(1) = f1, p'(0) = d0,
-    p'(1) = d1): its values at the ends and where p' = 0 inside."""
+    """(low, high) of the cubic Hermite p on [0, 1] (`_hermite`): its values at the ends
+    and where p' = 0 inside."""
     # p'(t) = qa t^2 + qb t + d0
     qa = 6 * f0 + 3 * d0 - 6 * f1 + 3 * d1
     qb = -6 * f0 - 4 * d0 + 6 * f1 - 2 * d1
@@ -161,10 +161,7 @@ def _hermite_range(f0, f1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
     low, high = np.minimum(f0, f1), np.maximum(f0, f1)
     for t in roots:
         inside = (t > 0) & (t < 1)
-        t = np.where(inside, t, 0.0)
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
-        p = h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1
+        p = _hermite(np.where(inside, t, 0.0), f0, f1, d0, d1)
         low = np.where(inside, np.minimum(low, p), low)
         high = np.where(inside, np.maximum(high, p), high)
     # an end without a gradient gives no fold
@@ -224,16 +221,21 @@ def refine(cells: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
     return np.unique(points, axis=0), subcells
 
 
+def _hermite(t, f0, f1, d0, d1):
+    """The cubic Hermite p on [0, 1] with p(0) = f0, p(1) = f1, p'(0) = d0, p'(1) = d1, at t."""
+    h00 = 2 * t**3 - 3 * t**2 + 1
+    h10 = t**3 - 2 * t**2 + t
+    h01 = -2 * t**3 + 3 * t**2
+    h11 = t**3 - t**2
+    return h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1
+
+
 def _hermite_roots(f0, f1, d0, d1, level, iterations: int = 60) -> np.ndarray:
-    """t in [0, 1] where the cubic Hermite p (p(0) = f0, p(1) = f1, p'(0) = d0, p'(1) = d1)
-    equals `level`, by bisection: p - level changes sign over [0, 1] by assumption."""
+    """t in [0, 1] where the cubic Hermite p (`_hermite`) equals `level`, by bisection:
+    p - level changes sign over [0, 1] by assumption."""
 
     def p(t):
-        h00 = 2 * t**3 - 3 * t**2 + 1
-        h10 = t**3 - 2 * t**2 + t
-        h01 = -2 * t**3 + 3 * t**2
-        h11 = t**3 - t**2
-        return h00 * f0 + h10 * d0 + h01 * f1 + h11 * d1 - level
+        return _hermite(t, f0, f1, d0, d1) - level
 
     lo, hi = np.zeros_like(f0, dtype=float), np.ones_like(f0, dtype=float)
     below = p(lo) < 0
