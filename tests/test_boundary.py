@@ -212,6 +212,8 @@ def test_the_search_resumes_without_solving_and_refuses_to_clobber(searched, cap
     assert all(r["solved"] == 0 for r in again["inputs"][0]["rounds"])
     assert again["inputs"][0]["points"] == BoundaryFile.open(out).rf.done[1].sum()
     assert [p.endswith("_input1.png") for p in again["figures"]] == [True]
+    summary = cli(capsys, *args, "--input", "1", "-o", out, "--resume")
+    assert summary.rc == 0 and "lattice 5 -> 65 per axis" in summary.out
 
 
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):

@@ -46,8 +46,11 @@ class BoundaryFile:
 
     @property
     def lattice(self) -> octree.Lattice:
-        splits = int(self.search.get("splits", 0))  # files of searches before the edges' halvings
-        return octree.Lattice(int(self.search["base"]), int(self.search["levels"]) + splits)
+        return octree.Lattice.of_search(
+            int(self.search["base"]),
+            int(self.search["levels"]),
+            int(self.search.get("splits", 0)),  # files of searches before the edges' halvings
+        )
 
     @property
     def space(self) -> SearchSpace:

@@ -211,10 +211,13 @@ def point(out: dict[str, Any]) -> str:
 
 def boundary(record: dict[str, Any]) -> str:
     """The boundary search (`cylsweep boundary`)."""
+    from cylsweep.plan.octree import Lattice  # here: it imports the solver, so JAX
+
+    finest = Lattice.of_search(record["base"], record["levels"], record.get("splits", 0))
     lines = [
         f"{record['output']}: FIT {record['channel']} = {record['level']:g} %, lattice "
         f"{2 ** record['base'] + 1} -> "
-        f"{2 ** (record['base'] + record['levels'] + record.get('splits', 0)) + 1} per axis, "
+        f"{finest.n + 1} per axis, "
         f"{record['wall_s']:.1f} s"
     ]
     for entry in record["inputs"]:

@@ -44,6 +44,12 @@ class Lattice:
     base: int = 3
     levels: int = 3
 
+    @classmethod
+    def of_search(cls, base: int, levels: int, splits: int = 0) -> Lattice:
+        """The lattice of a boundary search: `levels` rounds of cells, then `splits` rounds of
+        halved edges, each a level finer than the one before."""
+        return cls(base, levels + splits)
+
     @property
     def n(self) -> int:
         """Intervals per axis at the finest level (points: n + 1)."""

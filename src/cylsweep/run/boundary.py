@@ -78,7 +78,7 @@ class BoundarySpec:
     @property
     def lattice(self) -> octree.Lattice:
         """The finest lattice: its cells' refinements, then its edges' halvings."""
-        return octree.Lattice(self.base, self.levels + self.splits)
+        return octree.Lattice.of_search(self.base, self.levels, self.splits)
 
 
 def lattice_job(job: JobConfig, spec: BoundarySpec, output: Path) -> JobConfig:
