@@ -257,3 +257,12 @@ def test_a_result_file_whose_stored_config_is_a_bomb_is_one_line(tmp_path):
     message = str(caught.value)
     assert "\n" not in message and "stored config cannot be read" in message
     assert "nested more than 32 levels deep" in message
+
+
+def test_a_copy_of_a_job_refuses_a_key_that_is_not_a_field():
+    job, _ = load_job("configs/smoke.yaml")
+    assert job.model_copy(update={"tile_size": 7}).tile_size == 7
+    with pytest.raises(TypeError, match="JobConfig has no field tile_sise"):
+        job.model_copy(update={"tile_sise": 7})
+    with pytest.raises(TypeError, match="SolverSpec has no field tol"):
+        job.solver.model_copy(update={"tol": 1e-6})

@@ -13,8 +13,9 @@ others as it is parsed, so no file can exhaust the memory, the stack or the user
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Self
 
 import yaml
 from pydantic import (
@@ -46,6 +47,14 @@ Integer = Annotated[int, Strict()]
 
 class Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
+        """pydantic's copy, refusing a key that is not a field: pydantic's own sets whatever
+        it is given, so a misspelt or renamed key would be carried along and never used."""
+        unknown = sorted(set(update or ()) - set(type(self).model_fields))
+        if unknown:
+            raise TypeError(f"{type(self).__name__} has no field {', '.join(unknown)}")
+        return super().model_copy(update=update, deep=deep)
 
 
 # pydantic puts the branch of a union in the key path: a kind of input (a tag of a
