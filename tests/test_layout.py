@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "cylsweep"
 LAYERS = {
     "errors": 0,
     "names": 0,
+    "codes": 0,
     "progress": 0,
     "plumbing": 0,
     "model": 1,

@@ -148,6 +148,34 @@ def test_a_selection_reads_its_part_of_the_file_only(files):
     np.testing.assert_allclose(out["p_cap"], stored[:, 2] * b, rtol=1e-6)
 
 
+#: Run in a fresh process: open a file, read every variable and the derived ones, and say
+#: which of JAX and the solvers were imported.
+READ_ONLY = """
+import json, sys
+import cylsweep as cs
+
+with cs.open(sys.argv[1]) as ds:
+    values = {name: ds[name].values for name in ds.data_vars}
+    lowest = ds.fit.sel(channel="min").values
+print(json.dumps({
+    "loaded": sorted(m for m in ("jax", "equinox", "diffrax") if m in sys.modules),
+    "variables": len(values),
+    "lowest_finite": int((lowest == lowest).sum()),
+}))
+"""
+
+
+def test_reading_a_file_loads_neither_jax_nor_the_solvers(files):
+    _, small = files
+    ran = subprocess.run(
+        [sys.executable, "-c", READ_ONLY, str(small)], capture_output=True, text=True, timeout=120
+    )
+    assert ran.returncode == 0, ran.stderr
+    out = json.loads(ran.stdout)
+    assert out["variables"] >= 10 and out["lowest_finite"] > 0  # it did read the file
+    assert out["loaded"] == []
+
+
 def test_lazy_values_are_the_files_masked_by_done(files):
     big, _ = files
     with h5py.File(big, "r") as f:

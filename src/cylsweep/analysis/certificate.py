@@ -21,10 +21,10 @@ import numpy as np
 
 from cylsweep.analysis.evaluate import MATLAB_DEFAULTS, PointEvaluator, Tolerances, tighter
 from cylsweep.analysis.worst import grid_worst
+from cylsweep.codes import Status
 from cylsweep.model.equations import CHANNELS
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
 from cylsweep.solve.fit import min_over_channels
-from cylsweep.solve.status import Status
 from cylsweep.store.reader import ResultFile
 
 DEFAULT_SAMPLE = 64

@@ -20,9 +20,9 @@ import numpy as np
 
 from cylsweep.analysis.fitmap import panel_grid, panel_indices
 from cylsweep.analysis.mapdraw import UNDEFINED_GID, hatch_cells
+from cylsweep.codes import Status
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
-from cylsweep.solve.status import Status
 from cylsweep.store.reader import AXES, CHANNEL_CHOICES, ResultFile, load
 
 

@@ -21,11 +21,11 @@ from cylsweep.analysis.fitmap import CHANNEL_TITLES, figure_stem
 from cylsweep.analysis.html import Page
 from cylsweep.analysis.sobol import DEFAULT_BASE
 from cylsweep.analysis.summary import undefined_text
+from cylsweep.codes import Status
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import MODELS
 from cylsweep.model.params import Theta
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.solve.status import Status
 from cylsweep.store.reader import AXES, CHANNEL_CHOICES
 
 

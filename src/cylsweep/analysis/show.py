@@ -19,10 +19,10 @@ import numpy as np
 
 from cylsweep.analysis import fitmap, responses
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
+from cylsweep.codes import Status
 from cylsweep.errors import AnalysisError, python_terms
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.model.params import EXPERIMENT_THETA, Theta, scales, to_star
-from cylsweep.solve.status import Status
 from cylsweep.store.layout import TIME, TRAJECTORIES
 from cylsweep.store.reader import CHANNEL_CHOICES, ResultFile, load
 

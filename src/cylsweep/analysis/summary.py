@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from cylsweep.codes import FitReason, Status
 from cylsweep.model.equations import CHANNELS, MODELS
-from cylsweep.solve.fit import FitReason, min_over_channels
-from cylsweep.solve.status import Status
+from cylsweep.solve.fit import min_over_channels
 from cylsweep.store.layout import STATUS_UNSET
 from cylsweep.store.reader import ResultFile, load
 from cylsweep.store.resume_check import read_history

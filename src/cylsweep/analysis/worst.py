@@ -22,10 +22,10 @@ import numpy as np
 
 from cylsweep.analysis.evaluate import Evaluation, PointEvaluator
 from cylsweep.analysis.search import SearchResult, compass_search
+from cylsweep.codes import Status
 from cylsweep.errors import AnalysisError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.progress import NO_PROGRESS, ProgressMeter
-from cylsweep.solve.status import Status
 from cylsweep.store.reader import AXES, ResultFile
 
 #: The search stops when each step is below this fraction of the grid spacing.

@@ -14,28 +14,18 @@ integrals, the limit of the sampled ratio as the sampling is refined. The sweep 
 from __future__ import annotations
 
 import warnings
-from enum import IntEnum
+from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
 import numpy as np
 
-from cylsweep.model.arraytypes import BoolLike, HostArray, IntArray, Outputs, RealArray, Value
-from cylsweep.model.equations import CHANNELS
+from cylsweep.codes import FitReason
+from cylsweep.names import CHANNELS
+
+if TYPE_CHECKING:  # jaxtyping's names import JAX, which reading a file does not need
+    from cylsweep.model.arraytypes import BoolLike, HostArray, IntArray, Outputs, RealArray, Value
 
 #: A reference whose spread is below this fraction of its magnitude counts as constant.
 CONSTANT_TOLERANCE = 1e-12
-
-
-class FitReason(IntEnum):
-    """Why a FIT value is what it is. Stored beside the FIT in result files."""
-
-    OK = 0
-    CONSTANT_REFERENCE = 1
-    EMPTY_WINDOW = 2  # fewer than two samples, or T_e = 0
-    # The error integral is negative or not finite: an explicit Runge-Kutta quadrature with a
-    # negative weight (Dopri5 has one) over steps far too long for the integrand (seen at loose
-    # tolerances), or a solve that failed. The FIT is then unresolved, not 100.
-    UNRESOLVED_INTEGRAL = 3
 
 
 def fit_ratio(
@@ -52,6 +42,8 @@ def fit_ratio(
     **Returns:** `(fit, reason)`, each of shape (..., channels): FIT in percent (NaN where
     undefined) and a `FitReason` code.
     """
+    import jax.numpy as jnp  # here: the reader uses this module's host functions, without JAX
+
     reference = jnp.asarray(reference)
     candidate = jnp.asarray(candidate)
     if mask is None:

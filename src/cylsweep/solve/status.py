@@ -5,8 +5,9 @@ Two vocabularies, one table:
 - `Ending`: how one diffrax run (a solve, a segment or a chunk of one) stopped, read from
   diffrax's result code by `ending_of`. A run that meets the domain's boundary ends with
   `Ending.EVENT`; which boundary it met is known only from the state.
-- `Status`: how a model's solve ended, as stored in result files (uint8) and reported.
-  `status_of` combines an ending with the index of the boundary nearest at the end:
+- `Status` (defined in `cylsweep.codes`, which reading a file needs without JAX): how a
+  model's solve ended, as stored in result files (uint8) and reported. `status_of` combines
+  an ending with the index of the boundary nearest at the end:
 
   - `completed`: it reached the end of the test period.
   - `left_domain_<boundary>`: the state reached that boundary of the model's domain
@@ -29,6 +30,7 @@ import diffrax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.codes import Status
 from cylsweep.model.arraytypes import IntArray, IntLike
 from cylsweep.model.domain import BOUNDARIES
 
@@ -41,36 +43,6 @@ class Ending(IntEnum):
     STALLED = 2
     MAX_STEPS = 3
     FAILURE = 4
-
-
-class Status(IntEnum):
-    """How a model's solve ended. Stored as uint8 in result files."""
-
-    COMPLETED = 0
-    LEFT_DOMAIN_S_MIN = 1
-    LEFT_DOMAIN_S_MAX = 2
-    LEFT_DOMAIN_P_CAP_MIN = 3
-    LEFT_DOMAIN_P_CAP_MAX = 4
-    LEFT_DOMAIN_P_ROD_MIN = 5
-    LEFT_DOMAIN_P_ROD_MAX = 6
-    STALLED = 7
-    MAX_STEPS = 8
-    SOLVER_FAILURE = 9
-
-    @property
-    def label(self) -> str:
-        """The one spelling of the status everywhere: printed, in JSON and in result files'
-        CF `flag_meanings` (one word each), e.g. `completed`, `left_domain_p_cap_min`."""
-        return self.name.lower()
-
-    @property
-    def flag_meaning(self) -> str:
-        """The label as a CF flag meaning; the same word as `label`."""
-        return self.label
-
-    @property
-    def is_left_domain(self) -> bool:
-        return self.name.startswith("LEFT_DOMAIN_")
 
 
 #: The first `LEFT_DOMAIN_*` code; the others follow in the order of `BOUNDARIES`.
@@ -113,16 +85,6 @@ def status_of(ending: IntLike, boundary: IntLike) -> IntLike:
     for code, meaning in _STATUS_OF_ENDING.items():
         status = xp.where(ending == int(code), int(meaning), status)
     return status.astype(np.uint8 if xp is np else "int32")
-
-
-def flag_attributes(enum: type[IntEnum]) -> dict[str, np.ndarray | str]:
-    """CF flag attributes (`flag_values`, `flag_meanings`) of a code table: one word per code,
-    in the order of the values."""
-    members = list(enum)
-    return {
-        "flag_values": np.array([int(m) for m in members], dtype=np.uint8),
-        "flag_meanings": " ".join(getattr(m, "flag_meaning", m.name.lower()) for m in members),
-    }
 
 
 def label(code: int) -> str:

@@ -14,14 +14,13 @@ The coordinates are those the grids of the seed are spaced in, whatever a job's 
 
 from __future__ import annotations
 
-from enum import IntEnum
-
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cylsweep.codes import GradientReason
 from cylsweep.model.arraytypes import IntArray, RealArray, Scalar, Times, Value
 from cylsweep.model.domain import BOUNDARIES, domain_margins
 from cylsweep.model.equations import Formulation, State, outputs
@@ -32,31 +31,9 @@ from cylsweep.solve.settings import Controls
 from cylsweep.solve.single import initial_state
 from cylsweep.solve.status import FIRST_LEFT_DOMAIN, Ending, Status, status_of
 
-#: The coordinates the derivatives are taken in, in order.
-PARAMETERS = ("log10_D", "A", "log10_P")
-PARAMETER_LONG_NAMES = ("log10 D*", "A*", "log10 P*")
-
 #: A second boundary this near (relative margin) at an exit, or two ends this near (as a
 #: fraction of the test period), makes the exit's kind change within the solver's accuracy.
 TIE = 1e-6
-
-
-class GradientReason(IntEnum):
-    """Why a point's derivatives are what they are. Stored beside them in result files.
-
-    The FIT and t_e are piecewise smooth in θ*: their derivatives jump where the kind of an
-    exit changes (which boundary a model meets, which model ends the window first, an exit
-    or none), and they do not exist where a model stalls (its t_e is where the step size
-    reaches the floor, not a crossing). A point whose derivatives are not given says why.
-    """
-
-    OK = 0
-    STALLED = 1  # a model stalled: its end is the step floor's, not a function of θ*
-    EXIT_KIND_TIE = 2  # a second boundary, the other model's end or t_u is within TIE
-    NOT_SOLVED = 3  # a model ran out of steps or its solver failed
-    STIFF_FALLBACK = 4  # solved by the implicit fallback, whose solve is not differentiated
-    DIFFERS_FROM_SWEEP = 5  # the differentiated solve ended otherwise than the sweep's
-    NOT_FINITE = 6  # a derivative came out infinite or NaN
 
 
 def second_margin(x: State, theta: Theta) -> Value:

@@ -31,9 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cylsweep.errors import StoreError
-from cylsweep.model.equations import CHANNELS
-from cylsweep.model.params import Theta, scales
-from cylsweep.names import CHANNEL_CHOICES
+from cylsweep.names import CHANNEL_CHOICES, CHANNELS
 from cylsweep.store.layout import (
     CHANNEL_NAMES,
     COORDINATES,
@@ -50,6 +48,8 @@ from cylsweep.store.layout import (
 
 if TYPE_CHECKING:
     import xarray as xr
+
+    from cylsweep.model.params import Theta
 
 #: Variables masked by `done`: everything with a point's dimensions.
 _PER_POINT = tuple(v.name for v in VARIABLES if set(POINT) <= set(v.dims) and v is not DONE)
@@ -361,6 +361,8 @@ def to_si(ds: xr.Dataset, theta: Theta) -> xr.Dataset:
     over "time t [s]"; coordinates `D_si` [N s/m], `A_rod_si` [m^2] and `P_si` [Pa] give the
     dimensional parameters of each grid point with θ's M, L, A_cap and b.
     """
+    from cylsweep.model.params import scales  # here: θ is a JAX module; reading a file is not
+
     sc = scales(theta)
     t_s = float(sc.time)
     out = ds.copy()

@@ -18,17 +18,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import h5py
 import numpy as np
 
-from cylsweep.model.equations import CHANNELS, MODELS
+from cylsweep.codes import PARAMETERS, FitReason, GradientReason, Status, flag_attributes
+from cylsweep.names import CHANNELS, MODELS
 from cylsweep.plan.grid import Grid, Tile
-from cylsweep.plan.resolve import Plan
-from cylsweep.solve.fit import FitReason
-from cylsweep.solve.status import Status, flag_attributes
-from cylsweep.solve.tangent import PARAMETERS, GradientReason
+
+if TYPE_CHECKING:
+    from cylsweep.plan.resolve import Plan
 
 FORMAT_VERSION = "1"
 STRING = h5py.string_dtype(encoding="utf-8")

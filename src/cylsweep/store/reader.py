@@ -107,7 +107,7 @@ class ResultFile:
 
     def exists_whole_period(self) -> np.ndarray:
         """(input, D, A, P): both models completed the whole test period."""
-        from cylsweep.solve.status import Status
+        from cylsweep.codes import Status
 
         return np.all(self.status == int(Status.COMPLETED), axis=0)
 
@@ -351,7 +351,7 @@ def stored_job(config_yaml: str, path: str | Path) -> JobConfig:
 def _check_consistent(rf: ResultFile) -> None:
     """The arrays fit together and the grid is what a sweep writes; a damaged file fails here
     when h5py read it without noticing."""
-    from cylsweep.solve.status import Status
+    from cylsweep.codes import Status
 
     point = (rf.n_inputs, len(rf.D), len(rf.A), len(rf.P))
     expected = {

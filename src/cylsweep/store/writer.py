@@ -16,12 +16,12 @@ from typing import Any
 import h5py
 import numpy as np
 
+from cylsweep.codes import PARAMETER_LONG_NAMES, PARAMETERS
 from cylsweep.errors import DiskFullError, StoreError
 from cylsweep.model.equations import CHANNELS, MODELS
 from cylsweep.plan.grid import Tile
 from cylsweep.plan.records import TileData, TileStats
 from cylsweep.plumbing.hang_guard import deadline
-from cylsweep.solve.tangent import PARAMETER_LONG_NAMES, PARAMETERS
 from cylsweep.store import attributes
 from cylsweep.store.disk import NotRegularError, Reserve, Room, free_bytes, human, is_no_space
 from cylsweep.store.layout import (
