@@ -157,10 +157,12 @@ import cylsweep as cs
 with cs.open(sys.argv[1]) as ds:
     values = {name: ds[name].values for name in ds.data_vars}
     lowest = ds.fit.sel(channel="min").values
+    completed = int((ds.status == cs.Status.COMPLETED).sum())
 print(json.dumps({
     "loaded": sorted(m for m in ("jax", "equinox", "diffrax") if m in sys.modules),
     "variables": len(values),
     "lowest_finite": int((lowest == lowest).sum()),
+    "completed": completed,
 }))
 """
 
@@ -173,6 +175,7 @@ def test_reading_a_file_loads_neither_jax_nor_the_solvers(files):
     assert ran.returncode == 0, ran.stderr
     out = json.loads(ran.stdout)
     assert out["variables"] >= 10 and out["lowest_finite"] > 0  # it did read the file
+    assert out["completed"] > 0  # and compared its statuses with the public `cs.Status`
     assert out["loaded"] == []
 
 

@@ -24,6 +24,7 @@ from cylsweep.errors import CylsweepError, ParameterError  # noqa: E402
 
 if TYPE_CHECKING:  # the lazy names below, with their real signatures, for type checkers and IDEs
     from cylsweep.analysis.show import fit_map, show
+    from cylsweep.codes import Status
     from cylsweep.faces.api import sweep
     from cylsweep.model.equations import State
     from cylsweep.model.inputs import Chirp, Sine, Step, Tabulated
@@ -31,7 +32,6 @@ if TYPE_CHECKING:  # the lazy names below, with their real signatures, for type 
     from cylsweep.names import CHANNELS, MODELS
     from cylsweep.solve.settings import SolverSettings
     from cylsweep.solve.single import Simulation, simulate
-    from cylsweep.solve.status import Status
     from cylsweep.store.dataset import open_results as open  # noqa: F401  (not in __all__)
     from cylsweep.store.dataset import to_si
 
@@ -56,7 +56,7 @@ _LAZY = {
     "SolverSettings": ("cylsweep.solve.settings", "SolverSettings"),
     "Simulation": ("cylsweep.solve.single", "Simulation"),
     "simulate": ("cylsweep.solve.single", "simulate"),
-    "Status": ("cylsweep.solve.status", "Status"),
+    "Status": ("cylsweep.codes", "Status"),
     "open": ("cylsweep.store.dataset", "open_results"),
     "to_si": ("cylsweep.store.dataset", "to_si"),
     "sweep": ("cylsweep.faces.api", "sweep"),

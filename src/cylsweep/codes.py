@@ -72,7 +72,7 @@ class GradientReason(IntEnum):
 
     OK = 0
     STALLED = 1  # a model stalled: its end is the step floor's, not a function of θ*
-    EXIT_KIND_TIE = 2  # a second boundary, the other model's end or t_u is within TIE
+    EXIT_KIND_TIE = 2  # a second boundary, the other model's end or t_u within solve.tangent.TIE
     NOT_SOLVED = 3  # a model ran out of steps or its solver failed
     STIFF_FALLBACK = 4  # solved by the implicit fallback, whose solve is not differentiated
     DIFFERS_FROM_SWEEP = 5  # the differentiated solve ended otherwise than the sweep's
